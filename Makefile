@@ -1,0 +1,32 @@
+# `make test` and `make demo` each set up .venv on first use; nothing else is needed.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+WORKSPACE ?= data
+
+.PHONY: test demo lint bench clean-data
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/ruff check flowdrive_pipeline tests benchmarks
+	$(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check flowdrive_pipeline tests benchmarks
+
+demo: $(STAMP)
+	bash scripts/demo.sh $(WORKSPACE)
+
+bench: $(STAMP)
+	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
+
+clean-data:
+	rm -rf $(WORKSPACE)/raw $(WORKSPACE)/cache $(WORKSPACE)/maps $(WORKSPACE)/anchors \
+		$(WORKSPACE)/fields $(WORKSPACE)/runs $(WORKSPACE)/reports

@@ -1,0 +1,123 @@
+"""Run per-item work on a local process pool (default), in-process, or on a Ray cluster.
+
+Every stage that maps over scenes (cache, fields, evaluate, sweep) goes through `run_items`, so a
+per-item failure is recorded with its reason and the stage goes on; `check_failure_rate` fails
+the stage only above its configured rate.
+
+    for outcome in run_items(build_sample, tokens, backend="process", workers=2, desc="cache"):
+        if outcome.ok: write(outcome.item, outcome.value)
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from tqdm import tqdm
+
+from flowdrive_pipeline.errors import ConfigError, FlowdriveError, StageFailed
+
+Backend = Literal["process", "serial", "ray"]
+BACKENDS: tuple[str, ...] = ("process", "serial", "ray")
+
+# Failures of a single item caused by its data. Anything else is a bug and propagates.
+ITEM_ERRORS: tuple[type[BaseException], ...] = (FlowdriveError, ValueError, OSError, EOFError)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    item: Any
+    value: Any = None
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+def _call(fn: Callable[[Any], Any], item: Any) -> Outcome:
+    try:
+        return Outcome(item, fn(item))
+    except ITEM_ERRORS as exc:
+        return Outcome(item, error=f"{type(exc).__name__}: {exc}")
+
+
+class _Bound:
+    """Picklable `item -> _call(fn, item)` for pool workers."""
+
+    def __init__(self, fn: Callable[[Any], Any]) -> None:
+        self.fn = fn
+
+    def __call__(self, item: Any) -> Outcome:
+        return _call(self.fn, item)
+
+
+def default_workers() -> int:
+    return max(1, (os.cpu_count() or 1))
+
+
+def run_items(
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    *,
+    backend: str = "process",
+    workers: int | None = None,
+    desc: str = "",
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> Iterator[Outcome]:
+    """Yield one `Outcome` per item (in completion order for pools). `fn` must be picklable."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    workers = workers or default_workers()
+    bar = tqdm(total=len(items), desc=desc, disable=not progress, unit="item")
+    try:
+        if backend == "serial" or workers == 1 or len(items) <= 1:
+            stream: Iterable[Outcome] = (_call(fn, item) for item in items)
+            yield from _tick(stream, bar)
+        elif backend == "process":
+            ctx = mp.get_context("forkserver" if os.name == "posix" else "spawn")
+            with ctx.Pool(workers) as pool:
+                chunk = max(1, min(16, len(items) // (workers * 8)))
+                yield from _tick(pool.imap_unordered(_Bound(fn), items, chunksize=chunk), bar)
+        else:
+            yield from _tick(_ray_stream(fn, items, ray_address), bar)
+    finally:
+        bar.close()
+
+
+def _tick(stream: Iterable[Outcome], bar: tqdm) -> Iterator[Outcome]:
+    for outcome in stream:
+        bar.update(1)
+        yield outcome
+
+
+def _ray_stream(fn: Callable[[Any], Any], items: Sequence[Any], address: str | None) -> Iterator[Outcome]:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ConfigError("--backend ray needs the optional extra: pip install '.[ray]'") from exc
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(_call)
+    fn_ref = ray.put(fn)
+    pending = [remote.remote(fn_ref, item) for item in items]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(done[0])
+
+
+def check_failure_rate(stage: str, failures: dict[str, str], total: int, max_rate: float) -> None:
+    """Raise `StageFailed` when more than `max_rate` of `total` items failed."""
+    if total == 0 or not failures:
+        return
+    rate = len(failures) / total
+    if rate > max_rate:
+        first = next(iter(failures.items()))
+        raise StageFailed(
+            f"{stage}: {len(failures)}/{total} items failed ({rate:.1%} > {max_rate:.1%}); "
+            f"first: {first[0]}: {first[1]}"
+        )

@@ -1,0 +1,99 @@
+"""The predictions parquet (DESIGN.md): one row per (token, mode).
+
+Columns: `token` (str), `mode` (int32), `score` (float32), `selected` (bool, exactly one per
+token), `poses` (24 float32 = 8 x (x, y, heading) in the current ego frame).
+Written by `flowdrive predict` and by baseline agents; read by `flowdrive evaluate`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from flowdrive_pipeline import atomic
+from flowdrive_pipeline.errors import DataError
+
+NUM_POSES = 8
+SCHEMA = pa.schema(
+    [
+        ("token", pa.string()),
+        ("mode", pa.int32()),
+        ("score", pa.float32()),
+        ("selected", pa.bool_()),
+        ("poses", pa.list_(pa.float32(), NUM_POSES * 3)),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class Predictions:
+    """All modes of all tokens; `poses` (R, 8, 3) row-aligned with the other columns (R,)."""
+
+    token: np.ndarray  # (R,) str
+    mode: np.ndarray  # (R,) int32
+    score: np.ndarray  # (R,) float32
+    selected: np.ndarray  # (R,) bool
+    poses: np.ndarray  # (R, 8, 3) float32
+
+    def selected_by_token(self) -> dict[str, np.ndarray]:
+        """token -> its selected (8, 3) trajectory (the last one wins if a token has several)."""
+        rows = np.flatnonzero(self.selected)
+        return {str(self.token[i]): self.poses[i] for i in rows}
+
+
+def write_predictions(
+    path: str | Path,
+    tokens: list[str],
+    poses: np.ndarray,
+    scores: np.ndarray | None = None,
+    selected: np.ndarray | None = None,
+) -> None:
+    """Write K modes per token: `poses` (T, K, 8, 3), `scores` (T, K), `selected` (T,) mode index.
+
+    Defaults: one score of 1 per mode, and the highest-scoring mode selected.
+    """
+    poses = np.asarray(poses, dtype=np.float32)
+    num_tokens, num_modes = poses.shape[:2]
+    if scores is None:
+        scores = np.ones((num_tokens, num_modes), np.float32)
+    if selected is None:
+        selected = np.argmax(scores, axis=1)
+    is_selected = np.arange(num_modes)[None, :] == np.asarray(selected)[:, None]  # (T, K)
+    table = pa.table(
+        {
+            "token": np.repeat(np.asarray(tokens, dtype=object), num_modes),
+            "mode": np.tile(np.arange(num_modes, dtype=np.int32), num_tokens),
+            "score": np.asarray(scores, np.float32).reshape(-1),
+            "selected": is_selected.reshape(-1),
+            "poses": list(poses.reshape(num_tokens * num_modes, NUM_POSES * 3)),
+        },
+        schema=SCHEMA,
+    )
+    atomic.write_parquet(path, table)
+
+
+def read_predictions(path: str | Path) -> Predictions:
+    """Read a predictions parquet; wrong columns or pose lengths name the file."""
+    path = Path(path)
+    if not path.exists():
+        raise DataError(path, "predictions file not found")
+    table = pq.read_table(path)
+    missing = set(SCHEMA.names) - set(table.column_names)
+    if missing:
+        raise DataError(path, f"missing columns {sorted(missing)}")
+    flat = table.column("poses").combine_chunks()
+    lengths = np.asarray(flat.value_lengths())
+    if len(lengths) and (lengths != NUM_POSES * 3).any():
+        raise DataError(path, f"`poses` must hold {NUM_POSES * 3} floats per row")
+    values = np.asarray(flat.flatten(), dtype=np.float32)
+    return Predictions(
+        token=np.asarray(table.column("token").to_pylist(), dtype=object),
+        mode=table.column("mode").to_numpy().astype(np.int32),
+        score=table.column("score").to_numpy().astype(np.float32),
+        selected=table.column("selected").to_numpy(zero_copy_only=False).astype(bool),
+        poses=values.reshape(-1, NUM_POSES, 3),
+    )
