@@ -1,12 +1,12 @@
 """`flowdrive`: one thin command per stage; all logic lives in the stage modules.
 
-    flowdrive synth --logs 8 --seed 0
-    flowdrive cache --split navtrain
-    flowdrive anchors --k 20
-    flowdrive fields --sigma 10
-    flowdrive train --config manifests/experiments/tiny.toml
-    flowdrive predict --run tiny --split navtest
-    flowdrive evaluate --agent human --split navtest
+flowdrive synth --logs 8 --seed 0
+flowdrive cache --split navtrain
+flowdrive anchors --k 20
+flowdrive fields --sigma 10
+flowdrive train --config manifests/experiments/tiny.toml
+flowdrive predict --run tiny --split navtest
+flowdrive evaluate --agent human --split navtest
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from flowdrive_pipeline.errors import FlowdriveError
 
 app = typer.Typer(
     name="flowdrive",
-    help="FlowDrive pipeline: NAVSIM data -> cache -> anchors -> fields -> train -> predict -> EPDMS.",
+    help="FlowDrive pipeline: NAVSIM data, cache, anchors, fields, train, predict, EPDMS.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

@@ -50,4 +50,6 @@ def load_stage_config(cls: type[T], stage: str, overrides: dict[str, Any] | None
 
 def as_params(config: Any) -> dict[str, Any]:
     """The resolved parameters of a config dataclass, as written into manifests."""
-    return {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items()}
+    return {
+        k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(config).items()
+    }

@@ -65,7 +65,9 @@ def global_to_local(glob: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return np.concatenate([xy, normalize_angle(glob[..., 2:3] - origin[2])], -1)
 
 
-def box_corners(center_poses: np.ndarray, length: np.ndarray | float, width: np.ndarray | float) -> np.ndarray:
+def box_corners(
+    center_poses: np.ndarray, length: np.ndarray | float, width: np.ndarray | float
+) -> np.ndarray:
     """Corners (..., 4, 2) of oriented boxes, order FL, RL, RR, FR (nuPlan `BBCoordsIndex`)."""
     half_l = np.asarray(length)[..., None] / 2.0
     half_w = np.asarray(width)[..., None] / 2.0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -45,16 +46,6 @@ def _call(fn: Callable[[Any], Any], item: Any) -> Outcome:
         return Outcome(item, error=f"{type(exc).__name__}: {exc}")
 
 
-class _Bound:
-    """Picklable `item -> _call(fn, item)` for pool workers."""
-
-    def __init__(self, fn: Callable[[Any], Any]) -> None:
-        self.fn = fn
-
-    def __call__(self, item: Any) -> Outcome:
-        return _call(self.fn, item)
-
-
 def default_workers() -> int:
     return max(1, (os.cpu_count() or 1))
 
@@ -79,14 +70,21 @@ def run_items(
             stream: Iterable[Outcome] = (_call(fn, item) for item in items)
             yield from _tick(stream, bar)
         elif backend == "process":
-            ctx = mp.get_context("forkserver" if os.name == "posix" else "spawn")
-            with ctx.Pool(workers) as pool:
-                chunk = max(1, min(16, len(items) // (workers * 8)))
-                yield from _tick(pool.imap_unordered(_Bound(fn), items, chunksize=chunk), bar)
+            yield from _tick(_pool_stream(fn, items, workers), bar)
         else:
             yield from _tick(_ray_stream(fn, items, ray_address), bar)
     finally:
         bar.close()
+
+
+def _pool_stream(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> Iterator[Outcome]:
+    # forkserver, not fork: forking a process that holds torch/OpenMP threads can deadlock.
+    # ProcessPoolExecutor (not mp.Pool) so a dead worker raises BrokenProcessPool, never hangs.
+    ctx = mp.get_context("forkserver" if os.name == "posix" else "spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [pool.submit(_call, fn, item) for item in items]
+        for future in as_completed(futures):
+            yield future.result()
 
 
 def _tick(stream: Iterable[Outcome], bar: tqdm) -> Iterator[Outcome]:
@@ -95,7 +93,9 @@ def _tick(stream: Iterable[Outcome], bar: tqdm) -> Iterator[Outcome]:
         yield outcome
 
 
-def _ray_stream(fn: Callable[[Any], Any], items: Sequence[Any], address: str | None) -> Iterator[Outcome]:
+def _ray_stream(
+    fn: Callable[[Any], Any], items: Sequence[Any], address: str | None
+) -> Iterator[Outcome]:
     try:
         import ray
     except ImportError as exc:

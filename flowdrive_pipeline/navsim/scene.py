@@ -14,7 +14,14 @@ import numpy as np
 from flowdrive_pipeline.geometry import global_to_local
 
 CAMERA_NAMES: tuple[str, ...] = (
-    "CAM_F0", "CAM_L0", "CAM_L1", "CAM_L2", "CAM_R0", "CAM_R1", "CAM_R2", "CAM_B0",
+    "CAM_F0",
+    "CAM_L0",
+    "CAM_L1",
+    "CAM_L2",
+    "CAM_R0",
+    "CAM_R1",
+    "CAM_R2",
+    "CAM_B0",
 )
 # navsim `SceneFilter` defaults (common/dataclasses.py): 4 history frames incl. current, 10 future.
 NUM_HISTORY_FRAMES = 4
@@ -23,7 +30,10 @@ FRAME_INTERVAL_S = 0.5  # logs are 2 Hz
 
 # nuPlan location names navsim accepts (`las_vegas` is an alias of `us-nv-las-vegas-strip`).
 MAP_LOCATIONS: tuple[str, ...] = (
-    "sg-one-north", "us-ma-boston", "us-nv-las-vegas-strip", "us-pa-pittsburgh-hazelwood",
+    "sg-one-north",
+    "us-ma-boston",
+    "us-nv-las-vegas-strip",
+    "us-pa-pittsburgh-hazelwood",
 )
 MAP_ALIASES = {"las_vegas": "us-nv-las-vegas-strip"}
 
@@ -103,7 +113,9 @@ class Scene:
         `Scene.get_future_trajectory`)."""
         future = self.frames[self.num_history : self.num_history + num_poses]
         if len(future) < num_poses:
-            raise ValueError(f"scene {self.token} has {len(future)} future frames, need {num_poses}")
+            raise ValueError(
+                f"scene {self.token} has {len(future)} future frames, need {num_poses}"
+            )
         poses = np.stack([f.ego.pose for f in future])
         return global_to_local(poses, self.current.ego.pose)
 

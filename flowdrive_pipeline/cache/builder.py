@@ -1,0 +1,108 @@
+"""One cache sample per scene: features, targets and (optionally) the metric cache.
+
+`SampleBuilder` is what the worker processes run; it is picklable and loads each map once per
+process. It raises `DataError` for bad inputs (missing camera, truncated .pcd, NaN pose), which
+`parallel.run_items` records as that scene's failure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flowdrive_pipeline.cache import features as feat
+from flowdrive_pipeline.cache import targets as tgt
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.navsim.map_api import MapAPI
+from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.workspace import Workspace
+
+BUILDER_VERSION = "cache-1"  # bump when any feature/target definition changes
+CAMERAS = ("CAM_L0", "CAM_F0", "CAM_R0")
+
+_MAPS: dict[tuple[str, str], MapAPI] = {}  # per-process map cache: (workspace, map) -> MapAPI
+
+
+def load_map_cached(workspace: Workspace, map_name: str) -> MapAPI:
+    """The map, loaded once per process (maps are large; scenes of a log share one)."""
+    key = (str(workspace.root), map_name)
+    if key not in _MAPS:
+        from flowdrive_pipeline.navsim.maps import load_map
+
+        _MAPS[key] = load_map(workspace, map_name)
+    return _MAPS[key]
+
+
+@dataclass(frozen=True)
+class CacheSample:
+    token: str
+    arrays: dict[str, np.ndarray]  # every array of store.SCHEMA, one sample each
+    metric: Any = None  # metrics.metric_cache.MetricCache, or None when not built
+
+
+def check_scene(scene: Scene, log_path: str) -> None:
+    """Reject scenes whose poses or ego state are not finite (they would poison every target)."""
+    for frame in scene.frames:
+        ego = frame.ego
+        values = np.concatenate([ego.pose, ego.velocity, ego.acceleration, ego.driving_command])
+        if not np.all(np.isfinite(values)):
+            raise DataError(log_path, f"frame {frame.token}: non-finite ego pose or dynamics")
+    boxes = scene.current.annotations.boxes
+    if len(boxes) and not np.all(np.isfinite(boxes)):
+        raise DataError(log_path, f"frame {scene.current.token}: non-finite annotation boxes")
+
+
+def build_features(scene: Scene, workspace: Workspace) -> dict[str, np.ndarray]:
+    """Camera, LiDAR BEV and status of the current frame (no ground truth)."""
+    from flowdrive_pipeline.navsim.sensors import read_camera, read_pcd
+
+    frame = scene.current
+    blobs = workspace.sensor_blobs_dir(scene.data_split)
+    images = []
+    for name in CAMERAS:
+        if name not in frame.cameras:
+            raise DataError(blobs, f"frame {frame.token} has no {name}")
+        images.append(read_camera(blobs / frame.cameras[name].data_path))
+    if frame.lidar_path is None:
+        raise DataError(blobs, f"frame {frame.token} has no lidar_path")
+    points = read_pcd(blobs / frame.lidar_path)  # (6, N)
+    if not np.all(np.isfinite(points[:3])):
+        raise DataError(blobs / frame.lidar_path, "non-finite point coordinates")
+    return {
+        "camera": feat.camera_feature(*images),
+        "lidar_bev": feat.lidar_bev_feature(feat.lidar_to_ego(points, frame.lidar2ego)),
+        "status": feat.status_feature(frame.ego),
+    }
+
+
+def build_targets(scene: Scene, map_api: MapAPI) -> dict[str, np.ndarray]:
+    """Trajectory, vehicle boxes and BEV semantics (ground truth)."""
+    states, labels = tgt.agent_targets(scene.current.annotations)
+    return {
+        "trajectory": scene.future_trajectory(tgt.NUM_POSES).astype(np.float32),
+        "agent_states": states,
+        "agent_labels": labels,
+        "bev_semantic": tgt.bev_semantic_map(scene.current, map_api),
+    }
+
+
+@dataclass(frozen=True)
+class SampleBuilder:
+    """`scene -> CacheSample`, run in worker processes."""
+
+    workspace: Workspace
+    metric_cache: bool = True
+
+    def __call__(self, scene: Scene) -> CacheSample:
+        log_path = str(self.workspace.logs_dir(scene.data_split) / f"{scene.log_name}.pkl")
+        check_scene(scene, log_path)
+        map_api = load_map_cached(self.workspace, scene.map_name)
+        arrays = {**build_features(scene, self.workspace), **build_targets(scene, map_api)}
+        metric = None
+        if self.metric_cache:
+            from flowdrive_pipeline.metrics.metric_cache import build_metric_cache
+
+            metric = build_metric_cache(scene, map_api)
+        return CacheSample(scene.token, arrays, metric)

@@ -1,0 +1,149 @@
+"""`flowdrive cache`: scenes of a split -> sharded zarr features/targets + metric cache.
+
+    result = run_cache(CacheConfig(split="navtrain"), Workspace.at("data"))
+
+Resumable: `progress.json` holds the fingerprint of the work being done; a restarted run with the
+same fingerprint computes only the rows `valid.npy` does not mark, any other fingerprint starts
+afresh. `manifest.json` is written last, so its presence means the cache is complete.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flowdrive_pipeline import atomic
+from flowdrive_pipeline.cache.builder import BUILDER_VERSION, CacheSample, SampleBuilder
+from flowdrive_pipeline.cache.rows import PROGRESS, fill_rows, resume_or_reset
+from flowdrive_pipeline.cache.store import FEATURES, SCENES, TARGETS, CacheStore
+from flowdrive_pipeline.config import as_params
+from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, is_up_to_date, stable_hash
+from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
+from flowdrive_pipeline.workspace import Workspace
+
+# Entries of the cache folder this stage owns (deleted when the work starts afresh).
+OWNED = (FEATURES, TARGETS, "metric", SCENES, MANIFEST_NAME)
+# Parameters that change how the work runs, not what it produces (kept out of the fingerprint).
+RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failure_rate")
+
+
+@dataclass
+class CacheConfig:
+    split: str = "navtrain"  # split manifest name under manifests/splits/
+    shard_size: int = 1024  # samples per shard file of the large arrays (small ones: 8x)
+    flush_every: int = 64  # samples buffered before a write + valid-mask update
+    max_failure_rate: float = 0.1  # stage fails when more scenes than this fraction fail
+    metric_cache: bool = True  # also build the per-scene metric cache for `evaluate`
+    backend: str = "process"  # process, serial or ray
+    workers: int = 0  # 0 = all cores
+    ray_address: str = ""  # Ray cluster address for backend ray ("" = local)
+
+    def validate(self) -> None:
+        if self.shard_size < 1 or self.flush_every < 1:
+            raise ConfigError("cache: shard_size and flush_every must be >= 1")
+        if not 0.0 <= self.max_failure_rate <= 1.0:
+            raise ConfigError("cache: max_failure_rate must be in [0, 1]")
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"cache: backend must be one of {', '.join(BACKENDS)}")
+
+
+@dataclass
+class CacheResult:
+    manifest: Manifest
+    skipped: bool  # the cache was already up to date
+    computed: int = 0  # samples computed by this run
+    failures: dict[str, str] = field(default_factory=dict)
+
+
+def _stat(path: Path) -> list[int | str]:
+    if not path.exists():
+        return [str(path.name), "missing"]
+    st = path.stat()
+    return [str(path.name), st.st_size, st.st_mtime_ns]
+
+
+def inputs_fingerprint(workspace: Workspace, scenes: list[Scene]) -> dict[str, str]:
+    """Tokens in row order plus size/mtime of the log pickles and map files they come from.
+
+    Sensor blobs are not hashed (hundreds of GB on real data); they are immutable in NAVSIM.
+    """
+    logs = sorted({(s.data_split, s.log_name) for s in scenes})
+    log_stats = [_stat(workspace.logs_dir(split) / f"{log}.pkl") for split, log in logs]
+    maps = sorted({s.map_name for s in scenes})
+    map_files = [p for m in maps for p in sorted((workspace.raw_maps / m).glob("*/map.gpkg"))]
+    map_stats = [_stat(p) for p in map_files]
+    return {
+        "scenes": stable_hash([s.token for s in scenes]),
+        "logs": stable_hash(log_stats),
+        "maps": stable_hash(map_stats),
+    }
+
+
+def expected_manifest(config: CacheConfig, workspace: Workspace, scenes: list[Scene]) -> Manifest:
+    params = {k: v for k, v in as_params(config).items() if k not in RUNTIME_PARAMS}
+    return Manifest(stage="cache", params=params, inputs=inputs_fingerprint(workspace, scenes),
+                    builder_version=BUILDER_VERSION)
+
+
+def run_cache(
+    config: CacheConfig,
+    workspace: Workspace,
+    *,
+    scenes: list[Scene] | None = None,
+    on_flush: Callable[[int], None] | None = None,
+    progress: bool = True,
+) -> CacheResult:
+    """Build (or resume, or skip) the cache of `config.split`. `on_flush(n)` runs after each
+    durable flush with the number of samples written so far by this run (tests use it)."""
+    if scenes is None:
+        from flowdrive_pipeline.navsim.splits import load_scenes
+
+        scenes = load_scenes(workspace, config.split)
+    folder = workspace.cache_dir(config.split)
+    expected = expected_manifest(config, workspace, scenes)
+    if is_up_to_date(folder, expected):
+        return CacheResult(expected, skipped=True)
+    store = CacheStore(folder)
+    resume_or_reset(folder, expected.fingerprint, OWNED,
+                    lambda: store.create_for(scenes, config.shard_size))
+    from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
+
+    metric_store = MetricCacheStore(workspace.metric_cache_dir(config.split))
+
+    def write_metric(samples: list[CacheSample]) -> None:
+        metrics = [s.metric for s in samples if s.metric is not None]
+        if metrics:
+            metric_store.write_shard(metrics)
+
+    run_kwargs = {"backend": config.backend, "workers": config.workers or None,
+                  "desc": f"cache {config.split}", "ray_address": config.ray_address or None,
+                  "progress": progress}
+    row_failures, written = fill_rows(
+        store, SampleBuilder(workspace, metric_cache=config.metric_cache),
+        list(enumerate(scenes)), arrays_of=lambda s: s.arrays, flush_every=config.flush_every,
+        run_kwargs=run_kwargs, before_valid=write_metric, on_flush=on_flush)
+    failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}
+    return _finish(config, folder, expected, store.valid(), failures, written)
+
+
+def _finish(config: CacheConfig, folder: Path, expected: Manifest, valid: np.ndarray,
+            failures: dict[str, str], computed: int) -> CacheResult:
+    atomic.write_json(folder / PROGRESS,
+                      {"fingerprint": expected.fingerprint, "failures": failures})
+    check_failure_rate("cache", failures, len(valid), config.max_failure_rate)
+    expected.counts = {"scenes": len(valid), "valid": int(valid.sum()), "failed": len(failures)}
+    expected.failures = failures
+    expected.extra = {
+        "lidar_bev": "uint8 counts of points with z > 0.2 m per 0.25 m cell, clipped at 5; "
+                     "divide by 5 for TransFuser's [0, 1] feature",
+        "camera": "uint8 RGB, L0|F0|R0 crops resized to 1024x256",
+        "bev_semantic": "row i: x in [i, i+1)*0.25 m; column j: y in [j-128, j-127)*0.25 m",
+        "runtime": {k: v for k, v in as_params(config).items() if k in RUNTIME_PARAMS},
+    }
+    expected.write(folder)
+    return CacheResult(expected, skipped=False, computed=computed, failures=failures)

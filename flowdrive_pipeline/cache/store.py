@@ -1,0 +1,77 @@
+"""The cache's on-disk form: sharded zarr v3 arrays, a scene index and a valid mask.
+
+    data/cache/<split>/features.zarr   camera (N, 3, 256, 1024) uint8, lidar_bev (N, 1, 256, 256)
+                                       uint8 counts 0..5, status (N, 8) f32
+    data/cache/<split>/targets.zarr    trajectory (N, 8, 3) f32, agent_states (N, 30, 5) f32,
+                                       agent_labels (N, 30) bool, bev_semantic (N, 128, 256) uint8
+    data/cache/<split>/scenes.parquet  row i describes row i of every array
+    data/cache/<split>/valid.npy       (N,) bool, rewritten atomically only after a flush of data
+
+One chunk is one sample; a shard holds `shard_size` samples of the large arrays (8x that of the
+small ones), so a navtrain-sized split is a few hundred files.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from flowdrive_pipeline import atomic
+from flowdrive_pipeline.cache.rows import VALID, RowStore, Schema
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.navsim.scene import Scene
+
+FEATURES = "features.zarr"
+TARGETS = "targets.zarr"
+SCENES = "scenes.parquet"
+__all__ = ["FEATURES", "SCENES", "SCHEMA", "TARGETS", "VALID", "CacheStore", "scene_index"]
+
+SCHEMA: Schema = {
+    FEATURES: {
+        "camera": ((3, 256, 1024), "uint8"),
+        "lidar_bev": ((1, 256, 256), "uint8"),
+        "status": ((8,), "float32"),
+    },
+    TARGETS: {
+        "trajectory": ((8, 3), "float32"),
+        "agent_states": ((30, 5), "float32"),
+        "agent_labels": ((30,), "bool"),
+        "bev_semantic": ((128, 256), "uint8"),
+    },
+}
+
+
+def scene_index(scenes: list[Scene]) -> pa.Table:
+    """The rows of `scenes.parquet`, in cache row order."""
+    return pa.table({
+        "token": [s.token for s in scenes],
+        "log_name": [s.log_name for s in scenes],
+        "map_name": [s.map_name for s in scenes],
+        "data_split": [s.data_split for s in scenes],
+        "timestamp": pa.array([s.current.timestamp for s in scenes], pa.int64()),
+        "previous_token": [s.previous_token for s in scenes],
+        "scene_token": [s.current.scene_token for s in scenes],
+    })
+
+
+class CacheStore(RowStore):
+    """The arrays, scene index and valid mask of one split's cache folder."""
+
+    def __init__(self, folder: Path) -> None:
+        super().__init__(folder, SCHEMA)
+
+    def create_for(self, scenes: list[Scene], shard_size: int) -> None:
+        """Fresh empty arrays for `scenes` and their scene index."""
+        self.create(len(scenes), shard_size)
+        atomic.write_parquet(self.folder / SCENES, scene_index(scenes))
+
+    def scenes(self) -> pa.Table:
+        path = self.folder / SCENES
+        if not path.exists():
+            raise DataError(path, "missing: run `flowdrive cache` for this split first")
+        return pq.read_table(path)
+
+    def tokens(self) -> list[str]:
+        return self.scenes().column("token").to_pylist()

@@ -1,0 +1,61 @@
+"""`flowdrive fields`: FlowDrive energy-field targets, one folder per parameter set.
+
+    flowdrive fields                                  # sigma 10, eta 1, k_lat 1, k_lon 10
+    flowdrive fields --sigma 20 --eta 0.5             # a second folder beside the first
+    flowdrive fields --preview <token>                # Fig. 2-style PNG of one scene
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from flowdrive_pipeline.cli_common import RayAddressOption, WorkersOption, WorkspaceOption
+from flowdrive_pipeline.config import load_stage_config
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.fields.stage import FieldsConfig, cached_scenes, fields_param_id, run_fields
+from flowdrive_pipeline.workspace import Workspace
+
+
+def fields(
+    split: Annotated[str | None, typer.Option(help="Cached split to align with.")] = None,
+    sigma: Annotated[float | None, typer.Option(help="Eq. 2 spread (sigma_unit).")] = None,
+    eta: Annotated[float | None, typer.Option(help="Eq. 2 risk weight.")] = None,
+    k_lat: Annotated[float | None, typer.Option("--k-lat", help="Eq. 3 lateral weight.")] = None,
+    k_lon: Annotated[float | None, typer.Option("--k-lon", help="Eq. 3 longitudinal weight.")]
+    = None,
+    sigma_unit: Annotated[str | None, typer.Option(help="m or cells.")] = None,
+    resolution: Annotated[float | None, typer.Option(help="Grid metres per cell.")] = None,
+    workspace: WorkspaceOption = Workspace.at().root,
+    backend: Annotated[str | None, typer.Option(help="process, serial or ray.")] = None,
+    workers: WorkersOption = None,
+    address: RayAddressOption = None,
+    preview: Annotated[str | None, typer.Option(help="Write a PNG for this token.")] = None,
+) -> None:
+    """Compute U_risk, U_lane and their flows for every cached scene of the split."""
+    ws = Workspace.at(workspace)
+    config = load_stage_config(FieldsConfig, "fields", {
+        "split": split, "sigma": sigma, "eta": eta, "k_lat": k_lat, "k_lon": k_lon,
+        "sigma_unit": sigma_unit, "resolution": resolution, "backend": backend,
+        "workers": workers, "ray_address": address,
+    })
+    param_id = fields_param_id(config)
+    if preview is not None:
+        from flowdrive_pipeline.fields.preview import preview_figure
+
+        scene = next((s for s in cached_scenes(ws, config.split) if s.token == preview), None)
+        if scene is None:
+            raise DataError(ws.cache_dir(config.split), f"token {preview} is not cached")
+        out = ws.fields_dir(param_id) / "preview" / f"{preview}.png"
+        preview_figure(ws, config.split, scene, config.field_params(), out)
+        typer.echo(f"preview -> {out}")
+        return
+    result = run_fields(config, ws)
+    folder = ws.fields_dir(param_id)
+    if result.skipped:
+        typer.echo(f"fields {param_id}: up to date ({folder})")
+        return
+    counts = result.manifest.counts
+    typer.echo(f"fields {param_id}: {counts['valid']}/{counts['scenes']} valid, "
+               f"{result.computed} computed, {counts['failed']} failed -> {folder}")

@@ -1,0 +1,115 @@
+"""Per-scene flow-field targets: which agents repel, which centerlines attract, normalisation.
+
+Choices (recorded in every fields manifest):
+- U_risk agents: every annotated object of the current frame except the ego (vehicles,
+  pedestrians, bicycles and static objects: cones, barriers, construction signs, generic
+  objects), at its box centre in the ego frame. All of them contribute, none is cut off.
+- U_lane centerlines: baseline paths of the route lanes and lane connectors (navsim's on-route
+  lanes: interior lanes of the route roadblocks + connectors of the route roadblock connectors),
+  chained along the lane graph so that L - s is the route length still ahead.
+- Stored targets are bounded to [0, 1]:
+    u_risk = min(U_risk / risk_scale, 1)
+    u_lane = min((U_lane - min over the grid of U_lane) / lane_scale, 1)
+  The scales are absolute constants (not eta or k), so a parameter sweep changes the targets.
+  The raw fields are stored as well (u_risk_raw, u_lane_raw); flow_* = -grad of the stored,
+  bounded field per metre (np.gradient), shape (2, Hf, Wf): (-dU/dx, -dU/dy).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.fields.potentials import (
+    FieldGrid,
+    RouteCenterlines,
+    flow,
+    lane_attraction_field,
+    risk_potential_field,
+)
+from flowdrive_pipeline.geometry import global_to_local
+from flowdrive_pipeline.navsim.map_api import MapAPI
+from flowdrive_pipeline.navsim.route import baseline_paths, lane_successors, route_lane_ids
+from flowdrive_pipeline.navsim.scene import Annotations, Scene
+
+
+@dataclass(frozen=True)
+class FieldParams:
+    sigma: float = 10.0  # spread of eq. 2, in `sigma_unit`
+    eta: float = 1.0  # risk weight of eq. 2
+    k_lat: float = 1.0  # lateral weight of eq. 3
+    k_lon: float = 10.0  # longitudinal weight of eq. 3
+    sigma_unit: str = "m"  # "m" or "cells" (cells of grid.resolution metres)
+    grid: FieldGrid = field(default_factory=FieldGrid)
+    risk_scale: float = 2.0  # u_risk = min(U_risk / risk_scale, 1)
+    lane_scale: float = 1000.0  # u_lane = min((U_lane - min U_lane) / lane_scale, 1)
+
+    @property
+    def sigma_m(self) -> float:
+        return self.sigma * (self.grid.resolution if self.sigma_unit == "cells" else 1.0)
+
+
+def risk_agents(annotations: Annotations) -> np.ndarray:
+    """(N, 2) ego-frame centres of every annotated object except the ego."""
+    if len(annotations.boxes) == 0:
+        return np.zeros((0, 2))
+    keep = np.asarray(annotations.names, dtype=object) != "ego"
+    return annotations.boxes[keep, :2]
+
+
+def _downstream(graph: dict[int, list[int]], lengths: dict[int, float]) -> dict[int, float]:
+    """Route length after each element's end: max over successors of (length + downstream)."""
+    memo: dict[int, float] = {}
+    visiting: set[int] = set()
+
+    def ahead(node: int) -> float:
+        if node in memo:
+            return memo[node]
+        if node in visiting:  # a cycle in the route graph: stop counting there
+            return 0.0
+        visiting.add(node)
+        nexts = [n for n in graph.get(node, []) if n in lengths]
+        memo[node] = max((lengths[n] + ahead(n) for n in nexts), default=0.0)
+        visiting.discard(node)
+        return memo[node]
+
+    return {node: ahead(node) for node in lengths}
+
+
+def route_centerlines(scene: Scene, map_api: MapAPI) -> RouteCenterlines:
+    """The route's centerlines in the current ego frame, with the route length ahead of each."""
+    ids = [int(i) for i in route_lane_ids(map_api, scene.current.roadblock_ids)]
+    if not ids:
+        raise DataError(scene.token, "no route lanes on the map: U_lane is undefined")
+    try:
+        lines = baseline_paths(map_api, ids)  # (M,) global frame
+    except KeyError as exc:
+        raise DataError(scene.token, str(exc)) from None
+    lengths = dict(zip(ids, shapely.length(lines).tolist(), strict=True))
+    on_route = set(ids)
+    graph = {i: [n for n in lane_successors(map_api).get(i, ()) if n in on_route] for i in ids}
+    ahead = _downstream(graph, lengths)
+    pose = scene.current.ego.pose
+    local = shapely.transform(lines, lambda xy: global_to_local(xy, pose))
+    return RouteCenterlines(local, np.array([ahead[i] for i in ids]))
+
+
+def scene_fields(scene: Scene, map_api: MapAPI, params: FieldParams) -> dict[str, np.ndarray]:
+    """All stored arrays of one scene: u_risk, u_lane (Hf, Wf), flow_risk, flow_lane (2, Hf, Wf),
+    u_risk_raw, u_lane_raw (Hf, Wf), float32."""
+    cells = params.grid.centres()  # (Hf, Wf, 2)
+    agents = risk_agents(scene.current.annotations)
+    if not np.all(np.isfinite(agents)) or not np.all(np.isfinite(scene.current.ego.pose)):
+        raise DataError(scene.token, "non-finite ego pose or agent positions")
+    risk = risk_potential_field(cells, agents, params.sigma_m, params.eta)  # FlowDrive eq. 2
+    lane = lane_attraction_field(cells, route_centerlines(scene, map_api), params.k_lat,
+                                 params.k_lon)  # FlowDrive eq. 3
+    u_risk = np.minimum(risk / params.risk_scale, 1.0)
+    u_lane = np.minimum((lane - lane.min()) / params.lane_scale, 1.0)
+    res = params.grid.resolution
+    arrays = {"u_risk": u_risk, "u_lane": u_lane, "flow_risk": flow(u_risk, res),
+              "flow_lane": flow(u_lane, res), "u_risk_raw": risk, "u_lane_raw": lane}
+    return {k: v.astype(np.float32) for k, v in arrays.items()}

@@ -1,0 +1,177 @@
+"""`flowdrive fields`: U_risk / U_lane targets (FlowDrive eq. 2, 3) for every cached scene.
+
+    result = run_fields(FieldsConfig(sigma=20.0), Workspace.at("data"))
+
+One folder per parameter set, `data/fields/<param-id>/` (fields.zarr + valid.npy +
+manifest.json), row-aligned with `data/cache/<split>/scenes.parquet`; a changed parameter gives
+a new param-id and leaves the other folders intact. Raw scenes and maps come from the data
+layer (no sensors). Resumable like `cache`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from flowdrive_pipeline import atomic
+from flowdrive_pipeline.cache.builder import load_map_cached
+from flowdrive_pipeline.cache.rows import PROGRESS, RowStore, Schema, fill_rows, resume_or_reset
+from flowdrive_pipeline.config import as_params
+from flowdrive_pipeline.errors import ConfigError, DataError
+from flowdrive_pipeline.fields.potentials import FieldGrid
+from flowdrive_pipeline.fields.scene_fields import FieldParams, scene_fields
+from flowdrive_pipeline.manifest import (
+    MANIFEST_NAME,
+    Manifest,
+    is_up_to_date,
+    manifest_fingerprint,
+    stable_hash,
+)
+from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
+from flowdrive_pipeline.workspace import Workspace
+
+BUILDER_VERSION = "fields-1"
+FIELDS_STORE = "fields.zarr"
+RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failure_rate")
+
+
+@dataclass
+class FieldsConfig:
+    split: str = "navtrain"  # cached split whose rows the fields align with
+    sigma: float = 10.0  # eq. 2 spread, in sigma_unit
+    eta: float = 1.0  # eq. 2 risk weight
+    k_lat: float = 1.0  # eq. 3 lateral weight
+    k_lon: float = 10.0  # eq. 3 longitudinal weight
+    sigma_unit: str = "m"  # "m" or "cells"
+    x_min: float = -32.0  # grid extent in the ego frame, metres (axis 0 = x forward)
+    x_max: float = 32.0
+    y_min: float = -32.0  # axis 1 = y left
+    y_max: float = 32.0
+    resolution: float = 1.0  # metres per cell (1 m: sigma in m and in cells coincide)
+    risk_scale: float = 2.0  # u_risk = min(U_risk / risk_scale, 1)
+    lane_scale: float = 1000.0  # u_lane = min((U_lane - grid min) / lane_scale, 1)
+    shard_size: int = 1024
+    flush_every: int = 256
+    max_failure_rate: float = 0.1
+    backend: str = "process"
+    workers: int = 0  # 0 = all cores
+    ray_address: str = ""
+
+    def validate(self) -> None:
+        if min(self.sigma, self.resolution, self.risk_scale, self.lane_scale) <= 0:
+            raise ConfigError("fields: sigma, resolution, risk_scale, lane_scale must be > 0")
+        if self.x_max <= self.x_min or self.y_max <= self.y_min:
+            raise ConfigError("fields: grid extent must have x_max > x_min and y_max > y_min")
+        if self.sigma_unit not in ("m", "cells"):
+            raise ConfigError("fields: sigma_unit must be 'm' or 'cells'")
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"fields: backend must be one of {', '.join(BACKENDS)}")
+
+    def field_params(self) -> FieldParams:
+        grid = FieldGrid(self.x_min, self.x_max, self.y_min, self.y_max, self.resolution)
+        return FieldParams(self.sigma, self.eta, self.k_lat, self.k_lon, self.sigma_unit, grid,
+                           self.risk_scale, self.lane_scale)
+
+    def work_params(self) -> dict[str, object]:
+        """The parameters that determine the stored fields (the manifest's `params`)."""
+        return {k: v for k, v in as_params(self).items() if k not in RUNTIME_PARAMS}
+
+
+def fields_param_id(config: FieldsConfig) -> str:
+    """Folder name of a parameter set: readable main parameters + a hash of all of them."""
+    return (f"{config.split}-s{config.sigma:g}-e{config.eta:g}-kl{config.k_lat:g}"
+            f"-kn{config.k_lon:g}-{stable_hash(config.work_params(), 8)}")
+
+
+def fields_schema(config: FieldsConfig) -> Schema:
+    hf, wf = config.field_params().grid.shape
+    grid, vec = ((hf, wf), "float32"), ((2, hf, wf), "float32")
+    return {FIELDS_STORE: {"u_risk": grid, "u_lane": grid, "flow_risk": vec, "flow_lane": vec,
+                           "u_risk_raw": grid, "u_lane_raw": grid}}
+
+
+@dataclass(frozen=True)
+class FieldBuilder:
+    """`scene -> arrays`, run in worker processes (maps loaded once per process)."""
+
+    workspace: Workspace
+    params: FieldParams
+
+    def __call__(self, scene: Scene) -> dict:
+        return scene_fields(scene, load_map_cached(self.workspace, scene.map_name), self.params)
+
+
+@dataclass
+class FieldsResult:
+    param_id: str
+    manifest: Manifest
+    skipped: bool
+    computed: int = 0
+
+
+def cached_scenes(workspace: Workspace, split: str) -> list[Scene]:
+    """The raw scenes of the cached split, in cache row order."""
+    from flowdrive_pipeline.cache.store import CacheStore
+    from flowdrive_pipeline.navsim.splits import load_scenes
+
+    tokens = CacheStore(workspace.cache_dir(split)).tokens()
+    by_token = {s.token: s for s in load_scenes(workspace, split)}
+    missing = [t for t in tokens if t not in by_token]
+    if missing:
+        raise DataError(workspace.cache_dir(split),
+                        f"{len(missing)} cached tokens are no longer in split {split} "
+                        f"(first {missing[0]}): rerun `flowdrive cache`")
+    return [by_token[t] for t in tokens]
+
+
+def run_fields(config: FieldsConfig, workspace: Workspace, *, scenes: list[Scene] | None = None,
+               progress: bool = True) -> FieldsResult:
+    cache_fp = manifest_fingerprint(workspace.cache_dir(config.split))
+    param_id = fields_param_id(config)
+    folder = workspace.fields_dir(param_id)
+    expected = Manifest(stage="fields", params=config.work_params(), inputs={"cache": cache_fp},
+                        builder_version=BUILDER_VERSION)
+    if is_up_to_date(folder, expected):
+        return FieldsResult(param_id, expected, skipped=True)
+    scenes = scenes if scenes is not None else cached_scenes(workspace, config.split)
+    store = RowStore(folder, fields_schema(config))
+    resume_or_reset(folder, expected.fingerprint, (FIELDS_STORE, MANIFEST_NAME),
+                    lambda: store.create(len(scenes), config.shard_size))
+    run_kwargs = {"backend": config.backend, "workers": config.workers or None,
+                  "desc": f"fields {param_id}", "ray_address": config.ray_address or None,
+                  "progress": progress}
+    row_failures, written = fill_rows(store, FieldBuilder(workspace, config.field_params()),
+                                      list(enumerate(scenes)), arrays_of=lambda a: a,
+                                      flush_every=config.flush_every, run_kwargs=run_kwargs)
+    failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}
+    atomic.write_json(folder / PROGRESS,
+                      {"fingerprint": expected.fingerprint, "failures": failures})
+    check_failure_rate("fields", failures, len(scenes), config.max_failure_rate)
+    valid = store.valid()
+    expected.counts = {"scenes": len(scenes), "valid": int(valid.sum()), "failed": len(failures)}
+    expected.failures = failures
+    expected.extra = _describe(config)
+    expected.write(folder)
+    return FieldsResult(param_id, expected, skipped=False, computed=written)
+
+
+def _describe(config: FieldsConfig) -> dict[str, object]:
+    hf, wf = config.field_params().grid.shape
+    return {
+        "grid": {"shape": [hf, wf], "axis0": "x forward (m)", "axis1": "y left (m)",
+                 "cell_centre": "x_min + (i + 0.5) * resolution, y_min + (j + 0.5) * resolution",
+                 "frame": "ego (rear axle) of the current frame"},
+        "sigma_unit": config.sigma_unit,
+        "sigma_m": config.field_params().sigma_m,
+        "risk_agents": "all annotated objects of the current frame except the ego "
+                       "(vehicle, pedestrian, bicycle, static objects), box centres",
+        "lane_centerlines": "baseline paths of the route lanes and connectors; L - s measured "
+                            "to the end of the route chain",
+        "normalisation": {
+            "u_risk": "min(U_risk / risk_scale, 1)",
+            "u_lane": "min((U_lane - min over grid of U_lane) / lane_scale, 1)",
+            "u_risk_raw, u_lane_raw": "eq. 2 and eq. 3 unnormalised",
+            "flow_risk, flow_lane": "(-dU/dx, -dU/dy) of u_risk, u_lane per metre, np.gradient",
+        },
+        "runtime": {k: v for k, v in as_params(config).items() if k in RUNTIME_PARAMS},
+    }

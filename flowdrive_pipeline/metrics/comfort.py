@@ -1,0 +1,129 @@
+"""History comfort (HC) and two-frame extended comfort (EC).
+
+navsim `scoring/pdm_comfort_metrics.py` (v2.2): Savitzky-Golay derivatives (scipy.signal),
+nuPlan bounds (`ego_*_statistics.yaml`), reference navsim_v2_metrics.md §1.3.8-§1.3.9.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from flowdrive_pipeline.geometry import PACIFICA
+from flowdrive_pipeline.metrics.simulation import ACC_X, ACC_Y, ANG_ACC, ANG_VEL, DT, HEADING, STATE_SIZE
+
+# nuPlan comfort bounds (strict min < v < max)
+MAX_ABS_MAG_JERK = 8.37
+MAX_ABS_LAT_ACCEL = 4.89
+MAX_LON_ACCEL, MIN_LON_ACCEL = 2.40, -4.05
+MAX_ABS_YAW_ACCEL = 1.93
+MAX_ABS_LON_JERK = 4.13
+MAX_ABS_YAW_RATE = 0.95
+# EC thresholds on the RMS of the per-time difference
+EC_ACCEL, EC_JERK, EC_YAW_RATE, EC_YAW_ACCEL = 0.7, 0.5, 0.1, 0.1
+EC_OVERLAP = 5  # round(0.5 s / 0.1 s)
+
+
+@lru_cache(maxsize=64)
+def _savgol_matrix(n: int, window: int, poly: int, deriv: int) -> np.ndarray:
+    """savgol_filter (mode "interp") is linear in y: its (n, n) operator, applied as y @ M."""
+    return savgol_filter(np.eye(n), window_length=window, polyorder=poly, deriv=deriv, delta=DT, axis=-1)
+
+
+def _savgol(y: np.ndarray, window: int, poly: int, deriv: int = 0) -> np.ndarray:
+    n = y.shape[-1]
+    return y @ _savgol_matrix(n, min(window, n), poly, deriv)
+
+
+def _acceleration(states: np.ndarray, coordinate: str) -> np.ndarray:
+    """_extract_ego_acceleration: x/y at the box centre (nuPlan get_acceleration_shifted with
+    displacement (rear_axle_to_center, 0)), magnitude at the rear axle; window 8, poly 2."""
+    if coordinate == "magnitude":
+        acc = np.hypot(states[..., ACC_X], states[..., ACC_Y])
+    elif coordinate == "x":
+        d = PACIFICA.rear_axle_to_center
+        acc = states[..., ACC_X] + d * states[..., ANG_VEL] ** 2 + d * states[..., ANG_ACC]
+    else:
+        acc = states[..., ACC_Y]
+    return np.round(_savgol(acc, 8, 2), 8)
+
+
+def _jerk(states: np.ndarray, coordinate: str) -> np.ndarray:
+    return np.round(_savgol(_acceleration(states, coordinate), 15, 2, deriv=1), 8)
+
+
+def _unwrap(headings: np.ndarray) -> np.ndarray:
+    """_phase_unwrap: successive differences brought into [-pi, pi]."""
+    adjust = np.zeros_like(headings)
+    adjust[..., 1:] = np.cumsum(np.round(np.diff(headings, axis=-1) / (2 * np.pi)), axis=-1)
+    return headings - 2 * np.pi * adjust
+
+
+def _yaw_derivative(states: np.ndarray, deriv: int, poly: int) -> np.ndarray:
+    # _extract_ego_yaw_rate never passes its window on: the default window 5 applies.
+    return np.round(_savgol(_unwrap(states[..., HEADING]), 5, poly, deriv=deriv), 8)
+
+
+def _within(values: np.ndarray, low: float, high: float) -> np.ndarray:
+    return ((values > low) & (values < high)).all(-1)
+
+
+def ego_is_comfortable(states: np.ndarray) -> np.ndarray:
+    """(B, T, 11) states on a uniform 0.1 s axis -> (B,) all six nuPlan comfort checks hold."""
+    ok = _within(_acceleration(states, "x"), MIN_LON_ACCEL, MAX_LON_ACCEL)
+    ok &= _within(_acceleration(states, "y"), -MAX_ABS_LAT_ACCEL, MAX_ABS_LAT_ACCEL)
+    ok &= _within(_jerk(states, "magnitude"), -MAX_ABS_MAG_JERK, MAX_ABS_MAG_JERK)
+    ok &= _within(_jerk(states, "x"), -MAX_ABS_LON_JERK, MAX_ABS_LON_JERK)
+    ok &= _within(_yaw_derivative(states, 2, 3), -MAX_ABS_YAW_ACCEL, MAX_ABS_YAW_ACCEL)
+    ok &= _within(_yaw_derivative(states, 1, 2), -MAX_ABS_YAW_RATE, MAX_ABS_YAW_RATE)
+    return ok
+
+
+def history_states(past: np.ndarray) -> np.ndarray:
+    """(4, 7) logged states at -1.5..0 s -> (14, 11) at -1.5..-0.2 s (pdm_scorer.py
+    _calculate_history_comfort: arange(start, end, 0.1 s) drops the end, then [:-1])."""
+    knots = np.arange(len(past)) * 0.5
+    times = np.arange(14) * DT  # 0.0 .. 1.3 s after the first state
+    out = np.zeros((len(times), STATE_SIZE))
+    unwrapped = past.copy()
+    unwrapped[:, 2] = np.unwrap(past[:, 2])
+    for k in range(7):
+        out[:, k] = np.interp(times, knots, unwrapped[:, k])
+    return out
+
+
+def history_comfort(states: np.ndarray, past: np.ndarray | None) -> np.ndarray:
+    """(B, 41, 11) simulated states; HC = 1 without a past trajectory. The 14 history states are
+    prepended on one uniform 0.1 s axis (navsim's -0.2 -> 0.0 s gap is treated as 0.1 s)."""
+    if past is None:
+        return np.ones(states.shape[0])
+    hist = history_states(past)
+    padded = np.concatenate([np.broadcast_to(hist, (states.shape[0],) + hist.shape), states], 1)
+    return ego_is_comfortable(padded).astype(np.float64)
+
+
+def _ec_features(states: np.ndarray) -> tuple[np.ndarray, ...]:
+    return (
+        _acceleration(states, "magnitude"),
+        _jerk(states, "magnitude"),
+        _yaw_derivative(states, 1, 2),
+        _yaw_derivative(states, 2, 2),
+    )
+
+
+def two_frame_extended_comfort(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """(B, 41, 11) current-frame and previous-frame (0.5 s earlier) simulated states -> (B,) EC.
+
+    scene_aggregator.py::_compute_two_frame_comfort compares current[:-5] with previous[5:]
+    (36 states at the same absolute times); ego_is_two_frame_extended_comfort thresholds the RMS
+    of each feature's per-time difference.
+    """
+    cur = _ec_features(current[:, :-EC_OVERLAP])
+    prev = _ec_features(previous[:, EC_OVERLAP:])
+    limits = (EC_ACCEL, EC_JERK, EC_YAW_RATE, EC_YAW_ACCEL)
+    ok = np.ones(current.shape[0], bool)
+    for a, b, limit in zip(cur, prev, limits, strict=True):
+        ok &= np.sqrt(np.mean((a - b) ** 2, axis=-1)) <= limit
+    return ok.astype(np.float64)

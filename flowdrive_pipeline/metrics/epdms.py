@@ -1,0 +1,97 @@
+"""Trajectories -> the nine EPDMS sub-metrics and the per-frame EPDMS.
+
+navsim `evaluate/pdm_score.py::pdm_score` (proposal 0 = cached PDM-Closed, the agent after it,
+both re-simulated; human false-positive filter since Issue #151) and
+`run_pdm_score_one_stage.py::compute_final_scores` (EC weight 0 when a frame has no
+predecessor). Reference navsim_v2_metrics.md §1.1-§1.2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flowdrive_pipeline.metrics.comfort import two_frame_extended_comfort
+from flowdrive_pipeline.metrics.metric_cache import MetricCache
+from flowdrive_pipeline.metrics.scorer import ScenePrep, SubScores, score_states
+from flowdrive_pipeline.metrics.simulation import (
+    initial_state_array,
+    simulate_lqr_bicycle,
+    simulate_trajectories,
+)
+
+METRICS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")
+MULTIPLIERS = ("nc", "dac", "ddc", "tlc")
+WEIGHTS = {"ep": 5.0, "ttc": 5.0, "lk": 2.0, "hc": 2.0, "ec": 2.0}  # pdm_scorer.yaml
+PROGRESS_DISTANCE_THRESHOLD = 5.0  # m
+FILTERED = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc")  # PDMResults columns
+# navsim's CSV column names (§5), in METRICS order
+NAVSIM_COLUMNS = {
+    "nc": "no_at_fault_collisions", "dac": "drivable_area_compliance",
+    "ddc": "driving_direction_compliance", "tlc": "traffic_light_compliance",
+    "ep": "ego_progress", "ttc": "time_to_collision_within_bound", "lk": "lane_keeping",
+    "hc": "history_comfort", "ec": "two_frame_extended_comfort",
+}
+
+
+@dataclass
+class TrajectoryScores:
+    """K scored trajectories of one scene: `metrics[name]` (K,) without EC, states (K, 41, 11)."""
+
+    metrics: dict[str, np.ndarray]
+    states: np.ndarray
+
+
+def _as_dict(sub: SubScores, sel: slice | np.ndarray) -> dict[str, np.ndarray]:
+    return {name: getattr(sub, name)[sel] for name in ("nc", "dac", "ddc", "tlc", "ttc", "lk", "hc")}
+
+
+def human_metrics(cache: MetricCache, prep: ScenePrep) -> dict[str, np.ndarray]:
+    """The logged future scored alone and without history (so its HC is 1, its EP never 0)."""
+    states = simulate_trajectories(cache.human_trajectory[None], cache.ego_state)
+    sub = score_states(states, cache, prep, past=None)
+    out = _as_dict(sub, slice(None))
+    out["ep"] = np.ones(1)  # a lone proposal is its own normaliser: EP > 0 (§1.2)
+    return out
+
+
+def score_trajectories(cache: MetricCache, prep: ScenePrep, local_poses: np.ndarray,
+                       human_filter: bool = True) -> TrajectoryScores:
+    """(K, 8, 3) ego-frame trajectories -> sub-metrics (EC excluded) for each, each normalised
+    against the PDM-Closed reference exactly as if it were navsim's lone agent proposal."""
+    pdm = simulate_lqr_bicycle(cache.pdm_trajectory[None], initial_state_array(cache.ego_state))
+    agent = simulate_trajectories(local_poses, cache.ego_state)  # (K, 41, 11)
+    sub = score_states(np.concatenate([pdm, agent]), cache, prep, past=cache.past_human_states)
+    metrics = _as_dict(sub, slice(1, None))
+    pdm_norm = sub.progress[0] * sub.multiplier[0]
+    raw = sub.progress[1:]
+    norm = np.maximum(pdm_norm, raw * sub.multiplier[1:])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        metrics["ep"] = np.where(norm > PROGRESS_DISTANCE_THRESHOLD, np.clip(raw / norm, 0.0, 1.0), 1.0)
+    if human_filter:
+        human = human_metrics(cache, prep)
+        for name in FILTERED:
+            if human[name][0] == 0.0:
+                metrics[name] = np.ones_like(metrics[name])
+    return TrajectoryScores(metrics, agent)
+
+
+def epdms(metrics: dict[str, np.ndarray]) -> np.ndarray:
+    """NC·DAC·DDC·TLC × (5·EP + 5·TTC + 2·LK + 2·HC + 2·EC) / 16; a NaN EC has weight 0 (/14)."""
+    mult = np.prod([metrics[name] for name in MULTIPLIERS], axis=0)
+    ec = metrics["ec"]
+    has_ec = ~np.isnan(ec)
+    total = sum(WEIGHTS[name] * metrics[name] for name in ("ep", "ttc", "lk", "hc"))
+    total = total + np.where(has_ec, WEIGHTS["ec"] * np.nan_to_num(ec), 0.0)
+    denom = sum(WEIGHTS.values()) - np.where(has_ec, 0.0, WEIGHTS["ec"])
+    return mult * total / denom
+
+
+def extended_comfort(current: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+    """EC of (K, 41, 11) current-frame states against the previous frame's selected states
+    (41, 11); NaN when there is no previous frame."""
+    if previous is None:
+        return np.full(current.shape[0], np.nan)
+    prev = np.broadcast_to(previous, current.shape)
+    return two_frame_extended_comfort(current, prev)

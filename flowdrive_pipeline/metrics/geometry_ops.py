@@ -1,0 +1,149 @@
+"""Vectorised geometry for scoring: oriented-box overlap (separating axes), point-in-polygon with
+bounding-box pruning, and ego footprint coordinates.
+
+Exact replacements for the per-step shapely STRtree queries in navsim's `pdm_scorer.py`: two
+convex boxes intersect (shapely `intersects`, touching included) iff no separating axis exists
+among their 4 edge normals.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from flowdrive_pipeline.geometry import PACIFICA, VehicleParameters, box_corners
+
+# navsim BBCoordsIndex: FRONT_LEFT, REAR_LEFT, REAR_RIGHT, FRONT_RIGHT, CENTER
+FRONT_LEFT, REAR_LEFT, REAR_RIGHT, FRONT_RIGHT, CENTER = range(5)
+
+
+def ego_coords(states: np.ndarray, vehicle: VehicleParameters = PACIFICA) -> np.ndarray:
+    """(..., 11) rear-axle states -> (..., 5, 2) corners FL, RL, RR, FR + centre
+    (pdm_array_representation.py::state_array_to_coords_array)."""
+    heading = states[..., 2]
+    cos, sin = np.cos(heading), np.sin(heading)
+    center = states[..., :2] + vehicle.rear_axle_to_center * np.stack([cos, sin], -1)
+    half_l, half_w = vehicle.length / 2.0, vehicle.width / 2.0
+    lon = np.array([half_l, -half_l, -half_l, half_l, 0.0])
+    lat = np.array([half_w, half_w, -half_w, -half_w, 0.0])
+    x = center[..., 0, None] + lon * cos[..., None] - lat * sin[..., None]
+    y = center[..., 1, None] + lon * sin[..., None] + lat * cos[..., None]
+    return np.stack([x, y], -1)
+
+
+def agent_corners(boxes: np.ndarray) -> np.ndarray:
+    """(..., 5) centre x, y, heading, length, width -> (..., 4, 2) corners."""
+    return box_corners(boxes[..., :3], boxes[..., 3], boxes[..., 4])
+
+
+def _axes(corners: np.ndarray) -> np.ndarray:
+    """(K, 4, 2) box corners -> (K, 2, 2) unit edge directions (the box's two face normals)."""
+    e1 = corners[:, 0] - corners[:, 1]
+    e2 = corners[:, 0] - corners[:, 3]
+    axes = np.stack([e1, e2], 1)
+    return axes / np.maximum(np.linalg.norm(axes, axis=-1, keepdims=True), 1e-12)
+
+
+def _separated(a: np.ndarray, b: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Any axis (K, A, 2) separating point sets a (K, Pa, 2) and b (K, Pb, 2) -> (K,)."""
+    pa = np.einsum("kpd,kad->kap", a, axes)
+    pb = np.einsum("kpd,kad->kap", b, axes)
+    return ((pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))).any(-1)
+
+
+def boxes_intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise overlap of boxes a (K, 4, 2) and b (K, 4, 2), touching included -> (K,)."""
+    if len(a) == 0:
+        return np.zeros(0, bool)
+    axes = np.concatenate([_axes(a), _axes(b)], 1)  # (K, 4, 2)
+    return ~_separated(a, b, axes)
+
+
+def segments_intersect_boxes(seg: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Segments (K, 2, 2) vs boxes (K, 4, 2) -> (K,): axes = box normals + segment normal."""
+    if len(seg) == 0:
+        return np.zeros(0, bool)
+    d = seg[:, 1] - seg[:, 0]
+    normal = np.stack([-d[:, 1], d[:, 0]], -1)
+    normal = normal / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+    axes = np.concatenate([_axes(box), normal[:, None]], 1)  # (K, 3, 2)
+    return ~_separated(seg, box, axes)
+
+
+def bounding_radius(length: np.ndarray | float, width: np.ndarray | float) -> np.ndarray:
+    return 0.5 * np.hypot(length, width)
+
+
+def points_in_polygon(polygon: shapely.Geometry, xy: np.ndarray) -> np.ndarray:
+    """(P, 2) points strictly inside `polygon` (shapely `contains`: boundary is outside) -> (P,)."""
+    out = np.zeros(len(xy), bool)
+    if len(xy) == 0:
+        return out
+    x0, y0, x1, y1 = shapely.bounds(polygon)
+    cand = np.flatnonzero((xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1))
+    if len(cand):
+        out[cand] = shapely.contains_xy(polygon, xy[cand, 0], xy[cand, 1])
+    return out
+
+
+def points_in_any(polygons: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """(P, 2) points inside at least one of `polygons` -> (P,)."""
+    out = np.zeros(len(xy), bool)
+    for polygon in polygons:
+        out |= points_in_polygon(polygon, xy)
+    return out
+
+
+def prepare_all(polygons: np.ndarray) -> None:
+    for polygon in polygons:
+        shapely.prepare(polygon)
+
+
+class Polyline:
+    """A centreline with a vertex KD-tree: exact shapely-equal answers for distance thresholds
+    and projections, computing exact segment geometry only where vertex bounds are ambiguous."""
+
+    def __init__(self, points: np.ndarray) -> None:
+        from scipy.spatial import cKDTree
+
+        self.points = np.asarray(points, np.float64)
+        seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        self.arc = np.concatenate([[0.0], np.cumsum(seg)])
+        self.max_segment = float(seg.max()) if len(seg) else 0.0
+        self.tree = cKDTree(self.points)
+        self.line = shapely.LineString(self.points)
+
+    def distance_exceeds(self, xy: np.ndarray, limit: float) -> np.ndarray:
+        """(P, 2) -> (P,) shapely distance(point, line) > limit. Any point of a segment lies
+        within max_segment / 2 of a vertex, so the nearest-vertex distance d bounds the line
+        distance to [d - max_segment / 2, d]."""
+        d, _ = self.tree.query(xy)
+        out = d - self.max_segment / 2.0 > limit
+        unsure = np.flatnonzero((d > limit) & ~out)
+        if len(unsure):
+            out[unsure] = shapely.distance(shapely.points(xy[unsure]), self.line) > limit
+        return out
+
+    def project(self, xy: np.ndarray) -> np.ndarray:
+        """(P, 2) -> (P,) arc length of the nearest line point (shapely line_locate_point)."""
+        if len(self.points) < 2:
+            return np.zeros(len(xy))
+        k = min(16, len(self.points))
+        d, idx = self.tree.query(xy, k=k)
+        d, idx = d.reshape(len(xy), k), idx.reshape(len(xy), k)
+        seg = np.clip(np.concatenate([idx - 1, idx], 1), 0, len(self.points) - 2)  # (P, 2k)
+        a, b = self.points[seg], self.points[seg + 1]  # (P, 2k, 2)
+        ab = b - a
+        t = np.clip(((xy[:, None] - a) * ab).sum(-1) / np.maximum((ab**2).sum(-1), 1e-18), 0.0, 1.0)
+        foot = a + t[..., None] * ab
+        dist = np.linalg.norm(xy[:, None] - foot, axis=-1)
+        dist = np.where(np.isclose(dist, dist.min(1, keepdims=True), rtol=0, atol=1e-9), dist, np.inf)
+        best = np.argmin(seg + np.where(np.isinf(dist), 1 << 30, 0), axis=1)  # first segment on ties
+        rows = np.arange(len(xy))
+        s = seg[rows, best]
+        out = self.arc[s] + t[rows, best] * (self.arc[s + 1] - self.arc[s])
+        # complete only if every vertex within (nearest distance + max segment) was examined
+        unsure = np.flatnonzero(d[:, -1] <= dist.min(1) + self.max_segment) if k < len(self.points) else []
+        if len(unsure):
+            out[unsure] = shapely.line_locate_point(self.line, shapely.points(xy[unsure]))
+        return out

@@ -1,0 +1,120 @@
+"""Route lanes and PDM-Closed's route centreline from a nuPlan MapAPI.
+
+navsim `metric_cache_processor.py::_load_route_dicts` (on-route lanes = interior lanes of the
+route roadblocks and lane connectors of the route roadblock connectors) and
+`abstract_pdm_planner.py::_get_starting_lane` / `_get_discrete_centerline` (a lane-graph search
+from the starting lane over the route, search depth 30 roadblocks, baseline paths concatenated).
+Uses `navsim/route.py` when the data layer provides it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from flowdrive_pipeline.geometry import normalize_angle
+from flowdrive_pipeline.navsim.map_api import BASELINE_PATHS, LANE_CONNECTORS, LANES, MapAPI
+
+SEARCH_DEPTH = 30  # roadblocks (abstract_pdm_planner.py)
+HEADING_TOLERANCE = np.pi / 4
+
+
+def route_lane_ids(map_api: MapAPI, roadblock_ids: tuple[int, ...]) -> np.ndarray:
+    """(R,) lane + lane-connector ids whose roadblock / roadblock connector is on the route."""
+    try:  # the data layer's implementation, when present
+        from flowdrive_pipeline.navsim.route import route_lane_ids as shared
+    except ImportError:
+        shared = None
+    if shared is not None:
+        return np.asarray(sorted(int(i) for i in shared(map_api, roadblock_ids)), np.int64)
+    blocks = np.asarray(roadblock_ids, np.int64)
+    lanes = map_api.layer(LANES)
+    connectors = map_api.layer(LANE_CONNECTORS)
+    ids = []
+    if len(lanes):
+        ids.append(lanes.fid[np.isin(lanes.column("lane_group_fid").astype(np.int64), blocks)])
+    if len(connectors):
+        ids.append(connectors.fid[np.isin(connectors.column("lane_group_connector_fid").astype(np.int64), blocks)])
+    return np.unique(np.concatenate(ids)) if ids else np.zeros(0, np.int64)
+
+
+def _baselines(map_api: MapAPI) -> dict[int, np.ndarray]:
+    """lane / connector id -> (P, 2) baseline vertices."""
+    layer = map_api.layer(BASELINE_PATHS)
+    out: dict[int, np.ndarray] = {}
+    for column in ("lane_fid", "lane_connector_fid"):
+        if column not in layer.attributes:
+            continue
+        for owner, geom in zip(layer.column(column), layer.geometry, strict=True):
+            if owner is not None and not (isinstance(owner, float) and np.isnan(owner)):
+                out[int(owner)] = shapely.get_coordinates(geom)
+    return out
+
+
+def _successors(map_api: MapAPI, on_route: set[int]) -> dict[int, list[int]]:
+    """Lane graph restricted to the route: lane -> its connectors -> their entry lanes."""
+    connectors = map_api.layer(LANE_CONNECTORS)
+    graph: dict[int, list[int]] = {i: [] for i in on_route}
+    if not len(connectors):
+        return graph
+    exits = connectors.column("exit_lane_fid").astype(np.int64)
+    entries = connectors.column("entry_lane_fid").astype(np.int64)
+    for cid, exit_lane, entry_lane in zip(connectors.fid, exits, entries, strict=True):
+        cid = int(cid)
+        if cid in on_route and int(exit_lane) in on_route:
+            graph[int(exit_lane)].append(cid)
+        if cid in on_route and int(entry_lane) in on_route:
+            graph[cid].append(int(entry_lane))
+    return graph
+
+
+def starting_lane(baselines: dict[int, np.ndarray], lane_ids: np.ndarray, pose: np.ndarray) -> int | None:
+    """The on-route lane whose baseline vertex is nearest the ego with a heading within pi/4
+    (navsim compares the ego with baseline vertices)."""
+    best, best_d = None, np.inf
+    for lane in lane_ids:
+        pts = baselines.get(int(lane))
+        if pts is None or len(pts) < 2:
+            continue
+        d = np.linalg.norm(pts - pose[:2], axis=1)
+        i = int(np.argmin(d))
+        j = min(i, len(pts) - 2)
+        heading = np.arctan2(*(pts[j + 1] - pts[j])[::-1])
+        penalty = 0.0 if abs(normalize_angle(heading - pose[2])) <= HEADING_TOLERANCE else 1e3
+        if d[i] + penalty < best_d:
+            best, best_d = int(lane), d[i] + penalty
+    return best
+
+
+def route_centerline(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(P, 2) centreline: the longest successor chain over on-route lanes from the starting
+    lane (depth-limited), its baseline paths concatenated."""
+    baselines = _baselines(map_api)
+    start = starting_lane(baselines, lane_ids, pose)
+    if start is None:
+        return np.stack([pose[:2], pose[:2] + 1.0 * np.array([np.cos(pose[2]), np.sin(pose[2])])])
+    graph = _successors(map_api, {int(i) for i in lane_ids})
+    length = {i: float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) for i, p in baselines.items()}
+    # longest chain by label correction: best[n] = longest route length reaching n from start
+    best = {start: length.get(start, 0.0)}
+    parent: dict[int, int] = {}
+    depth = {start: 1}
+    queue = [start]
+    while queue:
+        node = queue.pop()
+        if depth[node] >= 2 * SEARCH_DEPTH:
+            continue
+        for nxt in graph.get(node, []):
+            total = best[node] + length.get(nxt, 0.0)
+            if nxt in baselines and total > best.get(nxt, -1.0) and nxt != start:
+                best[nxt], parent[nxt], depth[nxt] = total, node, depth[node] + 1
+                queue.append(nxt)
+    node = max(best, key=lambda n: best[n])
+    best_path = [node]
+    while best_path[-1] in parent and len(best_path) < 4 * SEARCH_DEPTH:
+        best_path.append(parent[best_path[-1]])
+    best_path.reverse()
+    points = np.concatenate([baselines[i] for i in best_path])
+    keep = np.ones(len(points), bool)
+    keep[1:] = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6
+    return points[keep]

@@ -1,0 +1,290 @@
+"""The EPDMS sub-metrics on simulated ego states, vectorised over proposals and time.
+
+navsim v2.2 `pdm_planner/scoring/pdm_scorer.py` (reference navsim_v2_metrics.md §1.3, §8).
+navsim iterates per time step and per intersecting track with shapely queries; here every
+(proposal, step, track) pair is tested at once (oriented-box separating axes), and the
+per-proposal "ignore list" loops become "the first event per (proposal, track) decides": after
+a non-at-fault event navsim ignores the track, and after an at-fault event every later event
+gives the same penalty.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+
+from flowdrive_pipeline.geometry import PACIFICA
+from flowdrive_pipeline.metrics import geometry_ops as G
+from flowdrive_pipeline.metrics.comfort import history_comfort
+from flowdrive_pipeline.metrics.metric_cache import INTERSECTION, NUM_AGENT_TYPES, MetricCache
+from flowdrive_pipeline.metrics.simulation import HEADING, VEL_X, VEL_Y
+
+STOPPED_EGO_SPEED = 5e-2  # get_collision_type stopped_speed_threshold
+STOPPED_TRACK_SPEED = 5e-2  # nuplan is_track_stopped
+TTC_STOPPED_SPEED = 5e-3  # PDMScorerConfig.stopped_speed_threshold
+TTC_OFFSETS = np.arange(0, 10, 3)  # future_time_idcs: 0, 0.3, 0.6, 0.9 s
+DDC_HORIZON = 10  # int(1.0 s / 0.1 s)
+DDC_COMPLY, DDC_VIOLATE = 2.0, 6.0
+LK_LIMIT, LK_STEPS = 0.5, 20  # 0.5 m for ceil(2.0 s / 0.1 s) steps
+AHEAD_ANGLE, BEHIND_ANGLE = np.deg2rad(30.0), np.deg2rad(150.0)
+
+
+@dataclass
+class ScenePrep:
+    """Proposal-independent arrays of one MetricCache, built once per scene."""
+
+    corners: np.ndarray  # (T, N, 4, 2) agent corners, NaN where absent
+    centers: np.ndarray  # (T, N, 2)
+    present: np.ndarray  # (T, N) bool (and not removed by the log-replay t = 0 rule)
+    radius: np.ndarray  # (N,)
+    is_agent: np.ndarray  # (N,) bool: VEHICLE, PEDESTRIAN, BICYCLE, EGO
+    stopped: np.ndarray  # (N,) bool: nuplan is_track_stopped on the first frame
+    intersections: np.ndarray  # (I,) polygons
+    route_lanes: np.ndarray  # (R,) on-route lane / connector polygons
+    lane_polygons: np.ndarray  # (M,) lane and connector polygons
+    drivable: np.ndarray  # (D,) ROADBLOCK / INTERSECTION / CARPARK polygons
+    red_polygons: list[tuple[shapely.Geometry, np.ndarray]] = field(default_factory=list)
+
+    @classmethod
+    def from_cache(cls, cache: MetricCache) -> ScenePrep:
+        boxes = cache.agent_boxes  # (T, N, 5)
+        present = ~np.isnan(boxes[..., 0])
+        corners = G.agent_corners(np.nan_to_num(boxes))
+        corners[~present] = np.nan
+        removed = _overlapping_at_start(cache, corners[0], present[0])
+        present = present & ~removed[None]
+        for polys in (cache.lane_polygons, cache.drivable_polygons, cache.light_polygons):
+            G.prepare_all(polys)
+        red = [(cache.light_polygons[i], cache.red_light_mask[:, i])
+               for i in range(len(cache.light_polygons)) if cache.red_light_mask[:, i].any()]
+        return cls(
+            corners=corners, centers=boxes[..., :2], present=present,
+            radius=G.bounding_radius(boxes[0, :, 3] if len(boxes) else 0.0,
+                                     boxes[0, :, 4] if len(boxes) else 0.0)
+            if boxes.shape[1] else np.zeros(0),
+            is_agent=cache.agent_types < NUM_AGENT_TYPES,
+            stopped=(cache.agent_types >= NUM_AGENT_TYPES) | (cache.agent_speed <= STOPPED_TRACK_SPEED),
+            intersections=cache.drivable_polygons[cache.drivable_kinds == INTERSECTION],
+            route_lanes=cache.on_route_lane_polygons, lane_polygons=cache.lane_polygons,
+            drivable=cache.drivable_polygons, red_polygons=red,
+        )
+
+
+def _overlapping_at_start(cache: MetricCache, corners0: np.ndarray, present0: np.ndarray) -> np.ndarray:
+    """log_replay_traffic_agents.py: tracks intersecting the ego box at t = 0 are removed."""
+    state = np.zeros(11)
+    state[:3] = cache.ego_state[:3]
+    ego = G.ego_coords(state)[None, :4]  # (1, 4, 2)
+    hit = np.zeros(len(present0), bool)
+    idx = np.flatnonzero(present0)
+    hit[idx] = G.boxes_intersect(np.repeat(ego, len(idx), 0), corners0[idx])
+    return hit
+
+
+@dataclass
+class EgoAreas:
+    multiple_lanes: np.ndarray  # (B, T)
+    non_drivable: np.ndarray  # (B, T)
+    oncoming: np.ndarray  # (B, T) centre in no on-route lane / connector
+    center_in_intersection: np.ndarray  # (B, T)
+    rear_axle_in_intersection: np.ndarray  # (B, T)
+
+
+def ego_areas(coords: np.ndarray, rear_axle: np.ndarray, prep: ScenePrep) -> EgoAreas:
+    """pdm_scorer.py::_calculate_ego_area on (B, T, 5, 2) coordinates."""
+    shape = coords.shape[:2]
+    corners = coords[:, :, :4].reshape(-1, 2)  # (B*T*4, 2)
+    center = coords[:, :, 4].reshape(-1, 2)
+    covered = G.points_in_any(prep.drivable, corners).reshape(*shape, 4)
+    lanes_touched = np.zeros(shape, np.int32)
+    single_lane = np.zeros(shape, bool)
+    for polygon in prep.lane_polygons:
+        inside = G.points_in_polygon(polygon, corners).reshape(*shape, 4)
+        lanes_touched += inside.any(-1)
+        single_lane |= inside.all(-1)
+    return EgoAreas(
+        multiple_lanes=(lanes_touched > 1) & ~single_lane,
+        non_drivable=covered.sum(-1) < 4,
+        oncoming=~G.points_in_any(prep.route_lanes, center).reshape(shape),
+        center_in_intersection=G.points_in_any(prep.intersections, center).reshape(shape),
+        rear_axle_in_intersection=G.points_in_any(prep.intersections, rear_axle.reshape(-1, 2)).reshape(shape),
+    )
+
+
+def _candidate_pairs(centers: np.ndarray, radius: float, prep: ScenePrep, time_idx: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(B, S, 2) ego centres at observation steps time_idx (S,) -> (b, s, n) index triples of
+    ego/track pairs whose bounding circles overlap."""
+    agent_c = prep.centers[time_idx]  # (S, N, 2)
+    reach = radius + prep.radius  # (N,)
+    d2 = ((centers[:, :, None] - agent_c[None]) ** 2).sum(-1)  # (B, S, N)
+    close = (d2 <= reach**2) & prep.present[time_idx][None]
+    return np.nonzero(close)
+
+
+def _first_per_track(b: np.ndarray, n: np.ndarray, order: np.ndarray, num_tracks: int) -> np.ndarray:
+    """Indices of the earliest event (by `order`) of every (proposal, track) pair."""
+    key = b.astype(np.int64) * max(num_tracks, 1) + n
+    sort = np.lexsort((order, key))
+    first = np.ones(len(sort), bool)
+    first[1:] = key[sort][1:] != key[sort][:-1]
+    return sort[first]
+
+
+def no_at_fault_collision(states: np.ndarray, coords: np.ndarray, areas: EgoAreas, prep: ScenePrep) -> np.ndarray:
+    """_calculate_no_at_fault_collision + get_collision_type -> (B,) in {0, 0.5, 1}."""
+    num_b, num_t = states.shape[:2]
+    radius = G.bounding_radius(PACIFICA.length, PACIFICA.width)
+    b, t, n = _candidate_pairs(coords[:, :, 4], radius, prep, np.arange(num_t))
+    hit = G.boxes_intersect(coords[b, t, :4], prep.corners[t, n])
+    b, t, n = b[hit], t[hit], n[hit]
+    score = np.ones(num_b)
+    if len(b) == 0:
+        return score
+    first = _first_per_track(b, n, t, prep.corners.shape[1])
+    b, t, n = b[first], t[first], n[first]
+    st = states[b, t]
+    ego_stopped = np.hypot(st[:, VEL_X], st[:, VEL_Y]) <= STOPPED_EGO_SPEED
+    track_centroid = prep.centers[t, n]
+    behind = _relative_angle(st, track_centroid) > BEHIND_ANGLE
+    bumper = coords[b, t][:, [FRONT_LEFT_IDX, FRONT_RIGHT_IDX]]
+    front = G.segments_intersect_boxes(bumper, prep.corners[t, n])
+    stopped_track = prep.stopped[n]
+    lateral_fault = areas.multiple_lanes[b, t] | areas.non_drivable[b, t]
+    # type order: STOPPED_EGO, STOPPED_TRACK, ACTIVE_REAR, ACTIVE_FRONT, ACTIVE_LATERAL
+    at_fault = ~ego_stopped & (stopped_track | (~behind & (front | lateral_fault)))
+    penalty = np.where(prep.is_agent[n], 0.0, 0.5)
+    np.minimum.at(score, b[at_fault], penalty[at_fault])
+    return score
+
+
+FRONT_LEFT_IDX, FRONT_RIGHT_IDX = G.FRONT_LEFT, G.FRONT_RIGHT
+
+
+def _relative_angle(states: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """nuplan idm/utils.py::get_agent_relative_angle from the rear axle (K, 11) to points (K, 2)."""
+    vec = points - states[:, :2]
+    norm = np.maximum(np.linalg.norm(vec, axis=-1), 1e-12)
+    heading = np.stack([np.cos(states[:, HEADING]), np.sin(states[:, HEADING])], -1)
+    return np.arccos(np.clip((vec * heading).sum(-1) / norm, -1.0, 1.0))
+
+
+def driving_direction_compliance(coords: np.ndarray, areas: EgoAreas) -> np.ndarray:
+    """_calculate_driving_direction_compliance: max 1 s windowed oncoming progress -> (B,)."""
+    center = coords[:, :, 4]
+    progress = np.zeros(center.shape[:2])
+    progress[:, 1:] = np.linalg.norm(np.diff(center, axis=1), axis=-1)
+    progress[~areas.oncoming | areas.center_in_intersection] = 0.0
+    csum = np.pad(np.cumsum(progress, axis=1), ((0, 0), (1, 0)))  # (B, T+1)
+    idx = np.arange(progress.shape[1])
+    window = csum[:, idx + 1] - csum[:, np.maximum(0, idx - DDC_HORIZON)]  # sum over [t-10, t]
+    worst = window.max(-1)
+    return np.where(worst < DDC_COMPLY, 1.0, np.where(worst < DDC_VIOLATE, 0.5, 0.0))
+
+
+def traffic_light_compliance(coords: np.ndarray, prep: ScenePrep) -> np.ndarray:
+    """_calculate_traffic_light_compliance: ego polygon meets a red on-route connector -> 0."""
+    num_b = coords.shape[0]
+    ok = np.ones(num_b)
+    for polygon, red in prep.red_polygons:
+        x0, y0, x1, y1 = shapely.bounds(polygon)
+        c = coords[:, :, :4]
+        near = ((c[..., 0].max(-1) >= x0) & (c[..., 0].min(-1) <= x1)
+                & (c[..., 1].max(-1) >= y0) & (c[..., 1].min(-1) <= y1) & red[None])
+        b, t = np.nonzero(near & (ok[:, None] > 0))
+        if len(b) == 0:
+            continue
+        ring = np.concatenate([c[b, t], c[b, t, :1]], 1)  # (K, 5, 2)
+        hit = shapely.intersects(shapely.polygons(ring), polygon)
+        ok[b[hit]] = 0.0
+    return ok
+
+
+def raw_progress(coords: np.ndarray, centerline: shapely.LineString) -> np.ndarray:
+    """_calculate_progress: centreline projection of the last minus the first centre, >= 0."""
+    start = shapely.line_locate_point(centerline, shapely.points(coords[:, 0, 4]))
+    end = shapely.line_locate_point(centerline, shapely.points(coords[:, -1, 4]))
+    return np.maximum(end - start, 0.0)
+
+
+def time_to_collision(states: np.ndarray, coords: np.ndarray, areas: EgoAreas, prep: ScenePrep) -> np.ndarray:
+    """_calculate_ttc: the ego box shifted along its heading at its speed by 0/0.3/0.6/0.9 s,
+    at steps 0..31, against tracks at the shifted step -> (B,) in {0, 1}."""
+    num_b, num_t = states.shape[:2]
+    steps = np.arange(num_t - TTC_OFFSETS.max())  # 0..31
+    speed = np.hypot(states[..., VEL_X], states[..., VEL_Y])  # (B, T)
+    direction = np.stack([np.cos(states[..., HEADING]), np.sin(states[..., HEADING])], -1) * speed[..., None]
+    radius = G.bounding_radius(PACIFICA.length, PACIFICA.width)
+    events = []
+    for k, offset in enumerate(TTC_OFFSETS):
+        shift = direction[:, steps] * (offset * 0.1)  # (B, S, 2)
+        b, s, n = _candidate_pairs(coords[:, steps, 4] + shift, radius, prep, steps + offset)
+        keep = speed[b, s] >= TTC_STOPPED_SPEED
+        b, s, n = b[keep], s[keep], n[keep]
+        boxes = coords[b, s, :4] + shift[b, s][:, None]
+        hit = G.boxes_intersect(boxes, prep.corners[s + offset, n])
+        events.append((b[hit], s[hit], n[hit], np.full(hit.sum(), k)))
+    b, s, n, k = (np.concatenate(x) for x in zip(*events, strict=True))
+    score = np.ones(num_b)
+    if len(b) == 0:
+        return score
+    first = _first_per_track(b, n, s * len(TTC_OFFSETS) + k, prep.corners.shape[1])
+    b, s, n, k = b[first], s[first], n[first], k[first]
+    angle = _relative_angle(states[b, s], prep.centers[s + TTC_OFFSETS[k], n])
+    risky_area = areas.multiple_lanes[b, s] | areas.non_drivable[b, s] | areas.rear_axle_in_intersection[b, s]
+    violation = (angle < AHEAD_ANGLE) | (risky_area & (angle <= BEHIND_ANGLE))
+    score[b[violation]] = 0.0
+    return score
+
+
+def lane_keeping(coords: np.ndarray, areas: EgoAreas, centerline: shapely.LineString) -> np.ndarray:
+    """_calculate_lane_keeping: > 0.5 m from the centreline for 20 consecutive non-intersection
+    steps -> 0 (intersection steps neither count nor reset)."""
+    shape = coords.shape[:2]
+    deviation = shapely.distance(shapely.points(coords[:, :, 4].reshape(-1, 2)), centerline).reshape(shape)
+    exceed = deviation > LK_LIMIT
+    run = np.zeros(shape[0], np.int32)
+    failed = np.zeros(shape[0], bool)
+    for step in range(shape[1]):
+        counted = ~areas.center_in_intersection[:, step]
+        run = np.where(counted, np.where(exceed[:, step], run + 1, 0), run)
+        failed |= run >= LK_STEPS
+    return np.where(failed, 0.0, 1.0)
+
+
+@dataclass
+class SubScores:
+    """Per-proposal sub-metrics before EP normalisation (all (B,))."""
+
+    nc: np.ndarray
+    dac: np.ndarray
+    ddc: np.ndarray
+    tlc: np.ndarray
+    progress: np.ndarray  # raw metres
+    ttc: np.ndarray
+    lk: np.ndarray
+    hc: np.ndarray
+
+    @property
+    def multiplier(self) -> np.ndarray:
+        return self.nc * self.dac * self.ddc * self.tlc
+
+
+def score_states(states: np.ndarray, cache: MetricCache, prep: ScenePrep,
+                 past: np.ndarray | None = None) -> SubScores:
+    """All sub-metrics of (B, 41, 11) simulated states (PDMScorer.score_proposals)."""
+    coords = G.ego_coords(states)  # (B, T, 5, 2)
+    areas = ego_areas(coords, states[..., :2], prep)
+    centerline = cache.centerline_line
+    return SubScores(
+        nc=no_at_fault_collision(states, coords, areas, prep),
+        dac=np.where(areas.non_drivable.any(-1), 0.0, 1.0),
+        ddc=driving_direction_compliance(coords, areas),
+        tlc=traffic_light_compliance(coords, prep),
+        progress=raw_progress(coords, centerline),
+        ttc=time_to_collision(states, coords, areas, prep),
+        lk=lane_keeping(coords, areas, centerline),
+        hc=history_comfort(states, past),
+    )

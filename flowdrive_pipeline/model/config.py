@@ -1,0 +1,148 @@
+"""Typed model configuration: perception, flow field, planner, loss weights.
+
+Everything here is plain (ints, floats, bools, strings, tuples) so a checkpoint can store the
+resolved config as a dict and be read back with `torch.load(weights_only=True)`.
+Presets live in `manifests/experiments/*.toml` (tables `[model]`, `[perception]`, `[flow]`,
+`[planner]`, `[loss]`, `[train]`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, get_type_hints
+
+from flowdrive_pipeline.errors import ConfigError
+
+MODEL_KINDS = ("flowdrive", "transfuser", "ego-mlp")
+NUM_POSES = 8  # 4 s at 0.5 s (NAVSIM trajectory sampling)
+STATUS_DIM = 8  # driving command 4 + velocity 2 + acceleration 2 (navsim TransFuser status)
+
+
+@dataclass
+class PerceptionConfig:
+    """TransFuser-style perception (navsim transfuser_config.py, scaled by the preset)."""
+
+    camera_hw: tuple[int, int] = (64, 256)  # camera resized to this inside the model (H, W)
+    lidar_hw: tuple[int, int] = (64, 64)  # LiDAR BEV average-pooled to this inside the model
+    backbone: str = "resnet"  # "resnet" (written here) or "timm:<name>" (optional extra)
+    widths: tuple[int, ...] = (16, 32, 64, 128)  # channels of the 4 ResNet stages (R34: 64..512)
+    image_depths: tuple[int, ...] = (1, 1, 1, 1)  # BasicBlocks per stage (R34: 3, 4, 6, 3)
+    lidar_depths: tuple[int, ...] = (1, 1, 1, 1)
+    gpt_layers: int = 1  # GPT blocks per fusion stage (TransFuser: 2)
+    gpt_heads: int = 4
+    image_anchor_hw: tuple[int, int] = (2, 8)  # image tokens per fusion stage (TransFuser 8x32)
+    lidar_anchor_hw: tuple[int, int] = (4, 4)  # LiDAR tokens per fusion stage (TransFuser 8x8)
+    d_model: int = 64  # query / token width (TransFuser: 256)
+    num_heads: int = 4
+    ffn_dim: int = 128
+    decoder_layers: int = 1  # ego + agent query decoder (TransFuser: 3)
+    bev_channels: int = 32  # FPN BEV map width (TransFuser: 64)
+    num_agents: int = 30  # detection queries (navsim num_bounding_boxes)
+    num_bev_classes: int = 7
+    dropout: float = 0.0
+
+
+@dataclass
+class FlowConfig:
+    """Flow Field Learning (FlowDrive Sec. 3.2, eq. 4)."""
+
+    enabled: bool = True  # ablation switch `flow`
+    query_hw: tuple[int, int] = (8, 8)  # learnable queries = cells of this grid, then upsampled
+    field_hw: tuple[int, int] = (0, 0)  # target grid (Hf, Wf); filled from the data at train time
+    # per-field standardisation of the targets (U - mean) / std; filled from training data
+    risk_mean: float = 0.0
+    risk_std: float = 1.0
+    lane_mean: float = 0.0
+    lane_std: float = 1.0
+
+
+@dataclass
+class PlannerConfig:
+    """Flow-aware anchor refinement (Sec. 3.3) and motion-decoupled diffusion planner (Sec. 3.4)."""
+
+    num_anchors: int = 20  # K-Means anchors (FlowDrive Sec. 4.2: 20)
+    adaptive_anchors: bool = True  # ablation switch: off = fixed K-Means anchors
+    motion_decoupling: bool = (
+        True  # ablation switch: off = shared head feature (DiffusionDrive)
+    )
+    decoder_layers: int = 2  # cascaded decoder layers (DiffusionDrive / FlowDrive: 2)
+    refine_layers: int = 1  # E_ego transformer encoder layers (FlowDrive Sec. 4.2: 1)
+    num_train_timesteps: int = 1000  # DDPM schedule length (DiffusionDrive)
+    train_t_max: int = 50  # truncated diffusion: t ~ U[0, 50) during training
+    infer_t_start: int = 20  # inference: noise the anchors to t=20, then DDIM 20 -> 10 -> 0
+    infer_steps: int = 2
+    focal_gamma: float = 2.0  # sigmoid focal loss on the mode scores (DiffusionDrive)
+    focal_alpha: float = 0.25
+
+
+@dataclass
+class LossWeights:
+    """Lambda weights of FlowDrive eq. 9-13 (the paper does not print them; DiffusionDrive's)."""
+
+    traj: float = 8.0  # lambda_traj, L1 on the positive mode (DiffusionDrive reg weight 8)
+    mode: float = 10.0  # lambda_mode, focal/BCE on the mode scores (DiffusionDrive cls weight 10)
+    anchor: float = 1.0  # lambda_anchor, L1 of the positive refined anchor (eq. 11)
+    flow: float = 1.0  # eq. 12 uses lambda_traj; kept separate here so it can be tuned
+    seg: float = 10.0  # lambda_seg, BEV semantic CE (TransFuser 10)
+    det_cls: float = 10.0  # agent BCE (TransFuser 10)
+    det_box: float = 1.0  # agent box L1 (TransFuser 1)
+
+
+@dataclass
+class ModelConfig:
+    kind: str = "flowdrive"  # flowdrive | transfuser | ego-mlp
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    flow: FlowConfig = field(default_factory=FlowConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    loss: LossWeights = field(default_factory=LossWeights)
+
+    def validate(self) -> None:
+        if self.kind not in MODEL_KINDS:
+            raise ConfigError(f"model.kind {self.kind!r} is not one of {MODEL_KINDS}")
+        p = self.perception
+        if len(p.widths) != 4 or len(p.image_depths) != 4 or len(p.lidar_depths) != 4:
+            raise ConfigError("perception.widths/image_depths/lidar_depths need 4 stages")
+        if p.d_model % p.num_heads or min(p.widths) % p.gpt_heads:
+            raise ConfigError("d_model must divide by num_heads and widths by gpt_heads")
+        if p.lidar_hw[0] % 32 or p.lidar_hw[1] % 32 or p.camera_hw[0] % 32:
+            raise ConfigError("camera_hw height and lidar_hw must be multiples of 32")
+        pl = self.planner
+        if not 0 < pl.infer_t_start < pl.num_train_timesteps or pl.infer_steps < 1:
+            raise ConfigError("planner.infer_t_start must be in (0, T) and infer_steps >= 1")
+        if pl.infer_t_start % pl.infer_steps:
+            raise ConfigError("planner.infer_t_start must divide by infer_steps (DDIM stride)")
+        if not 0 < pl.train_t_max <= pl.num_train_timesteps:
+            raise ConfigError("planner.train_t_max must be in (0, num_train_timesteps]")
+
+
+def from_dict(cls: type, values: dict[str, Any], where: str = "") -> Any:
+    """Build a (nested) config dataclass from a plain dict; unknown keys are a ConfigError."""
+    hints = get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(values) - names
+    if unknown:
+        raise ConfigError(f"{where or cls.__name__}: unknown keys {sorted(unknown)}")
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        hint = hints[key]
+        if dataclasses.is_dataclass(hint):
+            kwargs[key] = from_dict(hint, dict(value), f"{where}.{key}" if where else key)
+        elif isinstance(value, list):
+            kwargs[key] = tuple(value)
+        else:
+            kwargs[key] = value
+    return cls(**kwargs)
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """Plain nested dict (tuples become lists) for TOML and checkpoints."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, tuple | list):
+            return [plain(v) for v in value]
+        if isinstance(value, dict):
+            return {k: plain(v) for k, v in value.items()}
+        return value
+
+    return plain(dataclasses.asdict(config))

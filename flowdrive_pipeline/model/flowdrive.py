@@ -1,0 +1,142 @@
+"""FlowDrive (Fig. 3): perception -> flow fields -> anchor refinement -> diffusion planner.
+
+Every model here has the same three methods:
+  forward(batch) -> outputs          (training pass, with noise drawn from torch's global RNG)
+  compute_loss(outputs, batch) -> {name: weighted loss tensor, ..., "total": sum}
+  predict(batch, generator) -> {"poses": (B, K, 8, 3), "scores": (B, K) in [0, 1], ...}
+
+Ablation switches (Table 2): `flow.enabled` (no FlowFieldHead, no "flow" loss), `planner.
+adaptive_anchors` (no AnchorRefiner, refined anchors = the K-Means anchors, no "anchor" loss),
+`planner.motion_decoupling` (no gating, one shared head feature). All off = DiffusionDrive.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from flowdrive_pipeline.model.anchor_refine import AnchorRefiner
+from flowdrive_pipeline.model.config import ModelConfig
+from flowdrive_pipeline.model.diffusion import (
+    DiffusionSchedule,
+    denormalise_xy,
+    inference_timesteps,
+    normalise_xy,
+)
+from flowdrive_pipeline.model.flow import FlowFieldHead
+from flowdrive_pipeline.model.losses import (
+    detection_loss,
+    planning_loss,
+    positive_mode,
+    semantic_loss,
+)
+from flowdrive_pipeline.model.perception import Perception
+from flowdrive_pipeline.model.planner import DiffusionPlanner
+
+
+def perception_losses(cfg: ModelConfig, out: dict[str, Any], batch: dict[str, Tensor]) -> dict:
+    """L_aux (eq. 13): BEV semantic CE + agent detection (Hungarian BCE + box L1)."""
+    w = cfg.loss
+    det_cls, det_box = detection_loss(
+        out["agent_boxes"], out["agent_logits"], batch["agent_states"], batch["agent_labels"]
+    )
+    return {
+        "seg": w.seg * semantic_loss(out["bev_semantic_logits"], batch["bev_semantic"]),
+        "det_cls": w.det_cls * det_cls,
+        "det_box": w.det_box * det_box,
+    }
+
+
+class FlowDriveModel(nn.Module):
+    def __init__(self, cfg: ModelConfig, anchors: Tensor) -> None:
+        super().__init__()
+        self.cfg = cfg
+        p, pl = cfg.perception, cfg.planner
+        d = p.d_model
+        self.perception = Perception(p)
+        self.bev_proj = nn.Conv2d(p.bev_channels, d, 1)  # F_BEV at query width
+        self.register_buffer("anchors", anchors.float().clone())  # A (K, 8, 2) m, in checkpoints
+        self.flow = FlowFieldHead(d, p.num_heads, p.ffn_dim, cfg.flow) if cfg.flow.enabled else None
+        self.refiner = (
+            AnchorRefiner(d, p.num_heads, p.ffn_dim, pl.num_anchors, pl.refine_layers)
+            if pl.adaptive_anchors
+            else None
+        )
+        self.planner = DiffusionPlanner(
+            d, p.num_heads, p.ffn_dim, pl.num_anchors, pl.decoder_layers, pl.motion_decoupling
+        )
+        self.schedule = DiffusionSchedule(pl.num_train_timesteps)
+
+    def encode(self, batch: dict[str, Tensor]) -> dict[str, Any]:
+        """Perception, flow fields (eq. 4) and refined anchors (eq. 5)."""
+        scene: dict[str, Any] = self.perception(batch)
+        scene["bev_features"] = self.bev_proj(scene["bev_map"])  # (B, D, H, W)
+        scene_tokens = scene["bev_tokens"]
+        if self.flow is not None:
+            scene["flow_tokens"], scene["fields"] = self.flow(scene["bev_features"])
+            scene_tokens = scene["flow_tokens"]
+        B = scene_tokens.shape[0]
+        if self.refiner is None:
+            scene["refined_anchors"] = self.anchors.expand(B, -1, -1, -1)  # (B, K, 8, 2)
+        else:
+            scene["refined_anchors"] = self.refiner(self.anchors, batch["status"], scene_tokens)
+        return scene
+
+    def forward(self, batch: dict[str, Tensor]) -> dict[str, Any]:
+        scene = self.encode(batch)
+        a0 = normalise_xy(scene["refined_anchors"])  # (B, K, 8, 2) in [-1, 1]
+        B = a0.shape[0]
+        t = torch.randint(0, self.cfg.planner.train_t_max, (B,), device=a0.device)  # truncated
+        noisy = self.schedule.add_noise(a0, torch.randn_like(a0), t).clamp(-1.0, 1.0)  # eq. 6
+        scene["layers"] = self.planner(denormalise_xy(noisy), t, scene)
+        return scene
+
+    def compute_loss(self, out: dict[str, Any], batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        w, pl = self.cfg.loss, self.cfg.planner
+        gt = batch["trajectory"]  # (B, 8, 3)
+        refined = out["refined_anchors"]
+        positive = positive_mode(refined.detach(), gt[..., :2])  # y_k: anchor nearest the GT
+        per_layer = [  # eq. 10 on every decoder layer: (mode, traj)
+            planning_loss(scores, poses, gt, positive, pl.focal_gamma, pl.focal_alpha)
+            for scores, poses in out["layers"]
+        ]
+        losses: dict[str, Tensor] = {
+            "mode": w.mode * torch.stack([m for m, _ in per_layer]).sum(),
+            "traj": w.traj * torch.stack([t for _, t in per_layer]).sum(),
+        }
+        if self.refiner is not None:  # eq. 11: L1 of the positive refined anchor
+            chosen = refined[torch.arange(gt.shape[0]), positive]  # (B, 8, 2)
+            losses["anchor"] = w.anchor * F.l1_loss(chosen, gt[..., :2])
+        if self.flow is not None:  # eq. 12: MSE of both fields
+            target = self.flow.standardise(batch["u_risk"], batch["u_lane"])
+            losses["flow"] = (
+                w.flow
+                * F.mse_loss(out["fields"], target, reduction="none").mean(dim=(0, 2, 3)).sum()
+            )
+        losses.update(perception_losses(self.cfg, out, batch))
+        losses["total"] = torch.stack(list(losses.values())).sum()
+        return losses
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> dict:
+        """Truncated DDIM: noise the refined anchors to t_start, denoise t_start -> ... -> 0."""
+        pl = self.cfg.planner
+        scene = self.encode(batch)
+        z = normalise_xy(scene["refined_anchors"])  # (B, K, 8, 2)
+        noise = torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
+        B = z.shape[0]
+        x_t = self.schedule.add_noise(
+            z, noise, torch.full((B,), pl.infer_t_start, device=z.device)
+        ).clamp(-1.0, 1.0)
+        for t, t_prev in inference_timesteps(pl.infer_t_start, pl.infer_steps):
+            t_batch = torch.full((B,), t, device=z.device)
+            scores, poses = self.planner(denormalise_xy(x_t), t_batch, scene)[-1]
+            x0 = normalise_xy(poses[..., :2]).clamp(-1.0, 1.0)
+            x_t = self.schedule.ddim_step(x_t, x0, t, t_prev)  # eq. 7
+        result = {"poses": poses, "scores": scores.sigmoid(), "anchors": scene["refined_anchors"]}
+        if self.flow is not None:
+            result["fields"] = self.flow.destandardise(scene["fields"])  # (B, 2, Hf, Wf)
+        return result

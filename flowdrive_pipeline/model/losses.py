@@ -1,0 +1,85 @@
+"""Loss terms of FlowDrive eq. 9-13 and the TransFuser auxiliary losses.
+
+L = L_plan + L_anchor + L_flow + L_aux. The positive mode is the anchor nearest the GT (mean L2
+over the 8 waypoints, DiffusionDrive LossComputer); L_plan is applied to every decoder layer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from scipy.optimize import linear_sum_assignment
+from torch import Tensor
+
+
+def hungarian_match(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-cost assignment of predictions (rows) to targets (columns) (scipy)."""
+    rows, cols = linear_sum_assignment(cost)
+    return rows, cols
+
+
+def positive_mode(anchors: Tensor, gt_xy: Tensor) -> Tensor:
+    """Index (B,) of the anchor nearest the GT: anchors (B|1, K, 8, 2), gt_xy (B, 8, 2)."""
+    dist = (anchors - gt_xy.unsqueeze(1)).norm(dim=-1).mean(dim=-1)  # (B, K)
+    return dist.argmin(dim=1)
+
+
+def sigmoid_focal_loss(logits: Tensor, target: Tensor, gamma: float, alpha: float) -> Tensor:
+    """Mean sigmoid focal loss (Lin et al. 2017), as DiffusionDrive's mode classification."""
+    p = logits.sigmoid()
+    ce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    p_t = p * target + (1 - p) * (1 - target)
+    alpha_t = alpha * target + (1 - alpha) * (1 - target)
+    return (alpha_t * (1 - p_t) ** gamma * ce).mean()
+
+
+def planning_loss(
+    scores: Tensor, poses: Tensor, gt: Tensor, positive: Tensor, gamma: float, alpha: float
+) -> tuple[Tensor, Tensor]:
+    """Eq. 10 per layer: (mode loss, trajectory L1 of the positive mode).
+
+    scores (B, K), poses (B, K, 8, 3), gt (B, 8, 3), positive (B,).
+    """
+    target = F.one_hot(positive, scores.shape[1]).to(scores)  # y_k (B, K)
+    mode = sigmoid_focal_loss(scores, target, gamma, alpha)
+    chosen = poses[torch.arange(poses.shape[0]), positive]  # (B, 8, 3)
+    return mode, F.l1_loss(chosen, gt)
+
+
+def detection_loss(
+    boxes: Tensor, logits: Tensor, gt_boxes: Tensor, gt_labels: Tensor
+) -> tuple[Tensor, Tensor]:
+    """TransFuser agent loss: Hungarian match on BCE + xy L1, then BCE (all) + box L1 (matched).
+
+    boxes (B, A, 5), logits (B, A), gt_boxes (B, G, 5), gt_labels (B, G) bool.
+    """
+    B, A = logits.shape
+    target_cls = torch.zeros_like(logits)
+    matched_pred, matched_gt = [], []
+    with torch.no_grad():
+        for b in range(B):
+            valid = torch.nonzero(gt_labels[b]).squeeze(1)  # (G_b,)
+            if valid.numel() == 0:
+                continue
+            # cost: classification (-log p) + L1 of the centres (navsim transfuser_loss.py)
+            cls_cost = F.softplus(-logits[b])[:, None]  # (A, 1)
+            xy_cost = torch.cdist(boxes[b, :, :2], gt_boxes[b, valid, :2], p=1)  # (A, G_b)
+            rows, cols = hungarian_match((cls_cost + xy_cost).float().cpu().numpy())
+            matched_pred.append(b * A + torch.as_tensor(rows, device=logits.device))
+            cols_t = torch.as_tensor(cols, device=logits.device)
+            matched_gt.append(b * gt_boxes.shape[1] + valid[cols_t])
+    target_cls = target_cls.view(-1)
+    if matched_pred:
+        target_cls[torch.cat(matched_pred)] = 1.0
+    cls = F.binary_cross_entropy_with_logits(logits, target_cls.view(B, A))
+    if not matched_pred:
+        return cls, boxes.sum() * 0.0
+    pred = boxes.reshape(B * A, 5)[torch.cat(matched_pred)]
+    gt = gt_boxes.reshape(-1, 5)[torch.cat(matched_gt)]
+    return cls, F.l1_loss(pred, gt)
+
+
+def semantic_loss(logits: Tensor, target: Tensor) -> Tensor:
+    """Pixel-wise CE of the BEV semantic map: logits (B, 7, 128, 256), target (B, 128, 256)."""
+    return F.cross_entropy(logits, target.long())

@@ -1,0 +1,161 @@
+"""Motion-decoupled diffusion planner (FlowDrive Sec. 3.4, Sec. 4.2).
+
+One decoder layer, for K noisy trajectory queries:
+  h1 = BEV point attention (scene)           - cross-attention 1
+  h2 = cross-attention to agent + ego queries - cross-attention 2
+  h3 = FFN (projection into the latent space)
+Motion decoupling: two learnable gating queries g1, g2 in R^{K x 3} (softmax over the 3
+intermediate outputs h1..h3) build a mode feature and a trajectory feature; both are modulated by
+the diffusion timestep (FiLM) and go to 2-layer MLP heads (mode score, trajectory). Without
+decoupling both heads read the same h3, as in DiffusionDrive. Layers cascade as in DiffusionDrive:
+each layer predicts offsets to the points it was given, the next layer starts from those (detached).
+
+BEV attention samples F_BEV at each waypoint with `grid_sample` (DiffusionDrive
+GridSampleCrossBEVAttention), but with `padding_mode="border"`: waypoints beyond the +-32 m BEV
+extent read the nearest border cell instead of zeros (DiffusionDrive's far-waypoint blind spot).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from flowdrive_pipeline.model.config import NUM_POSES
+from flowdrive_pipeline.model.diffusion import normalise_xy
+from flowdrive_pipeline.model.perception import BEV_RANGE_M
+
+
+def sine_embedding(x: Tensor, dim: int) -> Tensor:
+    """Sinusoidal embedding of scalars (...,) -> (..., dim) (DDPM timestep / DAB-DETR points)."""
+    half = dim // 2
+    freq = torch.exp(-math.log(10000.0) * torch.arange(half, device=x.device) / half)
+    angles = x.float()[..., None] * freq  # (..., dim/2)
+    return torch.cat([angles.sin(), angles.cos()], dim=-1)
+
+
+def mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
+    """The 2-layer MLP used by every head."""
+    return nn.Sequential(nn.Linear(d_in, d_hidden), nn.ReLU(), nn.Linear(d_hidden, d_out))
+
+
+class LayerGate(nn.Module):
+    """Learnable gating query g in R^{K x L}: per mode, a softmax mix of L intermediate features."""
+
+    def __init__(self, num_modes: int, num_inputs: int = 3) -> None:
+        super().__init__()
+        self.logits = nn.Parameter(torch.zeros(num_modes, num_inputs))
+
+    def weights(self) -> Tensor:
+        return self.logits.softmax(dim=-1)  # (K, L), rows sum to 1
+
+    def forward(self, features: list[Tensor]) -> Tensor:
+        stacked = torch.stack(features, dim=-2)  # (B, K, L, D)
+        return torch.einsum("bkld,kl->bkd", stacked, self.weights())
+
+
+class BEVPointAttention(nn.Module):
+    """Sample F_BEV at the 8 waypoints, weight the samples per query, project (cross-attn 1)."""
+
+    def __init__(self, d_model: int) -> None:
+        super().__init__()
+        self.value_proj = nn.Conv2d(d_model, d_model, 1)
+        self.point_weights = nn.Linear(d_model, NUM_POSES)
+        nn.init.zeros_(self.point_weights.weight)
+        self.out = nn.Linear(d_model, d_model)
+
+    def forward(self, query: Tensor, xy: Tensor, bev: Tensor) -> Tensor:
+        """query (B, K, D), xy (B, K, 8, 2) m, bev (B, D, H, W) -> (B, K, D)."""
+        # grid_sample: grid[..., 0] indexes columns (y), grid[..., 1] rows (x), in [-1, 1]
+        grid = (xy.flip(-1) / BEV_RANGE_M).clamp(-1.0, 1.0)  # (B, K, 8, 2)
+        values = self.value_proj(bev)
+        samples = F.grid_sample(
+            values, grid, mode="bilinear", padding_mode="border", align_corners=False
+        )
+        samples = samples.permute(0, 2, 3, 1)  # (B, K, 8, D)
+        w = self.point_weights(query).softmax(dim=-1)  # (B, K, 8)
+        return self.out(torch.einsum("bkpd,bkp->bkd", samples, w))
+
+
+class Modulation(nn.Module):
+    """Timestep modulation x * (1 + scale) + shift (DiffusionDrive ModulationLayer, FiLM)."""
+
+    def __init__(self, d_model: int) -> None:
+        super().__init__()
+        self.film = nn.Sequential(nn.Mish(), nn.Linear(d_model, 2 * d_model))
+
+    def forward(self, x: Tensor, time_emb: Tensor) -> Tensor:  # (B, K, D), (B, D)
+        scale, shift = self.film(time_emb).unsqueeze(1).chunk(2, dim=-1)  # (B, 1, D) each
+        return x * (1.0 + scale) + shift
+
+
+class PlannerLayer(nn.Module):
+    def __init__(self, d_model: int, heads: int, ffn_dim: int, num_modes: int, decouple: bool):
+        super().__init__()
+        self.bev_attn = BEVPointAttention(d_model)
+        self.ln1 = nn.LayerNorm(d_model)
+        self.agent_attn = nn.MultiheadAttention(d_model, heads, batch_first=True)
+        self.ln2 = nn.LayerNorm(d_model)
+        self.ffn = mlp(d_model, ffn_dim, d_model)
+        self.ln3 = nn.LayerNorm(d_model)
+        self.decouple = decouple
+        if decouple:
+            self.mode_gate, self.traj_gate = LayerGate(num_modes), LayerGate(num_modes)
+            self.mode_modulation = Modulation(d_model)
+        self.traj_modulation = Modulation(d_model)
+        self.mode_head = mlp(d_model, d_model, 1)
+        self.traj_head = mlp(d_model, d_model, NUM_POSES * 3)
+
+    def forward(self, query: Tensor, xy: Tensor, scene: dict[str, Tensor], time_emb: Tensor):
+        """query (B, K, D), xy (B, K, 8, 2) m -> scores (B, K), poses (B, K, 8, 3)."""
+        h1 = self.ln1(query + self.bev_attn(query, xy, scene["bev_features"]))
+        context = torch.cat([scene["agent_queries"], scene["ego_query"]], dim=1)  # (B, A+1, D)
+        h2 = self.ln2(h1 + self.agent_attn(h1, context, context, need_weights=False)[0])
+        h3 = self.ln3(h2 + self.ffn(h2))
+        if self.decouple:
+            mode_feat = self.mode_modulation(self.mode_gate([h1, h2, h3]), time_emb)
+            traj_feat = self.traj_modulation(self.traj_gate([h1, h2, h3]), time_emb)
+        else:  # DiffusionDrive: one shared, modulated feature for both heads
+            mode_feat = traj_feat = self.traj_modulation(h3, time_emb)
+        scores = self.mode_head(mode_feat).squeeze(-1)  # (B, K) logits
+        out = self.traj_head(traj_feat).view(*xy.shape[:2], NUM_POSES, 3)
+        poses_xy = xy + out[..., :2]  # offsets to the noisy input points (DiffusionDrive)
+        heading = out[..., 2:].tanh() * math.pi
+        return scores, torch.cat([poses_xy, heading], dim=-1)
+
+
+class DiffusionPlanner(nn.Module):
+    """tau_theta (eq. 8): noisy anchors (B, K, 8, 2) m + timestep -> per-layer (scores, poses)."""
+
+    def __init__(
+        self, d_model: int, heads: int, ffn_dim: int, num_modes: int, layers: int, decouple: bool
+    ) -> None:
+        super().__init__()
+        self.d_model = d_model
+        point_dim = 2 * (d_model // 4)  # sine features per waypoint (x and y halves)
+        self.anchor_encoder = mlp(NUM_POSES * point_dim, d_model, d_model)
+        self.time_mlp = nn.Sequential(
+            nn.Linear(d_model, 4 * d_model), nn.Mish(), nn.Linear(4 * d_model, d_model)
+        )
+        self.layers = nn.ModuleList(
+            PlannerLayer(d_model, heads, ffn_dim, num_modes, decouple) for _ in range(layers)
+        )
+
+    def embed_points(self, xy: Tensor) -> Tensor:
+        """(B, K, 8, 2) m -> (B, K, D): sine of normalised coordinates, MLP."""
+        z = normalise_xy(xy) * math.pi * 100.0  # spread [-1, 1] over the embedding frequencies
+        emb = sine_embedding(z, self.d_model // 4)  # (B, K, 8, 2, D/4)
+        return self.anchor_encoder(emb.flatten(2))
+
+    def forward(self, noisy_xy: Tensor, t: Tensor, scene: dict[str, Tensor]):
+        query = self.embed_points(noisy_xy)  # (B, K, D)
+        time_emb = self.time_mlp(sine_embedding(t, self.d_model))  # (B, D)
+        outputs = []
+        xy = noisy_xy
+        for layer in self.layers:
+            scores, poses = layer(query, xy, scene, time_emb)
+            outputs.append((scores, poses))
+            xy = poses[..., :2].detach()  # DiffusionDrive cascade: pass the points only
+        return outputs

@@ -1,0 +1,54 @@
+"""Parameter count and FLOPs per sample of a planner (torch.utils.flop_counter)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
+
+from flowdrive_pipeline.model.config import ModelConfig
+
+
+def example_batch(cfg: ModelConfig, batch_size: int = 1) -> dict[str, Any]:
+    """Zero inputs with the cache's shapes (CacheDataset keys) for profiling a model."""
+    b = batch_size
+    hf, wf = cfg.flow.field_hw if tuple(cfg.flow.field_hw) != (0, 0) else cfg.flow.query_hw
+    return {
+        "token": [f"example{i}" for i in range(b)],
+        "camera": torch.zeros(b, 3, 256, 1024, dtype=torch.uint8),
+        "lidar_bev": torch.zeros(b, 1, 256, 256),
+        "status": torch.zeros(b, 8),
+        "trajectory": torch.zeros(b, 8, 3),
+        "agent_states": torch.zeros(b, 30, 5),
+        "agent_labels": torch.zeros(b, 30, dtype=torch.bool),
+        "bev_semantic": torch.zeros(b, 128, 256, dtype=torch.long),
+        "u_risk": torch.zeros(b, hf, wf),
+        "u_lane": torch.zeros(b, hf, wf),
+    }
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def flops_per_sample(model: nn.Module, batch: dict[str, Any], train: bool = False) -> float:
+    """FLOPs of one inference (predict) or one training forward+backward, per sample."""
+    counter = FlopCounterMode(display=False)
+    was_training = model.training
+    model.train(train)
+    if not train:  # FlopCounterMode's module tracker trips over grad-requiring params in no_grad
+        flags = [p.requires_grad for p in model.parameters()]
+        model.requires_grad_(False)
+    with counter:
+        if train:
+            model.compute_loss(model(batch), batch)["total"].backward()
+        else:
+            model.predict(batch)
+    if not train:
+        for p, flag in zip(model.parameters(), flags, strict=True):
+            p.requires_grad_(flag)
+    model.train(was_training)
+    model.zero_grad(set_to_none=True)
+    return counter.get_total_flops() / len(batch["token"])

@@ -1,0 +1,232 @@
+"""OpenScene log pickles -> `Frame`s -> NAVSIM `Scene`s (reference navsim_v2_metrics.md §4.1, §4.3).
+
+    frames = read_log(path)                          # one log, parsed once per process
+    scenes = log_scenes(path, num_history=4, num_future=10, frame_interval=1)
+
+A log `navsim_logs/<data_split>/<log_name>.pkl` is a list of per-frame dicts at 2 Hz. Scenes are
+cut as navsim `filter_scenes` does: windows of `num_history + num_future` frames every
+`frame_interval` frames (None = non-overlapping), keyed by the frame at `num_history - 1`, windows
+that are too short or whose current frame has no route dropped.
+"""
+
+from __future__ import annotations
+
+import pickle
+from collections.abc import Mapping, Sequence
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flowdrive_pipeline.atomic import write_bytes
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.geometry import quaternion_yaw
+from flowdrive_pipeline.navsim.safe_pickle import load_pickle
+from flowdrive_pipeline.navsim.scene import (
+    MAP_ALIASES,
+    MAP_LOCATIONS,
+    NUM_FUTURE_FRAMES,
+    NUM_HISTORY_FRAMES,
+    Annotations,
+    Camera,
+    EgoStatus,
+    Frame,
+    Scene,
+)
+
+# A predecessor frame counts as "0.5 s earlier" up to this gap (navsim pairs frames for EC
+# within 0.55 s; reference navsim_v2_metrics.md §8).
+PREVIOUS_FRAME_MAX_GAP_US = 550_000
+_LOG_CACHE_SIZE = 64
+
+
+def normalise_map_name(name: str, path: Path) -> str:
+    """nuPlan location of a `map_location` value (`las_vegas` -> `us-nv-las-vegas-strip`)."""
+    location = MAP_ALIASES.get(name, name)
+    if location not in MAP_LOCATIONS:
+        raise DataError(path, f"unknown map_location {name!r} (expected one of {MAP_LOCATIONS})")
+    return location
+
+
+def _quaternion_matrix(q: Sequence[float]) -> np.ndarray:
+    """(3, 3) rotation of a (w, x, y, z) unit quaternion."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _lidar2ego(raw: Mapping[str, Any]) -> np.ndarray:
+    """(4, 4) LiDAR-to-ego transform: `lidar2ego`, else from its translation and rotation."""
+    if raw.get("lidar2ego") is not None:
+        return np.asarray(raw["lidar2ego"], dtype=np.float64).reshape(4, 4)
+    transform = np.eye(4)
+    if raw.get("lidar2ego_rotation") is not None:
+        transform[:3, :3] = _quaternion_matrix(raw["lidar2ego_rotation"])
+    if raw.get("lidar2ego_translation") is not None:
+        transform[:3, 3] = np.asarray(raw["lidar2ego_translation"], dtype=np.float64)
+    return transform
+
+
+def _ego_status(raw: Mapping[str, Any]) -> EgoStatus:
+    # navsim dataclasses.py: Scene._build_ego_status
+    translation = raw["ego2global_translation"]
+    pose = np.array([translation[0], translation[1], quaternion_yaw(raw["ego2global_rotation"])])
+    dynamic = np.asarray(raw["ego_dynamic_state"], dtype=np.float64)  # (4,) vx, vy, ax, ay
+    return EgoStatus(
+        pose=pose.astype(np.float64),
+        velocity=dynamic[:2].copy(),
+        acceleration=dynamic[2:4].copy(),
+        driving_command=np.asarray(raw["driving_command"], dtype=np.float64).reshape(4),
+    )
+
+
+def _annotations(anns: Mapping[str, Any]) -> Annotations:
+    # navsim dataclasses.py: Scene._build_annotations
+    boxes = np.asarray(anns["gt_boxes"], dtype=np.float64).reshape(-1, 7)  # (N, 7)
+    return Annotations(
+        boxes=boxes,
+        names=tuple(str(n) for n in anns["gt_names"]),
+        velocity_3d=np.asarray(anns["gt_velocity_3d"], dtype=np.float64).reshape(-1, 3),  # (N, 3)
+        track_tokens=tuple(str(t) for t in anns["track_tokens"]),
+        instance_tokens=tuple(str(t) for t in anns.get("instance_tokens", ())),
+    )
+
+
+def _array(value: Any, *shape: int) -> np.ndarray:
+    return np.asarray(value, dtype=np.float64).reshape(shape)
+
+
+def _cameras(cams: Mapping[str, Any]) -> dict[str, Camera]:
+    return {
+        name: Camera(
+            data_path=str(cam["data_path"]),
+            sensor2lidar_rotation=_array(cam["sensor2lidar_rotation"], 3, 3),
+            sensor2lidar_translation=_array(cam["sensor2lidar_translation"], 3),
+            intrinsic=_array(cam["cam_intrinsic"], 3, 3),
+            distortion=_array(cam.get("distortion", np.zeros(5)), -1),
+        )
+        for name, cam in cams.items()
+    }
+
+
+def parse_frame(raw: Mapping[str, Any], path: Path) -> Frame:
+    """One OpenScene frame dict -> `Frame` (KeyError / ValueError propagate to `read_log`)."""
+    lidar_path = raw.get("lidar_path")
+    return Frame(
+        token=str(raw["token"]),
+        timestamp=int(raw["timestamp"]),
+        log_name=str(raw["log_name"]),
+        scene_token=str(raw["scene_token"]),
+        map_name=normalise_map_name(str(raw["map_location"]), path),
+        roadblock_ids=tuple(int(r) for r in raw["roadblock_ids"]),
+        traffic_lights=tuple((int(lc), bool(red)) for lc, red in raw["traffic_lights"]),
+        ego=_ego_status(raw),
+        annotations=_annotations(raw["anns"]),
+        lidar_path=None if lidar_path is None else str(lidar_path),
+        cameras=_cameras(raw.get("cams") or {}),
+        lidar2ego=_lidar2ego(raw),
+    )
+
+
+@lru_cache(maxsize=_LOG_CACHE_SIZE)
+def _read_log_cached(path: str, mtime_ns: int, size: int) -> tuple[Frame, ...]:
+    del mtime_ns, size  # cache key only: a rewritten log is parsed again
+    raw_frames = load_pickle(path)
+    if not isinstance(raw_frames, list):
+        raise DataError(path, f"log pickle holds {type(raw_frames).__name__}, expected a list")
+    frames = []
+    for index, raw in enumerate(raw_frames):
+        try:
+            frames.append(parse_frame(raw, Path(path)))
+        except KeyError as exc:
+            raise DataError(path, f"frame {index}: missing key {exc.args[0]!r}") from None
+        except (TypeError, ValueError, IndexError, AttributeError) as exc:
+            raise DataError(path, f"frame {index}: malformed value ({exc})") from None
+    return tuple(frames)
+
+
+def read_log(path: Path) -> tuple[Frame, ...]:
+    """All frames of one log pickle, cached per process on (path, mtime, size).
+
+    The frames' arrays are shared between callers: treat them as read-only.
+    """
+    path = Path(path)
+    try:
+        stat = path.stat()
+    except OSError:
+        raise DataError(path, "log pickle not found") from None
+    return _read_log_cached(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+
+
+def cut_scenes(
+    frames: Sequence[Frame],
+    data_split: str,
+    num_history: int = NUM_HISTORY_FRAMES,
+    num_future: int = NUM_FUTURE_FRAMES,
+    frame_interval: int | None = 1,
+    has_route: bool = True,
+) -> list[Scene]:
+    """Scenes of one log, as navsim dataloader.py `filter_scenes` / `split_list`."""
+    num_frames = num_history + num_future
+    step = num_frames if frame_interval is None else frame_interval  # SceneFilter.__post_init__
+    if num_history < 1 or num_future < 0 or step < 1:
+        raise ValueError(f"bad scene cut: history {num_history}, future {num_future}, step {step}")
+    scenes = []
+    for start in range(0, len(frames), step):
+        window = tuple(frames[start : start + num_frames])
+        if len(window) < num_frames:
+            continue
+        current_index = start + num_history - 1
+        current = frames[current_index]
+        if has_route and not current.roadblock_ids:
+            continue
+        previous = frames[current_index - 1] if current_index > 0 else None
+        is_previous = previous is not None and (
+            0 < current.timestamp - previous.timestamp <= PREVIOUS_FRAME_MAX_GAP_US
+        )
+        scenes.append(Scene(
+            token=current.token,
+            log_name=current.log_name,
+            map_name=current.map_name,
+            data_split=data_split,
+            frames=window,
+            num_history=num_history,
+            previous_token=previous.token if is_previous else None,
+        ))
+    return scenes
+
+
+def log_scenes(
+    path: Path,
+    num_history: int = NUM_HISTORY_FRAMES,
+    num_future: int = NUM_FUTURE_FRAMES,
+    frame_interval: int | None = 1,
+    has_route: bool = True,
+) -> list[Scene]:
+    """Scenes of the log at `navsim_logs/<data_split>/<log_name>.pkl`."""
+    path = Path(path)
+    frames = read_log(path)
+    return cut_scenes(frames, path.parent.name, num_history, num_future, frame_interval, has_route)
+
+
+def log_paths(logs_dir: Path, log_names: Sequence[str] | None = None) -> list[Path]:
+    """Sorted `<log>.pkl` paths in a `navsim_logs/<split>/` folder (optionally only `log_names`)."""
+    logs_dir = Path(logs_dir)
+    if not logs_dir.is_dir():
+        raise DataError(logs_dir, "log folder not found")
+    if log_names is None:
+        return sorted(logs_dir.glob("*.pkl"))
+    paths = [logs_dir / f"{name}.pkl" for name in log_names]
+    missing = [p.name for p in paths if not p.is_file()]
+    if missing:
+        raise DataError(logs_dir, f"logs not found: {', '.join(missing[:5])}")
+    return paths
+
+
+def write_log(path: Path, frames: list[dict[str, Any]]) -> None:
+    """Write a log pickle (list of OpenScene frame dicts) atomically; for the synthetic world."""
+    write_bytes(path, pickle.dumps(frames, protocol=pickle.HIGHEST_PROTOCOL))

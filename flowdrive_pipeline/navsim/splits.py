@@ -1,0 +1,172 @@
+"""Split manifests: which logs and scene tokens form navtrain, navtest, ... (manifests/splits/).
+
+    spec = load_split("navtest", workspace)       # workspace raw/splits/ first, then the repo
+    scenes = load_scenes(workspace, "navtest")     # list[Scene], deterministic order
+
+The TOML format (documented in manifests/splits/README.md) mirrors navsim's `scene_filter/*.yaml`:
+
+    [split]
+    data_split = "test"          # folder under navsim_logs/ and sensor_blobs/
+    logs = ["2021.05...", ...]   # optional; default every log of data_split
+    tokens = ["a1b2...", ...]    # optional; default every scene of those logs
+    num_history_frames = 4
+    num_future_frames = 10
+    frame_interval = 1           # or "none": non-overlapping scenes (navsim `null`)
+    has_route = true
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from flowdrive_pipeline.atomic import write_text
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.navsim.logs import log_paths, log_scenes
+from flowdrive_pipeline.navsim.scene import NUM_FUTURE_FRAMES, NUM_HISTORY_FRAMES, Scene
+from flowdrive_pipeline.workspace import SPLITS_DIR, Workspace
+
+_KEYS = frozenset({"data_split", "logs", "tokens", "num_history_frames", "num_future_frames",
+                   "frame_interval", "has_route", "description"})
+
+
+@dataclass(frozen=True)
+class SplitSpec:
+    """A scene filter (navsim `SceneFilter`) plus the data split whose logs it reads."""
+
+    name: str
+    data_split: str
+    logs: tuple[str, ...] | None = None  # None: all logs of data_split
+    tokens: tuple[str, ...] | None = None  # None: all scenes of those logs
+    num_history_frames: int = NUM_HISTORY_FRAMES
+    num_future_frames: int = NUM_FUTURE_FRAMES
+    frame_interval: int | None = 1  # None: non-overlapping (navsim frame_interval null)
+    has_route: bool = True
+    description: str = ""
+    source: Path | None = None  # the TOML it was read from
+
+
+def workspace_split_path(workspace: Workspace, name: str) -> Path:
+    """`<workspace>/raw/splits/<name>.toml`: splits of one dataset (the synth world's)."""
+    return workspace.raw / "splits" / f"{name}.toml"
+
+
+def split_path(name: str, workspace: Workspace | None = None) -> Path:
+    """The manifest for `name`: the workspace's raw/splits/ first, then manifests/splits/."""
+    candidates = [SPLITS_DIR / f"{name}.toml"]
+    if workspace is not None:
+        candidates.insert(0, workspace_split_path(workspace, name))
+    for path in candidates:
+        if path.is_file():
+            return path
+    looked = ", ".join(map(str, candidates))
+    raise DataError(candidates[-1], f"unknown split {name!r} (looked in {looked})")
+
+
+def _frame_interval(value: object, path: Path) -> int | None:
+    if isinstance(value, str) and value.lower() in ("none", "null"):
+        return None
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+        return value
+    raise DataError(path, f"frame_interval must be an integer >= 1 or \"none\", got {value!r}")
+
+
+def _string_list(table: dict, key: str, path: Path) -> tuple[str, ...] | None:
+    value = table.get(key)
+    if value is None:
+        return None
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise DataError(path, f"{key} must be a list of strings")
+    return tuple(value)
+
+
+def read_split(path: Path, name: str | None = None) -> SplitSpec:
+    """Parse one split TOML."""
+    path = Path(path)
+    try:
+        table = tomllib.loads(path.read_text())["split"]
+    except (OSError, tomllib.TOMLDecodeError, KeyError) as exc:
+        raise DataError(path, f"not a split manifest with a [split] table ({exc!r})") from None
+    unknown = set(table) - _KEYS
+    if unknown or "data_split" not in table:
+        raise DataError(path, f"[split] needs data_split; unknown keys {sorted(unknown)}")
+    try:
+        return SplitSpec(
+            name=name or path.stem,
+            data_split=str(table["data_split"]),
+            logs=_string_list(table, "logs", path),
+            tokens=_string_list(table, "tokens", path),
+            num_history_frames=int(table.get("num_history_frames", NUM_HISTORY_FRAMES)),
+            num_future_frames=int(table.get("num_future_frames", NUM_FUTURE_FRAMES)),
+            frame_interval=_frame_interval(table.get("frame_interval", 1), path),
+            has_route=bool(table.get("has_route", True)),
+            description=str(table.get("description", "")),
+            source=path,
+        )
+    except (TypeError, ValueError) as exc:
+        raise DataError(path, f"bad value in [split] ({exc})") from None
+
+
+def load_split(name: str, workspace: Workspace | None = None) -> SplitSpec:
+    """The split `name` (see `split_path` for the lookup order), or a path to a TOML file."""
+    if name.endswith(".toml"):
+        return read_split(Path(name))
+    return read_split(split_path(name, workspace), name)
+
+
+def _toml_list(values: Sequence[str]) -> str:
+    return "[\n" + "".join(f"    {json.dumps(v)},\n" for v in values) + "]"
+
+
+def write_split(path: Path, spec: SplitSpec) -> None:
+    """Write `spec` as a split TOML (atomic)."""
+    interval = '"none"' if spec.frame_interval is None else str(spec.frame_interval)
+    lines = [
+        "[split]",
+        f"description = {json.dumps(spec.description)}",
+        f"data_split = {json.dumps(spec.data_split)}",
+        f"num_history_frames = {spec.num_history_frames}",
+        f"num_future_frames = {spec.num_future_frames}",
+        f"frame_interval = {interval}",
+        f"has_route = {'true' if spec.has_route else 'false'}",
+    ]
+    if spec.logs is not None:
+        lines.append(f"logs = {_toml_list(spec.logs)}")
+    if spec.tokens is not None:
+        lines.append(f"tokens = {_toml_list(spec.tokens)}")
+    write_text(path, "\n".join(lines) + "\n")
+
+
+def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = True) -> list[Scene]:
+    """The scenes of a split: listed tokens in manifest order, else log by log in time order.
+
+    A listed token that no log yields (missing, too short, no route) is a DataError.
+    """
+    spec = load_split(split, workspace) if isinstance(split, str) else split
+    paths = log_paths(workspace.logs_dir(spec.data_split), spec.logs)
+    scenes: list[Scene] = []
+    quiet = not progress or len(paths) < 20
+    for path in tqdm(paths, desc=f"reading {spec.name} logs", disable=quiet):
+        scenes.extend(log_scenes(
+            path, spec.num_history_frames, spec.num_future_frames, spec.frame_interval,
+            spec.has_route,
+        ))
+    if spec.tokens is None:
+        return scenes
+    by_token = scene_index(scenes)
+    missing = [t for t in spec.tokens if t not in by_token]
+    if missing:
+        raise DataError(spec.source or spec.name,
+                        f"{len(missing)} tokens are not scenes of data split {spec.data_split!r}, "
+                        f"e.g. {', '.join(missing[:3])}")
+    return [by_token[t] for t in dict.fromkeys(spec.tokens)]
+
+
+def scene_index(scenes: Sequence[Scene]) -> dict[str, Scene]:
+    """token -> scene (tokens are unique within a split, as navsim keys scenes by token)."""
+    return {scene.token: scene for scene in scenes}

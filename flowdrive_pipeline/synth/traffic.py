@@ -1,0 +1,270 @@
+"""Vehicles on lanes: IDM car following along their planned lane/connector sequence, lights.
+
+Every vehicle (the ego is index 0) drives along a chain of segments (lane -> connector -> lane
+...). Each step it brakes for the nearest obstacle on that chain: a vehicle ahead, a pedestrian
+on it, or the stop line of a junction it may not enter. Intelligent Driver Model (Treiber et al.
+2000) with nuPlan-like parameters (navsim reactive agents: headway 1.5 s, min gap 1 m, accel
+1.0, decel 2.0; navsim_v2_metrics.md §2).
+
+A vehicle may enter a junction when (a) its light stays non-red long enough for it to clear its
+connector, (b) no vehicle of another approach is still crossing, (c) there is room after the
+junction. It decides once, within its comfortable stopping distance ("commits"), so it neither
+runs a red light nor brakes hard at a yellow one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flowdrive_pipeline.synth.roads import STOP_SETBACK, RoadNetwork
+from flowdrive_pipeline.synth.signals import SignalPlan
+
+DT = 0.1  # s, simulation step (10 Hz as navsim's scoring simulation)
+LOOKAHEAD = 80.0  # m of planned path kept ahead of every vehicle
+FAR = 1e3  # "no obstacle" gap
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    a_max: float = 1.0  # m/s^2
+    b_comf: float = 2.0  # m/s^2, IDM comfortable deceleration
+    b_max: float = 4.0  # m/s^2, hard clamp
+    headway: float = 1.5  # s
+    min_gap: float = 2.0  # m, standstill gap
+    a_lat: float = 2.5  # m/s^2, lateral acceleration allowed in curves
+    b_preview: float = 1.0  # m/s^2, deceleration planned ahead of curves
+    clear_margin: float = 1.5  # s, light must stay non-red this much longer than needed
+
+
+TRAFFIC_DRIVER = DriverParams()
+
+
+@dataclass
+class Fleet:
+    """Parallel per-vehicle state; the reference point is on the lane centreline."""
+
+    seg: np.ndarray  # (N,) segment fid
+    s: np.ndarray  # (N,) station on the segment
+    v: np.ndarray  # (N,) m/s
+    a: np.ndarray  # (N,) m/s^2
+    length: np.ndarray  # (N,)
+    width: np.ndarray  # (N,)
+    height: np.ndarray  # (N,)
+    front: np.ndarray  # (N,) reference point -> front bumper
+    rear: np.ndarray  # (N,) reference point -> rear bumper
+    plan: list[list[int]] = field(default_factory=list)  # upcoming segments after `seg`
+    committed: np.ndarray | None = None  # (N,) junction a vehicle committed to enter, -1 none
+    commit_arm: np.ndarray | None = None  # (N,) the approach arm it enters from
+
+    def __post_init__(self) -> None:
+        if self.committed is None:
+            self.committed = np.full(len(self.seg), -1, dtype=np.int64)
+        if self.commit_arm is None:
+            self.commit_arm = np.full(len(self.seg), -1, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.seg)
+
+
+def path_chain(fleet: Fleet, i: int, network: RoadNetwork) -> list[tuple[int, float]]:
+    """(segment fid, along-distance from vehicle i's reference point to the segment start)."""
+    chain = [(int(fleet.seg[i]), -float(fleet.s[i]))]
+    along = network.segments[int(fleet.seg[i])].line.length - float(fleet.s[i])
+    for fid in fleet.plan[i]:
+        chain.append((fid, along))
+        along += network.segments[fid].line.length
+    return chain
+
+
+def extend_plan(fleet: Fleet, i: int, network: RoadNetwork, rng: np.random.Generator) -> None:
+    """Random successors until the plan reaches LOOKAHEAD m past the current segment."""
+    plan = fleet.plan[i]
+    last = plan[-1] if plan else int(fleet.seg[i])
+    ahead = sum(network.segments[f].line.length for f in plan)
+    while ahead < LOOKAHEAD:
+        options = network.segments[last].successors
+        last = options[int(rng.integers(len(options)))]
+        plan.append(last)
+        ahead += network.segments[last].line.length
+
+
+def sample_chain(chain: list[tuple[int, float]], network: RoadNetwork, along: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses (K, 3), curvature (K,) and speed limits (K,) at along-distances (K,) ahead."""
+    poses = np.zeros((len(along), 3))
+    kappa = np.zeros(len(along))
+    limit = np.zeros(len(along))
+    done = np.zeros(len(along), dtype=bool)
+    for fid, start in chain:
+        seg = network.segments[fid]
+        local = along - start
+        m = ~done & (local >= 0.0) & (local <= seg.line.length)
+        if m.any():
+            poses[m] = seg.line.pose_at(local[m])
+            kappa[m] = seg.line.curvature_at(local[m])
+            limit[m] = seg.speed_limit
+            done |= m
+    last = network.segments[chain[-1][0]]
+    poses[~done] = last.line.pose_at(last.line.length)
+    limit[~done] = last.speed_limit
+    return poses, kappa, limit
+
+
+def _curve_speeds(network: RoadNetwork, fid: int, a_lat: float) -> tuple[np.ndarray, np.ndarray]:
+    """(stations, allowed speeds) every 2 m of a segment: limit and sqrt(a_lat / |kappa|)."""
+    key = (fid, a_lat)
+    cached = _CURVE_CACHE.get(key)
+    if cached is None:
+        seg = network.segments[fid]
+        st = seg.line.stations[::4]
+        kappa = np.abs(seg.line.curvature[::4])
+        cached = (st, np.minimum(seg.speed_limit, np.sqrt(a_lat / np.maximum(kappa, 1e-4))))
+        _CURVE_CACHE[key] = cached
+    return cached
+
+
+_CURVE_CACHE: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def desired_speed(chain: list[tuple[int, float]], network: RoadNetwork, p: DriverParams,
+                  horizon: float = 60.0) -> float:
+    """Lowest speed limit / curve speed ahead, reachable with `b_preview` braking (m/s)."""
+    best = np.inf
+    for fid, start in chain:
+        if start > horizon:
+            break
+        st, v_allow = _curve_speeds(network, fid, p.a_lat)
+        along = start + st
+        m = (along >= 0.0) & (along <= horizon)
+        if m.any():
+            best = min(best, float(np.min(np.sqrt(v_allow[m] ** 2 + 2.0 * p.b_preview * along[m]))))
+    return best
+
+
+def idm_acceleration(v: float, v0: float, gap: float, dv: float, p: DriverParams) -> float:
+    """IDM: a_max [1 - (v/v0)^4 - (s*/s)^2], s* = s0 + v T + v dv / (2 sqrt(a b))."""
+    v0 = max(v0, 0.1)
+    s_star = p.min_gap + max(0.0, v * p.headway + v * dv / (2.0 * np.sqrt(p.a_max * p.b_comf)))
+    gap = max(gap, 0.1)
+    return p.a_max * (1.0 - (v / v0) ** 4 - (s_star / gap) ** 2)
+
+
+def travel_time(distance: float, v0: float, a: float, v_max: float) -> float:
+    """Time to cover `distance` from speed v0 accelerating at `a` up to `v_max`."""
+    v_max = max(v_max, 0.5)
+    if v0 >= v_max:
+        return distance / v_max
+    d_acc = (v_max**2 - v0**2) / (2.0 * a)
+    if distance <= d_acc:
+        return (-v0 + np.sqrt(v0**2 + 2.0 * a * distance)) / a
+    return (v_max - v0) / a + (distance - d_acc) / v_max
+
+
+def leader_gaps(fleet: Fleet, chains: list[list[tuple[int, float]]]) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) bumper-to-bumper gap to the nearest vehicle ahead on each chain, and its speed."""
+    gap = np.full(len(fleet), FAR)
+    speed = np.zeros(len(fleet))
+    segs = fleet.seg
+    for i, chain in enumerate(chains):
+        offsets = dict(chain[::-1])  # the first occurrence wins
+        for j in range(len(fleet)):
+            off = offsets.get(int(segs[j])) if j != i else None
+            if off is None:
+                continue
+            along = off + fleet.s[j]
+            if along <= 0.0:
+                continue
+            g = along - fleet.rear[j] - fleet.front[i]
+            if g < gap[i]:
+                gap[i], speed[i] = g, fleet.v[j]
+    return gap, speed
+
+
+@dataclass
+class JunctionView:
+    """What a vehicle needs to know about the next junction on its chain."""
+
+    junction: int
+    arm: int
+    stop_gap: float  # front bumper to stop line (negative once past it)
+    clear_distance: float  # reference point travel until the rear clears the connector
+    connector_speed: float  # the lowest curve speed on the connector
+
+
+def next_junction(fleet: Fleet, i: int, chain: list[tuple[int, float]], network: RoadNetwork,
+                  p: DriverParams) -> JunctionView | None:
+    for fid, start in chain:
+        seg = network.segments[fid]
+        if not seg.is_connector:
+            continue
+        if start < -seg.line.length:
+            continue
+        kappa = float(np.max(np.abs(seg.line.curvature)))
+        v_turn = min(seg.speed_limit, np.sqrt(p.a_lat / max(kappa, 1e-4)))
+        return JunctionView(seg.junction, seg.arm, start - STOP_SETBACK - fleet.front[i],
+                            start + seg.line.length + fleet.rear[i] + 0.5, v_turn)
+    return None
+
+
+def may_enter(fleet: Fleet, i: int, view: JunctionView, gap_after: float, plans: list[SignalPlan],
+              t: float, p: DriverParams) -> bool:
+    """Light long enough non-red to clear the connector, box free of other approaches, room."""
+    time_needed = travel_time(max(view.clear_distance, 0.0), float(fleet.v[i]), p.a_max, view.connector_speed)
+    if plans[view.junction].time_to_red(view.arm, t) < time_needed + p.clear_margin:
+        return False
+    crossing = fleet.committed == view.junction
+    crossing[i] = False
+    if np.any(crossing & (fleet.commit_arm != view.arm)):
+        return False
+    return gap_after > view.clear_distance - fleet.front[i] + fleet.length[i] + 2.0
+
+
+def signal_gap(fleet: Fleet, i: int, view: JunctionView | None, gap_after: float,
+               plans: list[SignalPlan], t: float, p: DriverParams) -> float:
+    """Gap to the stop line when vehicle i must stop there, else FAR; updates commitment."""
+    if view is None or view.stop_gap < -0.5 or fleet.committed[i] == view.junction:
+        return FAR
+    go = may_enter(fleet, i, view, gap_after, plans, t, p)
+    v = float(fleet.v[i])
+    commit_distance = v * v / (2.0 * 1.5) + 2.0
+    if go and view.stop_gap <= commit_distance:
+        fleet.committed[i] = view.junction
+        fleet.commit_arm[i] = view.arm
+        return FAR
+    return view.stop_gap if not go else FAR
+
+
+def release_commitments(fleet: Fleet, network: RoadNetwork) -> None:
+    """A vehicle stops blocking its junction once its rear is off the connector."""
+    for i in np.flatnonzero(fleet.committed >= 0):
+        seg = network.segments[int(fleet.seg[i])]
+        if not seg.is_connector and seg.junction != fleet.committed[i] and fleet.s[i] - fleet.rear[i] > 0.5:
+            fleet.committed[i] = -1
+            fleet.commit_arm[i] = -1
+
+
+def pedestrian_gap(chain: list[tuple[int, float]], network: RoadNetwork, peds_xy: np.ndarray,
+                   half_width: float, front: float) -> float:
+    """Gap from the front bumper to the first pedestrian within reach of the path ahead."""
+    if len(peds_xy) == 0:
+        return FAR
+    here = network.segments[chain[0][0]].line.pose_at(-chain[0][1])
+    peds_xy = peds_xy[np.linalg.norm(peds_xy - here[:2], axis=1) < 45.0]
+    if len(peds_xy) == 0:
+        return FAR
+    along = np.arange(0.0, 40.0, 1.0)  # (K,)
+    poses, _, _ = sample_chain(chain, network, along)
+    dist = np.linalg.norm(poses[:, None, :2] - peds_xy[None], axis=-1)  # (K, P)
+    hit = np.flatnonzero((dist < half_width + 1.0).any(axis=1) & (along > 0.0))
+    return float(along[hit[0]] - front - 1.0) if len(hit) else FAR
+
+
+def advance(fleet: Fleet, network: RoadNetwork, dt: float = DT) -> None:
+    """Integrate speed and station; step onto the next planned segment at a segment end."""
+    fleet.v = np.maximum(fleet.v + fleet.a * dt, 0.0)
+    fleet.s = fleet.s + fleet.v * dt
+    for i in range(len(fleet)):
+        while fleet.s[i] > network.segments[int(fleet.seg[i])].line.length and fleet.plan[i]:
+            fleet.s[i] -= network.segments[int(fleet.seg[i])].line.length
+            fleet.seg[i] = fleet.plan[i].pop(0)

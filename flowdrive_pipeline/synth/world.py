@@ -1,0 +1,189 @@
+"""One log's world simulated at 10 Hz: signals, pedestrians, traffic and the expert ego.
+
+    record = simulate_log(network, rng, num_frames=40)
+
+The record keeps the ego at 10 Hz (for comfort checks) and a snapshot of every agent and light
+at each 2 Hz log frame, after `warmup_s` of unlogged driving so the traffic has settled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flowdrive_pipeline.synth import expert as ex
+from flowdrive_pipeline.synth import traffic as tr
+from flowdrive_pipeline.synth.agents import (
+    PEDESTRIAN_SIZE,
+    Pedestrians,
+    StaticObjects,
+    place_static_objects,
+    spawn_pedestrians,
+    step_pedestrians,
+)
+from flowdrive_pipeline.synth.roads import RoadNetwork
+from flowdrive_pipeline.synth.signals import SignalPlan, signal_plans
+
+STEPS_PER_FRAME = 5  # 10 Hz simulation, 2 Hz log
+CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    warmup_s: float = 8.0
+    tail_s: float = 12.0  # simulated after the last frame, for routes and commands
+    vehicles_per_lane_km: float = 12.0
+    walkers: int = 14
+    crossers: int = 10
+    parked: int = 14
+    static_objects: int = 8
+
+
+@dataclass
+class Snapshot:
+    """Agents and lights at one 2 Hz frame (global frame)."""
+
+    boxes: np.ndarray  # (N, 7) x, y, z, l, w, h, yaw
+    names: list[str]
+    velocities: np.ndarray  # (N, 2)
+    track_ids: list[int]  # stable per agent
+    lights: list[tuple[int, bool]]
+
+
+@dataclass
+class SimRecord:
+    ego_pose: np.ndarray  # (T, 3) rear axle, 10 Hz, from the first logged step to the tail end
+    ego_speed: np.ndarray  # (T,)
+    ego_accel: np.ndarray  # (T,) longitudinal
+    ego_group: np.ndarray  # (T,) roadblock / roadblock connector the ego is on
+    ego_chain_groups: list[list[int]]  # per frame: groups of the planned chain
+    ego_chain: list[list[tuple[int, float]]]  # per frame: planned (segment, start) chain
+    snapshots: list[Snapshot] = field(default_factory=list)
+    lane_changes: int = 0
+
+
+def spawn_fleet(network: RoadNetwork, params: WorldParams, rng: np.random.Generator) -> Fleet:
+    lanes = network.lanes
+    total_km = sum(l.line.length for l in lanes) / 1000.0
+    n = 1 + int(params.vehicles_per_lane_km * total_km)
+    seg: list[int] = []
+    s: list[float] = []
+    for _ in range(n * 5):
+        if len(seg) == n:
+            break
+        lane = lanes[int(rng.integers(len(lanes)))]
+        pos = float(rng.uniform(5.0, lane.stop_s - 8.0))
+        crowded = any(f == lane.fid and abs(pos - p) < 12.0 for f, p in zip(seg, s, strict=True))
+        if seg:  # keep 40 m clear around the ego (index 0) on its roadblock
+            ego_lane = network.segments[seg[0]]
+            near_ego = lane.group == ego_lane.group and abs(pos - s[0]) < 40.0
+            crowded = crowded or near_ego
+        if not crowded:
+            seg.append(lane.fid)
+            s.append(pos)
+    m = len(seg)
+    dims = np.array([CAR_DIMENSIONS[int(i)] for i in rng.integers(len(CAR_DIMENSIONS), size=m)])
+    dims[0] = (ex.PACIFICA.length, ex.PACIFICA.width, ex.PACIFICA.height)
+    front, rear = dims[:, 0] / 2.0, dims[:, 0] / 2.0
+    front[0], rear[0] = ex.EGO_FRONT, ex.EGO_REAR
+    v = rng.uniform(3.0, 8.0, m)
+    return tr.Fleet(np.array(seg), np.array(s), v, np.zeros(m), dims[:, 0], dims[:, 1], dims[:, 2],
+                    front, rear, [[] for _ in range(m)])
+
+
+def fleet_poses(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert) -> np.ndarray:
+    """(N, 3) reference poses (traffic: box centre, ego: rear axle with lane-change offset)."""
+    poses = np.array([network.segments[int(f)].line.pose_at(s) for f, s in zip(fleet.seg, fleet.s, strict=True)])
+    d, slope = expert.lateral()
+    if d != 0.0:
+        h = poses[0, 2]
+        poses[0, :2] += d * np.array([-np.sin(h), np.cos(h)])
+        poses[0, 2] = h + np.arctan(slope)
+    return poses
+
+
+def accelerations(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert, plans: list[SignalPlan],
+                  peds_xy: np.ndarray, t: float) -> np.ndarray:
+    chains = [tr.path_chain(fleet, i, network) for i in range(len(fleet))]
+    gaps, lead_v = tr.leader_gaps(fleet, chains)
+    if expert.changing:  # keep the leader of the lane being left in view
+        old = [(expert.lc_old_lane, -float(fleet.s[0]))]
+        g_old, v_old = tr.leader_gaps(fleet, [old] + chains[1:])
+        if g_old[0] < gaps[0]:
+            gaps[0], lead_v[0] = g_old[0], v_old[0]
+    acc = np.zeros(len(fleet))
+    for i, chain in enumerate(chains):
+        p = ex.EGO_DRIVER if i == 0 else tr.TRAFFIC_DRIVER
+        v = float(fleet.v[i])
+        view = tr.next_junction(fleet, i, chain, network, p)
+        stop = tr.signal_gap(fleet, i, view, gaps[i] + fleet.front[i], plans, t, p)
+        ped = tr.pedestrian_gap(chain, network, peds_xy, fleet.width[i] / 2, fleet.front[i])
+        v0 = tr.desired_speed(chain, network, p)
+        a = tr.idm_acceleration(v, v0, gaps[i], v - lead_v[i], p)
+        a = min(a, tr.idm_acceleration(v, v0, min(stop, ped), v, p))
+        acc[i] = max(a, -p.b_max)
+    return acc
+
+
+def snapshot(fleet: tr.Fleet, poses: np.ndarray, peds: Pedestrians, statics: StaticObjects,
+             network: RoadNetwork, plans: list[SignalPlan], t: float) -> Snapshot:
+    n_veh = len(fleet) - 1
+    veh = np.column_stack([poses[1:, :2], fleet.height[1:] / 2, fleet.length[1:], fleet.width[1:],
+                           fleet.height[1:], poses[1:, 2]])
+    veh_vel = fleet.v[1:, None] * np.stack([np.cos(poses[1:, 2]), np.sin(poses[1:, 2])], -1)
+    pp = peds.poses()
+    ped = np.column_stack([pp[:, :2], np.full(len(pp), PEDESTRIAN_SIZE[2] / 2),
+                           np.tile(PEDESTRIAN_SIZE, (len(pp), 1)), pp[:, 2]])
+    boxes = np.concatenate([veh, ped.reshape(-1, 7), statics.boxes])
+    velocities = np.concatenate([veh_vel, peds.velocities().reshape(-1, 2), np.zeros((len(statics.boxes), 2))])
+    names = ["vehicle"] * n_veh + ["pedestrian"] * len(pp) + list(statics.names)
+    lights = [(c.fid, plans[c.junction].is_red(c.arm, t)) for c in network.connectors]
+    return Snapshot(boxes, names, velocities, list(range(1, len(boxes) + 1)), lights)
+
+
+def simulate_log(network: RoadNetwork, rng: np.random.Generator, num_frames: int,
+                 params: WorldParams = WorldParams()) -> SimRecord:
+    plans = signal_plans([j.arms for j in network.junctions], rng)
+    fleet = spawn_fleet(network, params, rng)
+    peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
+    statics = place_static_objects(network, params.parked, params.static_objects, rng)
+    expert = ex.Expert(rng)
+    warm = int(round(params.warmup_s / tr.DT))
+    logged = (num_frames - 1) * STEPS_PER_FRAME + 1
+    total = warm + logged + int(round(params.tail_s / tr.DT))
+    rec = SimRecord(np.zeros((total - warm, 3)), np.zeros(total - warm), np.zeros(total - warm),
+                    np.zeros(total - warm, dtype=np.int64), [], [])
+    for k in range(total):
+        t = k * tr.DT
+        ex.on_new_lane(expert, fleet, network)
+        ex.try_lane_change(expert, fleet, network)
+        for i in range(1, len(fleet)):
+            tr.extend_plan(fleet, i, network, rng)
+        tr.extend_plan(fleet, 0, network, rng)
+        poses = fleet_poses(fleet, network, expert)
+        walking = peds.poses()[peds.walking & (peds.crosswalk >= 0), :2]
+        acc = accelerations(fleet, network, expert, plans, walking, t)
+        acc[0] = ex.smooth_acceleration(expert, acc[0], tr.DT)
+        acc = np.maximum(acc, -fleet.v / tr.DT)  # a vehicle stops, it does not reverse
+        if k >= warm:
+            r = k - warm
+            rec.ego_pose[r], rec.ego_speed[r], rec.ego_accel[r] = poses[0], fleet.v[0], acc[0]
+            rec.ego_group[r] = network.segments[int(fleet.seg[0])].group
+            if r < logged and r % STEPS_PER_FRAME == 0:
+                chain = tr.path_chain(fleet, 0, network)
+                rec.ego_chain.append(chain)
+                rec.ego_chain_groups.append([network.segments[f].group for f, _ in chain])
+                rec.snapshots.append(snapshot(fleet, poses, peds, statics, network, plans, t))
+        fleet.a = acc
+        tr.advance(fleet, network)
+        if fleet.v[0] == 0.0:
+            expert.a_prev = max(expert.a_prev, 0.0)
+        ex.update_lane_change(expert, float(fleet.v[0]) * tr.DT)
+        tr.release_commitments(fleet, network)
+        step_pedestrians(peds, plans, t, tr.DT, poses[:, :2], rng)
+    rec.lane_changes = expert.lane_changes
+    return rec
+
+
+Fleet = tr.Fleet

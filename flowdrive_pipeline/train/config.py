@@ -1,0 +1,172 @@
+"""Training and prediction configuration.
+
+An experiment (`manifests/experiments/<name>.toml`) is a `[model]` table (+ `[perception]`,
+`[flow]`, `[planner]`, `[loss]`) and a `[train]` table; `[train]` overrides the defaults of
+`stages/train.toml` `[params]`. The resolved experiment is written to `data/runs/<run>/config.toml`
+and stored (as a plain dict) in every checkpoint.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from flowdrive_pipeline.config import stage_defaults
+from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.model.config import ModelConfig, from_dict, to_dict
+
+MODEL_TABLES = ("perception", "flow", "planner", "loss")
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation and data settings (defaults: stages/train.toml [params])."""
+
+    train_split: str = "navtrain"  # cache split to train on
+    val_split: str = "navtest"  # cache split for the per-epoch validation loss ("" = held out)
+    val_fraction: float = 0.05  # held-out part of the train split when val_split has no cache
+    max_train_samples: int = 0  # 0 = all valid cache rows
+    max_val_samples: int = 256  # validation loss on at most this many samples
+    anchors_k: int = 20  # anchors from data/anchors/k<K>/anchors.npy
+    fields: str = "auto"  # fields param-id, "{split}" templated, or "auto" (the one for the split)
+    epochs: int = 4
+    batch_size: int = 16
+    lr: float = 6e-4  # AdamW (DiffusionDrive lr 6e-4)
+    weight_decay: float = 1e-4
+    warmup_steps: int = 50  # linear warmup, then cosine to min_lr over all steps
+    min_lr: float = 1e-6
+    grad_clip: float = 1.0  # max global grad norm (0 = off)
+    seed: int = 0
+    num_workers: int = 0  # DataLoader workers
+    amp: bool = True  # bf16/fp16 autocast on a GPU (ignored on CPU)
+    log_every: int = 10  # steps between metrics.jsonl step rows
+    checkpoint_every: int = 0  # steps between mid-epoch checkpoints (0 = per epoch only)
+    stop_after_steps: int = 0  # stop (with a checkpoint) after this many steps; 0 = run all
+    threads: int = 0  # torch CPU threads (0 = torch default)
+
+    def validate(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError("train.epochs and train.batch_size must be >= 1")
+        if self.lr <= 0 or self.min_lr < 0 or self.warmup_steps < 0:
+            raise ConfigError("train.lr must be > 0, min_lr and warmup_steps >= 0")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ConfigError("train.val_fraction must be in [0, 1)")
+
+
+@dataclass
+class ExperimentConfig:
+    name: str = "tiny"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def validate(self) -> None:
+        self.model.validate()
+        self.train.validate()
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_dict(self)
+
+
+def experiment_from_dict(raw: dict[str, Any], where: str = "experiment") -> ExperimentConfig:
+    """From the nested dict of a checkpoint or a TOML (model tables may sit at top level)."""
+    raw = dict(raw)
+    model = dict(raw.pop("model", {}))
+    for table in MODEL_TABLES:  # TOML presets write [perception] etc. beside [model]
+        if table in raw:
+            model[table] = {**model.get(table, {}), **raw.pop(table)}
+    train = {**stage_defaults("train"), **raw.pop("train", {})}
+    name = raw.pop("name", "experiment")
+    if raw:
+        raise ConfigError(f"{where}: unknown tables {sorted(raw)}")
+    config = ExperimentConfig(
+        name=name,
+        model=from_dict(ModelConfig, model, "model"),
+        train=from_dict(TrainConfig, train, "train"),
+    )
+    config.validate()
+    return config
+
+
+def read_experiment_toml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The raw tables of an experiment file; `extends = "tiny"` merges a sibling preset first."""
+    if not path.exists():
+        raise ConfigError(f"{path}: experiment config not found")
+    if path.resolve() in seen:
+        raise ConfigError(f"{path}: `extends` cycle")
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML ({exc})") from exc
+    base_name = raw.pop("extends", None)
+    if base_name is None:
+        return raw
+    base = read_experiment_toml(path.with_name(f"{base_name}.toml"), (*seen, path.resolve()))
+    base.pop("name", None)
+    return _merge(base, raw)
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in top.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(
+            out.get(key), dict) else value
+    return out
+
+
+def load_experiment(path: str | Path, train_overrides: dict[str, Any] | None = None):
+    """Read `manifests/experiments/<name>.toml`; `train_overrides` (None = not given) win."""
+    path = Path(path)
+    raw = read_experiment_toml(path)
+    raw.setdefault("name", path.stem)
+    given = {k: v for k, v in (train_overrides or {}).items() if v is not None}
+    raw["train"] = {**raw.get("train", {}), **given}
+    return experiment_from_dict(raw, str(path))
+
+
+def to_toml(values: dict[str, Any], prefix: str = "") -> str:
+    """A nested dict of scalars/lists as TOML (enough for our configs; no external writer)."""
+    scalars = {k: v for k, v in values.items() if not isinstance(v, dict)}
+    tables = {k: v for k, v in values.items() if isinstance(v, dict)}
+    lines = [f"[{prefix}]"] if prefix and scalars else []
+    lines += [f"{k} = {_toml_value(v)}" for k, v in scalars.items()]
+    text = "\n".join(lines) + ("\n" if lines else "")
+    for key, table in tables.items():
+        text += "\n" + to_toml(table, f"{prefix}.{key}" if prefix else key)
+    return text
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise ConfigError(f"cannot write {type(value).__name__} to TOML")
+
+
+@dataclass
+class PredictConfig:
+    """`flowdrive predict` settings (defaults: stages/predict.toml [params])."""
+
+    split: str = "navtest"
+    batch_size: int = 16
+    checkpoint: str = "last.pt"  # file under data/runs/<run>/checkpoints/
+    figures: int = 0  # PNGs for the first N scenes
+    submission: bool = False  # also write navsim's submission pickle
+    team_name: str = "flowdrive"
+    authors: str = "anonymous"
+    email: str = "none"
+    institution: str = "none"
+    country: str = "none"
+    seed: int = 0  # DDIM start noise
+    num_workers: int = 0
+
+    def validate(self) -> None:
+        if self.batch_size < 1 or self.figures < 0:
+            raise ConfigError("predict.batch_size must be >= 1 and figures >= 0")

@@ -1,0 +1,132 @@
+"""Training data: cache datasets, anchors, field resolution and statistics, a resumable sampler.
+
+The sampler is a deterministic permutation per (seed, epoch), sharded by DDP rank, that can start
+part-way into an epoch: this is what makes `--resume` continue exactly.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset, Sampler, Subset
+
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.manifest import MANIFEST_NAME, read_manifest
+from flowdrive_pipeline.workspace import Workspace
+
+
+class EpochSampler(Sampler[int]):
+    """Shuffled indices of epoch `epoch` for rank `rank` of `world`, from batch `start_batch` on.
+
+    Every rank gets the same number of indices (the permutation is cut to a multiple of
+    world * batch_size), so DDP ranks step in lockstep.
+    """
+
+    def __init__(self, n: int, batch_size: int, seed: int, rank: int = 0, world: int = 1):
+        self.n, self.batch_size, self.seed = n, batch_size, seed
+        self.rank, self.world = rank, world
+        self.epoch, self.start_batch = 0, 0
+
+    def batches_per_epoch(self) -> int:
+        return self.n // (self.batch_size * self.world)
+
+    def set_epoch(self, epoch: int, start_batch: int = 0) -> None:
+        self.epoch, self.start_batch = epoch, start_batch
+
+    def __iter__(self) -> Iterator[int]:
+        g = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
+        order = torch.randperm(self.n, generator=g)[
+            : self.batches_per_epoch() * self.batch_size * self.world
+        ]
+        mine = order.view(-1, self.world, self.batch_size)[:, self.rank]  # (batches, batch)
+        return iter(mine[self.start_batch :].reshape(-1).tolist())
+
+    def __len__(self) -> int:
+        return (self.batches_per_epoch() - self.start_batch) * self.batch_size
+
+
+def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
+    """Stack tensors; keep tokens as a list of str."""
+    batch: dict[str, Any] = {"token": [s["token"] for s in samples]}
+    for key in samples[0]:
+        if key != "token":
+            batch[key] = torch.stack([s[key] for s in samples])
+    return batch
+
+
+def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    return {
+        k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v for k, v in batch.items()
+    }
+
+
+def load_anchors(workspace: Workspace, k: int) -> torch.Tensor:
+    """(K, 8, 2) float32 K-Means anchors of `flowdrive anchors --k K`."""
+    path = workspace.anchors_dir(k) / "anchors.npy"
+    if not path.exists():
+        raise DataError(path, f"missing: run `flowdrive anchors --k {k}`")
+    anchors = np.load(path, allow_pickle=False)
+    if anchors.ndim != 3 or anchors.shape[1:] != (8, 2):
+        raise DataError(path, f"anchors must be (K, 8, 2), got {anchors.shape}")
+    return torch.from_numpy(anchors.astype(np.float32))
+
+
+def resolve_fields(workspace: Workspace, split: str, spec: str) -> str:
+    """The fields param-id for `split`: a literal id, an id with "{split}", or "auto".
+
+    "auto" picks the fields folder built for this split (the newest when there are several).
+    """
+    if spec != "auto":
+        return spec.format(split=split)
+    root = workspace.root / "fields"
+    found = []
+    for folder in sorted(root.glob("*")) if root.exists() else []:
+        manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else None
+        if manifest is not None and manifest.params.get("split") == split:
+            found.append((manifest.created, folder.name))
+    if not found:
+        raise DataError(root, f"no flow fields for split {split!r}: run `flowdrive fields`")
+    return max(found)[1]
+
+
+def fields_grid(workspace: Workspace, param_id: str) -> dict[str, Any]:
+    """The grid description of a fields artifact (its manifest's params and extra)."""
+    path = workspace.fields_dir(param_id) / MANIFEST_NAME
+    if not path.exists():
+        raise DataError(path, "missing: run `flowdrive fields`")
+    raw = json.loads(path.read_text())
+    return {**raw.get("params", {}), **raw.get("extra", {})}
+
+
+def field_statistics(dataset: Dataset, max_samples: int = 64) -> dict[str, float]:
+    """Mean and std of u_risk, u_lane over the first samples (the flow head's standardisation)."""
+    n = min(len(dataset), max_samples)  # type: ignore[arg-type]
+    stats: dict[str, float] = {}
+    for name, key in (("u_risk", "risk"), ("u_lane", "lane")):
+        values = torch.stack([dataset[i][name] for i in range(n)]).double()
+        stats[f"{key}_mean"] = float(values.mean())
+        stats[f"{key}_std"] = max(float(values.std()), 1e-6)
+    return stats
+
+
+def split_held_out(dataset: Dataset, fraction: float, seed: int) -> tuple[Subset, Subset]:
+    """(train, validation) subsets: a seeded `fraction` of the rows held out."""
+    n = len(dataset)  # type: ignore[arg-type]
+    order = torch.randperm(n, generator=torch.Generator().manual_seed(seed)).tolist()
+    n_val = max(1, int(round(n * fraction)))
+    return Subset(dataset, sorted(order[n_val:])), Subset(dataset, sorted(order[:n_val]))
+
+
+def spread_subset(dataset: Dataset, n: int) -> Dataset:
+    """n rows evenly spread over the dataset (all when n <= 0 or the dataset is smaller).
+
+    Spread, not the first n: cache rows are ordered by log, so the first rows are few logs.
+    """
+    size = len(dataset)  # type: ignore[arg-type]
+    if n <= 0 or n >= size:
+        return dataset
+    return Subset(dataset, np.linspace(0, size - 1, n).round().astype(int).tolist())

@@ -1,0 +1,298 @@
+"""The training loop (nanoGPT train.py shape): setup, resume, then one linear loop per epoch.
+
+DDP is one branch: `torchrun` sets RANK / WORLD_SIZE / LOCAL_RANK; gloo on CPU, nccl on GPU;
+rank 0 writes every file. Resume restores model, optimizer, scheduler, step and every rank's RNG
+states, and the sampler restarts the epoch's permutation at the next batch, so N steps in one go
+and N/2 + resume N/2 give the same weights on CPU.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from flowdrive_pipeline import atomic
+from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.model import build_model
+from flowdrive_pipeline.train.checkpoint import (
+    load_checkpoint,
+    restore_rng,
+    rng_state,
+    save_checkpoint,
+)
+from flowdrive_pipeline.train.config import (
+    ExperimentConfig,
+    TrainConfig,
+    experiment_from_dict,
+    to_toml,
+)
+from flowdrive_pipeline.train.data import EpochSampler, collate, to_device
+
+LAST = "last.pt"
+
+
+@dataclass
+class Distributed:
+    rank: int = 0
+    world: int = 1
+    device: torch.device = torch.device("cpu")
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+
+def setup_distributed() -> Distributed:
+    """Read torchrun's environment; start the process group when there are several ranks."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank, local = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
+    cuda = torch.cuda.is_available()
+    device = torch.device(f"cuda:{local}" if cuda else "cpu")
+    if cuda:
+        torch.cuda.set_device(device)
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if cuda else "gloo")
+    return Distributed(rank, world, device)
+
+
+def lr_factor(step: int, warmup: int, total: int, min_ratio: float) -> float:
+    """Linear warmup to 1, then cosine to min_ratio at `total` (DiffusionDrive WarmupCosLR)."""
+    if step < warmup:
+        return (step + 1) / warmup
+    progress = min(1.0, (step - warmup) / max(1, total - warmup))
+    return min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig, total_steps: int):
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    ratio = cfg.min_lr / cfg.lr
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: lr_factor(s, cfg.warmup_steps, total_steps, ratio)
+    )
+    return optimizer, scheduler
+
+
+def autocast(device: torch.device, enabled: bool):
+    if enabled and device.type == "cuda":
+        dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+        return torch.autocast("cuda", dtype=dtype)
+    return nullcontext()
+
+
+def validation_loss(model: torch.nn.Module, dataset: Dataset, cfg: TrainConfig, dd: Distributed):
+    """Mean loss parts over `dataset`, with its own seeded RNG (the training RNG is untouched)."""
+    loader = DataLoader(
+        dataset, batch_size=cfg.batch_size, collate_fn=collate, num_workers=cfg.num_workers
+    )
+    sums: dict[str, float] = {}
+    count = 0
+    model.eval()
+    with torch.random.fork_rng(devices=[dd.device] if dd.device.type == "cuda" else []):
+        torch.manual_seed(cfg.seed + 1)
+        with torch.no_grad():
+            for batch in loader:
+                batch = to_device(batch, dd.device)
+                with autocast(dd.device, cfg.amp):
+                    losses = model.compute_loss(model(batch), batch)
+                n = len(batch["token"])
+                for k, v in losses.items():
+                    sums[k] = sums.get(k, 0.0) + float(v) * n
+                count += n
+    model.train()
+    return {k: v / max(count, 1) for k, v in sums.items()}
+
+
+class MetricsLog:
+    """metrics.jsonl in the run folder, rank 0 only; on resume, rows past the step are dropped."""
+
+    def __init__(self, path: Path, enabled: bool, resume_step: int | None) -> None:
+        self.path, self.enabled = path, enabled
+        if enabled and resume_step is not None and path.exists():
+            rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+            kept = [r for r in rows if r.get("step", 0) <= resume_step]
+            atomic.write_text(path, "".join(json.dumps(r) + "\n" for r in kept))
+        elif enabled and resume_step is None and path.exists():
+            path.unlink()
+
+    def write(self, row: dict[str, Any]) -> None:
+        if self.enabled:
+            with open(self.path, "a") as f:
+                f.write(json.dumps(row) + "\n")
+
+
+@dataclass
+class Trainer:
+    """What one training run holds; `save` and `train_epoch` read it."""
+
+    config: ExperimentConfig
+    run_dir: Path
+    dd: Distributed
+    model: torch.nn.Module  # the raw model (compute_loss, state_dict)
+    net: torch.nn.Module  # the model as called: the DDP wrapper when world > 1
+    optimizer: torch.optim.Optimizer
+    scheduler: Any
+    log: MetricsLog
+    step: int = 0
+
+    def save(self, name: str = LAST) -> None:
+        """Checkpoint (collective under DDP: every rank's RNG state is gathered to rank 0)."""
+        states = [rng_state()]
+        if self.dd.world > 1:
+            states = [None] * self.dd.world
+            dist.all_gather_object(states, rng_state())
+        if self.dd.is_main:
+            save_checkpoint(
+                self.run_dir / "checkpoints" / name,
+                model=self.model.state_dict(),
+                optimizer=self.optimizer.state_dict(),
+                scheduler=self.scheduler.state_dict(),
+                rng=states,
+                step=self.step,
+                config=self.config.to_dict(),
+            )
+
+    def train_epoch(self, loader: DataLoader, bar: tqdm) -> dict[str, float]:
+        """Steps over `loader` until it ends or `stop_after_steps`; returns the mean loss parts."""
+        cfg, sums, count = self.config.train, {}, 0
+        tic = time.perf_counter()
+        for batch in loader:
+            batch = to_device(batch, self.dd.device)
+            with autocast(self.dd.device, cfg.amp):
+                losses = self.model.compute_loss(self.net(batch), batch)
+            self.optimizer.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.grad_clip)
+            self.optimizer.step()
+            self.scheduler.step()
+            self.step += 1
+            parts = {k: float(v.detach()) for k, v in losses.items()}
+            for k, v in parts.items():
+                sums[k] = sums.get(k, 0.0) + v
+            count += 1
+            bar.update(1)
+            bar.set_postfix({k: f"{v:.3g}" for k, v in parts.items()}, refresh=False)
+            if self.step % cfg.log_every == 0:
+                rate = count * cfg.batch_size * self.dd.world / (time.perf_counter() - tic)
+                lr = self.scheduler.get_last_lr()[0]
+                self.log.write(
+                    {
+                        "step": self.step,
+                        "lr": lr,
+                        "samples_per_s": rate,
+                        **{f"loss/{k}": v for k, v in parts.items()},
+                    }
+                )
+            if cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0:
+                self.save()
+            if cfg.stop_after_steps and self.step >= cfg.stop_after_steps:
+                break
+        return {k: v / max(count, 1) for k, v in sums.items()}
+
+
+def build_trainer(
+    config: ExperimentConfig,
+    run_dir: Path,
+    anchors: torch.Tensor | None,
+    steps_per_epoch: int,
+    resume: bool,
+) -> Trainer:
+    """Model, optimizer and scheduler; from the last checkpoint when resuming."""
+    dd = setup_distributed()
+    last = run_dir / "checkpoints" / LAST
+    ckpt = load_checkpoint(last, dd.device) if resume and last.exists() else None
+    if ckpt is not None:  # the architecture comes from the checkpoint, never from today's file
+        saved = experiment_from_dict(ckpt["config"], str(last))
+        config = ExperimentConfig(name=saved.name, model=saved.model, train=config.train)
+        anchors = ckpt["model"].get("anchors", anchors)
+    torch.manual_seed(config.train.seed)
+    model = build_model(config.model, anchors).to(dd.device)
+    total = config.train.epochs * steps_per_epoch
+    optimizer, scheduler = make_optimizer(model, config.train, total)
+    step = 0
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        scheduler.load_state_dict(ckpt["scheduler"])
+        step = int(ckpt["step"])
+        restore_rng(ckpt["rng"][dd.rank])
+    else:
+        torch.manual_seed(config.train.seed + 1000 * (dd.rank + 1))  # per-rank training noise
+    net = model
+    if dd.world > 1:
+        net = DistributedDataParallel(
+            model, device_ids=[dd.device] if dd.device.type == "cuda" else None
+        )
+    log = MetricsLog(run_dir / "metrics.jsonl", dd.is_main, step if ckpt is not None else None)
+    return Trainer(config, run_dir, dd, model, net, optimizer, scheduler, log, step)
+
+
+def run_training(
+    config: ExperimentConfig,
+    run_dir: Path,
+    train_set: Dataset,
+    val_set: Dataset,
+    anchors: torch.Tensor | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train `config` on `train_set`; per-epoch validation on `val_set`; returns a summary."""
+    cfg = config.train
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    sampler = EpochSampler(len(train_set), cfg.batch_size, cfg.seed, rank, world)
+    per_epoch = sampler.batches_per_epoch()
+    if per_epoch == 0:
+        raise ConfigError(f"{len(train_set)} training samples < batch_size x ranks")
+    tr = build_trainer(config, run_dir, anchors, per_epoch, resume)
+    if tr.dd.is_main:
+        atomic.write_text(run_dir / "config.toml", to_toml(tr.config.to_dict()))
+    bar = tqdm(
+        total=cfg.epochs * per_epoch,
+        initial=tr.step,
+        disable=not (progress and tr.dd.is_main),
+        desc=f"train {config.name}",
+        dynamic_ncols=True,
+    )
+    history = []
+    for epoch in range(tr.step // per_epoch, cfg.epochs):
+        sampler.set_epoch(epoch, tr.step - epoch * per_epoch)
+        loader = DataLoader(
+            train_set,
+            batch_size=cfg.batch_size,
+            sampler=sampler,
+            collate_fn=collate,
+            num_workers=cfg.num_workers,
+        )
+        train_means = tr.train_epoch(loader, bar)
+        if tr.step < (epoch + 1) * per_epoch:  # stopped mid-epoch
+            tr.save()
+            break
+        val = validation_loss(tr.model, val_set, cfg, tr.dd) if tr.dd.is_main else {}
+        row = {
+            "epoch": epoch + 1,
+            "step": tr.step,
+            **{f"train/{k}": v for k, v in train_means.items()},
+            **{f"val/{k}": v for k, v in val.items()},
+        }
+        tr.log.write(row)
+        history.append(row)
+        tr.save()
+        if cfg.stop_after_steps and tr.step >= cfg.stop_after_steps:
+            break
+    bar.close()
+    return {"step": tr.step, "epochs": history, "model": tr.model}

@@ -1,0 +1,105 @@
+"""Inference over a cached split: predictions parquet, navsim-style submission pickle, figures.
+
+The model and its config come from the checkpoint alone (`torch.load(weights_only=True)`).
+The submission pickle follows navsim's layout without navsim classes: each trajectory is stored
+as a plain (8, 3) float32 numpy array of (x, y, heading) poses, not a `Trajectory` object.
+"""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from flowdrive_pipeline import atomic
+from flowdrive_pipeline.model import build_model
+from flowdrive_pipeline.predictions import write_predictions
+from flowdrive_pipeline.train.checkpoint import load_checkpoint
+from flowdrive_pipeline.train.config import ExperimentConfig, PredictConfig, experiment_from_dict
+from flowdrive_pipeline.train.data import collate, to_device
+from flowdrive_pipeline.train.figures import BEV_EXTENT, scene_figure
+
+
+def load_trained_model(checkpoint: Path, device: torch.device) -> tuple[torch.nn.Module, ExperimentConfig]:
+    """The model of a checkpoint, in eval mode, built from the config stored in it."""
+    ckpt = load_checkpoint(checkpoint, device)
+    config = experiment_from_dict(ckpt["config"], str(checkpoint))
+    model = build_model(config.model, ckpt["model"].get("anchors"))
+    model.load_state_dict(ckpt["model"])
+    return model.to(device).eval(), config
+
+
+def predict_dataset(model: torch.nn.Module, dataset: Dataset, cfg: PredictConfig,
+                    device: torch.device, keep: int = 0) -> dict[str, Any]:
+    """All modes and scores for every sample; the first `keep` samples' inputs for figures."""
+    loader = DataLoader(dataset, batch_size=cfg.batch_size, collate_fn=collate,
+                        num_workers=cfg.num_workers)
+    generator = torch.Generator(device).manual_seed(cfg.seed)
+    tokens: list[str] = []
+    poses, scores, kept = [], [], []
+    for batch in tqdm(loader, desc="predict", dynamic_ncols=True):
+        batch = to_device(batch, device)
+        out = model.predict(batch, generator)
+        tokens += list(batch["token"])
+        poses.append(out["poses"].float().cpu().numpy())  # (B, K, 8, 3)
+        scores.append(out["scores"].float().cpu().numpy())  # (B, K)
+        for i in range(len(batch["token"])):
+            if len(kept) < keep:
+                kept.append(_figure_inputs(batch, out, i))
+    return {"tokens": tokens, "poses": np.concatenate(poses), "scores": np.concatenate(scores),
+            "figures": kept}
+
+
+def _figure_inputs(batch: dict[str, Any], out: dict[str, Any], i: int) -> dict[str, Any]:
+    item = {
+        "token": batch["token"][i],
+        "camera": batch["camera"][i].cpu().numpy(),
+        "lidar": batch["lidar_bev"][i, 0].float().cpu().numpy(),
+        "gt": batch["trajectory"][i].cpu().numpy() if "trajectory" in batch else None,
+        "poses": out["poses"][i].float().cpu().numpy(),
+        "scores": out["scores"][i].float().cpu().numpy(),
+    }
+    item["fields"] = out["fields"][i].float().cpu().numpy() if "fields" in out else None
+    return item
+
+
+def submission(tokens: list[str], poses: np.ndarray, cfg: PredictConfig) -> dict[str, Any]:
+    """navsim submission layout; trajectories as (8, 3) float32 arrays (no navsim classes)."""
+    return {
+        "team_name": cfg.team_name,
+        "authors": [a.strip() for a in cfg.authors.split(",")],
+        "email": cfg.email,
+        "institution": cfg.institution,
+        "country / region": cfg.country,
+        "first_stage_predictions": [
+            {tok: np.asarray(p, np.float32) for tok, p in zip(tokens, poses, strict=True)}
+        ],
+        "second_stage_predictions": [],
+    }
+
+
+def run_prediction(run_dir: Path, dataset: Dataset, cfg: PredictConfig, device: torch.device,
+                   field_extent: tuple[float, float, float, float] = BEV_EXTENT) -> dict[str, Path]:
+    """Predict `dataset` with the run's checkpoint; write parquet (+ pickle, + figures)."""
+    model, _ = load_trained_model(run_dir / "checkpoints" / cfg.checkpoint, device)
+    result = predict_dataset(model, dataset, cfg, device, keep=cfg.figures)
+    selected = result["scores"].argmax(axis=1)  # (T,)
+    written = {"predictions": run_dir / "predictions" / f"{cfg.split}.parquet"}
+    write_predictions(written["predictions"], result["tokens"], result["poses"], result["scores"],
+                      selected)
+    if cfg.submission:
+        chosen = result["poses"][np.arange(len(selected)), selected]  # (T, 8, 3)
+        written["submission"] = run_dir / "predictions" / f"{cfg.split}_submission.pkl"
+        atomic.write_bytes(written["submission"], pickle.dumps(submission(result["tokens"], chosen, cfg)))
+    for item in result["figures"]:
+        path = run_dir / "figures" / cfg.split / f"{item['token']}.png"
+        scene_figure(path, item["token"], item["camera"], item["lidar"], item["poses"],
+                     item["scores"], int(item["scores"].argmax()), item["gt"], item["fields"],
+                     field_extent)
+        written[f"figure:{item['token']}"] = path
+    return written

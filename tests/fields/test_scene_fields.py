@@ -1,0 +1,89 @@
+"""Scene fields against a direct evaluation of eq. 2 and 3 at sample cells of a hand-built
+scene (the route geometry and distances are worked out by hand in the comments)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.fields.potentials import FieldGrid
+from flowdrive_pipeline.fields.scene_fields import FieldParams, risk_agents, scene_fields
+from flowdrive_pipeline.navsim.map_api import MapAPI
+from flowdrive_pipeline.navsim.scene import Scene
+
+from .conftest import AGENTS, CONNECTOR_LENGTH, route_map, route_scene
+
+PARAMS = FieldParams(sigma=10.0, eta=1.0, k_lat=1.0, k_lon=10.0)
+
+
+def _cell(grid: FieldGrid, x: float, y: float) -> tuple[int, int]:
+    """Index of the cell whose centre is at ego-frame (x, y)."""
+    return int((x - grid.x_min) / grid.resolution), int((y - grid.y_min) / grid.resolution)
+
+
+def test_risk_agents_exclude_the_ego() -> None:
+    np.testing.assert_allclose(risk_agents(route_scene().current.annotations), AGENTS)
+
+
+@pytest.mark.parametrize("x, y", [(0.5, 0.5), (10.5, 3.5), (-20.5, 20.5), (31.5, -31.5)])
+def test_u_risk_matches_eq2(route: tuple[Scene, MapAPI], x: float, y: float) -> None:
+    scene, map_api = route
+    out = scene_fields(scene, map_api, PARAMS)
+    direct = sum(math.exp(-((x - ax) ** 2 + (y - ay) ** 2) / (2 * 10.0**2)) for ax, ay in AGENTS)
+    assert math.isclose(out["u_risk_raw"][_cell(PARAMS.grid, x, y)], direct, rel_tol=1e-5)
+
+
+# (ego x, ego y) -> expected U_lane; global = ego + (50, 2) since the ego heading is 0
+LANE_CASES = [
+    # global (75.5, 3.5): nearest lane 2 (d 0.5), s = 15.5, L = 50
+    (25.5, 1.5, 0.5 * 0.5**2 + 10 * (50 - 15.5)),
+    # global (29.5, 0.5): nearest lane 1 (d 0.5), s = 29.5, L = 50 + connector + lane 2
+    (-20.5, -1.5, 0.5 * 0.5**2 + 10 * (50 + CONNECTOR_LENGTH + 50 - 29.5)),
+    # global (29.5, 22.5): lane 1 at d 22.5 beats the connector (30.4) and lane 2 (35.7);
+    # off-route lane 3 (d 42.5) is ignored anyway
+    (-20.5, 20.5, 0.5 * 22.5**2 + 10 * (50 + CONNECTOR_LENGTH + 50 - 29.5)),
+    # global (29.5, -17.5): off-route lane 3 is 2.5 m away but only route lanes attract: d 17.5
+    (-20.5, -19.5, 0.5 * 17.5**2 + 10 * (50 + CONNECTOR_LENGTH + 50 - 29.5)),
+]
+
+
+@pytest.mark.parametrize("x, y, expected", LANE_CASES)
+def test_u_lane_matches_eq3(route: tuple[Scene, MapAPI], x: float, y: float,
+                            expected: float) -> None:
+    scene, map_api = route
+    out = scene_fields(scene, map_api, PARAMS)
+    assert math.isclose(out["u_lane_raw"][_cell(PARAMS.grid, x, y)], expected, rel_tol=1e-5)
+
+
+def test_stored_fields_are_bounded_and_flows_are_their_gradients(
+        route: tuple[Scene, MapAPI]) -> None:
+    scene, map_api = route
+    out = scene_fields(scene, map_api, PARAMS)
+    assert out["u_risk"].shape == (64, 64) and out["flow_lane"].shape == (2, 64, 64)
+    np.testing.assert_allclose(out["u_risk"], np.minimum(out["u_risk_raw"] / 2.0, 1.0), rtol=1e-6)
+    lane = out["u_lane_raw"].astype(np.float64)
+    np.testing.assert_allclose(out["u_lane"], np.minimum((lane - lane.min()) / 1000.0, 1.0),
+                               atol=1e-5)
+    for name in ("u_risk", "u_lane"):
+        assert out[name].min() >= 0.0 and out[name].max() <= 1.0
+    gx, gy = np.gradient(out["u_lane"].astype(np.float64), 1.0)
+    np.testing.assert_allclose(out["flow_lane"], -np.stack([gx, gy]), atol=1e-5)
+    # flow near the route points forward (+x, lower remaining length) and towards the lane
+    i, j = _cell(PARAMS.grid, -20.5, 5.5)  # global (29.5, 7.5): left of lane 1
+    assert out["flow_lane"][0, i, j] > 0 and out["flow_lane"][1, i, j] < 0
+
+
+def test_sigma_in_cells_scales_with_resolution(route: tuple[Scene, MapAPI]) -> None:
+    scene, map_api = route
+    grid = FieldGrid(resolution=2.0)
+    in_cells = scene_fields(scene, map_api, FieldParams(sigma=5.0, sigma_unit="cells", grid=grid))
+    in_m = scene_fields(scene, map_api, FieldParams(sigma=10.0, sigma_unit="m", grid=grid))
+    np.testing.assert_allclose(in_cells["u_risk_raw"], in_m["u_risk_raw"])
+
+
+def test_scene_without_route_fails_with_a_reason() -> None:
+    with pytest.raises(DataError, match="no route lanes"):
+        scene_fields(route_scene(roadblocks=(999,)), route_map(), PARAMS)
