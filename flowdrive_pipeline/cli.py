@@ -38,7 +38,6 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("evaluate", "flowdrive_pipeline.metrics.command", "evaluate"),
     ("score-vocab", "flowdrive_pipeline.metrics.command", "score_vocab"),
     ("report", "flowdrive_pipeline.report.command", "report"),
-    ("sweep", "flowdrive_pipeline.report.command", "sweep"),
 )
 
 

@@ -17,8 +17,9 @@ from flowdrive_pipeline.metrics.metric_cache import MetricCache
 from flowdrive_pipeline.metrics.scorer import ScenePrep, SubScores, score_states
 from flowdrive_pipeline.metrics.simulation import (
     initial_state_array,
+    interpolate_poses,
     simulate_lqr_bicycle,
-    simulate_trajectories,
+    simulate_many,
 )
 
 METRICS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")
@@ -47,34 +48,55 @@ def _as_dict(sub: SubScores, sel: slice | np.ndarray) -> dict[str, np.ndarray]:
     return {name: getattr(sub, name)[sel] for name in ("nc", "dac", "ddc", "tlc", "ttc", "lk", "hc")}
 
 
-def human_metrics(cache: MetricCache, prep: ScenePrep) -> dict[str, np.ndarray]:
-    """The logged future scored alone and without history (so its HC is 1, its EP never 0)."""
-    states = simulate_trajectories(cache.human_trajectory[None], cache.ego_state)
-    sub = score_states(states, cache, prep, past=None)
-    out = _as_dict(sub, slice(None))
-    out["ep"] = np.ones(1)  # a lone proposal is its own normaliser: EP > 0 (§1.2)
-    return out
+def scene_references(cache: MetricCache, local_poses: np.ndarray) -> np.ndarray:
+    """(K, 8, 3) agent poses -> (K + 2, 41, 3) global references: PDM-Closed, the K agents, and
+    the logged human future (for the false-positive filter)."""
+    agent = interpolate_poses(local_poses, cache.ego_state[:3])
+    human = interpolate_poses(cache.human_trajectory[None], cache.ego_state[:3])
+    return np.concatenate([cache.pdm_trajectory[None], agent, human])
+
+
+def score_simulated(cache: MetricCache, prep: ScenePrep, states: np.ndarray,
+                    human_filter: bool = True) -> TrajectoryScores:
+    """Sub-metrics (EC excluded) of the K agents in simulated `states` (K + 2, 41, 11).
+
+    Each agent is normalised against the PDM-Closed reference exactly as navsim's lone agent
+    proposal: EP = raw / max(PDM raw x multiplier, own raw x multiplier) above 5 m, else 1.
+    The human is scored as a lone proposal without history (HC 1, EP > 0; §1.2), so one
+    batched `score_states` call serves all three roles; the human's HC is never used.
+    """
+    sub = score_states(states, cache, prep, past=cache.past_human_states)
+    agents = slice(1, len(states) - 1)
+    metrics = _as_dict(sub, agents)
+    pdm_norm = sub.progress[0] * sub.multiplier[0]
+    raw = sub.progress[agents]
+    norm = np.maximum(pdm_norm, raw * sub.multiplier[agents])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        metrics["ep"] = np.where(norm > PROGRESS_DISTANCE_THRESHOLD, np.clip(raw / norm, 0.0, 1.0), 1.0)
+    if human_filter:
+        human = _as_dict(sub, slice(-1, None))
+        human["hc"], human["ep"] = np.ones(1), np.ones(1)
+        for name in FILTERED:
+            if human[name][0] == 0.0:
+                metrics[name] = np.ones_like(metrics[name])
+    return TrajectoryScores(metrics, states[agents])
 
 
 def score_trajectories(cache: MetricCache, prep: ScenePrep, local_poses: np.ndarray,
                        human_filter: bool = True) -> TrajectoryScores:
-    """(K, 8, 3) ego-frame trajectories -> sub-metrics (EC excluded) for each, each normalised
-    against the PDM-Closed reference exactly as if it were navsim's lone agent proposal."""
-    pdm = simulate_lqr_bicycle(cache.pdm_trajectory[None], initial_state_array(cache.ego_state))
-    agent = simulate_trajectories(local_poses, cache.ego_state)  # (K, 41, 11)
-    sub = score_states(np.concatenate([pdm, agent]), cache, prep, past=cache.past_human_states)
-    metrics = _as_dict(sub, slice(1, None))
-    pdm_norm = sub.progress[0] * sub.multiplier[0]
-    raw = sub.progress[1:]
-    norm = np.maximum(pdm_norm, raw * sub.multiplier[1:])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        metrics["ep"] = np.where(norm > PROGRESS_DISTANCE_THRESHOLD, np.clip(raw / norm, 0.0, 1.0), 1.0)
-    if human_filter:
-        human = human_metrics(cache, prep)
-        for name in FILTERED:
-            if human[name][0] == 0.0:
-                metrics[name] = np.ones_like(metrics[name])
-    return TrajectoryScores(metrics, agent)
+    """(K, 8, 3) ego-frame trajectories of one scene -> their sub-metrics (EC excluded)."""
+    refs = scene_references(cache, local_poses)
+    states = simulate_lqr_bicycle(refs, initial_state_array(cache.ego_state))
+    return score_simulated(cache, prep, states, human_filter)
+
+
+def score_scenes(caches: list[MetricCache], preps: list[ScenePrep], poses: list[np.ndarray],
+                 human_filter: bool = True) -> list[TrajectoryScores]:
+    """Several scenes with one batched simulation (amortises the per-step Python overhead)."""
+    refs = [scene_references(c, p) for c, p in zip(caches, poses, strict=True)]
+    states = simulate_many(refs, [c.ego_state for c in caches])
+    return [score_simulated(c, pr, st, human_filter)
+            for c, pr, st in zip(caches, preps, states, strict=True)]
 
 
 def epdms(metrics: dict[str, np.ndarray]) -> np.ndarray:

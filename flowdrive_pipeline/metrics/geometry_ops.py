@@ -113,21 +113,10 @@ class Polyline:
         self.tree = cKDTree(self.points)
         self.line = shapely.LineString(self.points)
 
-    def distance_exceeds(self, xy: np.ndarray, limit: float) -> np.ndarray:
-        """(P, 2) -> (P,) shapely distance(point, line) > limit. Any point of a segment lies
-        within max_segment / 2 of a vertex, so the nearest-vertex distance d bounds the line
-        distance to [d - max_segment / 2, d]."""
-        d, _ = self.tree.query(xy)
-        out = d - self.max_segment / 2.0 > limit
-        unsure = np.flatnonzero((d > limit) & ~out)
-        if len(unsure):
-            out[unsure] = shapely.distance(shapely.points(xy[unsure]), self.line) > limit
-        return out
-
-    def project(self, xy: np.ndarray) -> np.ndarray:
-        """(P, 2) -> (P,) arc length of the nearest line point (shapely line_locate_point)."""
-        if len(self.points) < 2:
-            return np.zeros(len(xy))
+    def _nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact nearest line point over the segments next to the 16 nearest vertices:
+        (P,) distance, (P,) arc length, (P,) complete. Complete when every vertex within
+        (distance + max segment) was examined: both ends of the nearest segment lie there."""
         k = min(16, len(self.points))
         d, idx = self.tree.query(xy, k=k)
         d, idx = d.reshape(len(xy), k), idx.reshape(len(xy), k)
@@ -135,15 +124,37 @@ class Polyline:
         a, b = self.points[seg], self.points[seg + 1]  # (P, 2k, 2)
         ab = b - a
         t = np.clip(((xy[:, None] - a) * ab).sum(-1) / np.maximum((ab**2).sum(-1), 1e-18), 0.0, 1.0)
-        foot = a + t[..., None] * ab
-        dist = np.linalg.norm(xy[:, None] - foot, axis=-1)
-        dist = np.where(np.isclose(dist, dist.min(1, keepdims=True), rtol=0, atol=1e-9), dist, np.inf)
-        best = np.argmin(seg + np.where(np.isinf(dist), 1 << 30, 0), axis=1)  # first segment on ties
+        dist = np.linalg.norm(xy[:, None] - (a + t[..., None] * ab), axis=-1)  # (P, 2k)
+        best_d = dist.min(1)
+        tied = dist <= best_d[:, None] + 1e-9
+        best = np.argmin(np.where(tied, seg, 1 << 30), axis=1)  # first segment on ties
         rows = np.arange(len(xy))
         s = seg[rows, best]
-        out = self.arc[s] + t[rows, best] * (self.arc[s + 1] - self.arc[s])
-        # complete only if every vertex within (nearest distance + max segment) was examined
-        unsure = np.flatnonzero(d[:, -1] <= dist.min(1) + self.max_segment) if k < len(self.points) else []
+        arc = self.arc[s] + t[rows, best] * (self.arc[s + 1] - self.arc[s])
+        complete = (d[:, -1] > best_d + self.max_segment) | (k == len(self.points))
+        return best_d, arc, complete
+
+    def distance_exceeds(self, xy: np.ndarray, limit: float) -> np.ndarray:
+        """(P, 2) -> (P,) shapely distance(point, line) > limit. Any point of a segment lies
+        within max_segment / 2 of a vertex, so the nearest-vertex distance d bounds the line
+        distance to [d - max_segment / 2, d]; only points in between are computed exactly."""
+        d, _ = self.tree.query(xy)
+        out = d - self.max_segment / 2.0 > limit
+        unsure = np.flatnonzero((d > limit) & ~out)
         if len(unsure):
-            out[unsure] = shapely.line_locate_point(self.line, shapely.points(xy[unsure]))
+            dist, _, complete = self._nearest(xy[unsure])
+            out[unsure] = dist > limit
+            redo = unsure[~complete]
+            if len(redo):
+                out[redo] = shapely.distance(shapely.points(xy[redo]), self.line) > limit
+        return out
+
+    def project(self, xy: np.ndarray) -> np.ndarray:
+        """(P, 2) -> (P,) arc length of the nearest line point (shapely line_locate_point)."""
+        if len(self.points) < 2:
+            return np.zeros(len(xy))
+        _, out, complete = self._nearest(xy)
+        redo = np.flatnonzero(~complete)
+        if len(redo):
+            out[redo] = shapely.line_locate_point(self.line, shapely.points(xy[redo]))
         return out

@@ -45,6 +45,7 @@ class ScenePrep:
     route_lanes: np.ndarray  # (R,) on-route lane / connector polygons
     lane_polygons: np.ndarray  # (M,) lane and connector polygons
     drivable: np.ndarray  # (D,) ROADBLOCK / INTERSECTION / CARPARK polygons
+    centerline: G.Polyline | None = None
     red_polygons: list[tuple[shapely.Geometry, np.ndarray]] = field(default_factory=list)
 
     @classmethod
@@ -68,7 +69,7 @@ class ScenePrep:
             stopped=(cache.agent_types >= NUM_AGENT_TYPES) | (cache.agent_speed <= STOPPED_TRACK_SPEED),
             intersections=cache.drivable_polygons[cache.drivable_kinds == INTERSECTION],
             route_lanes=cache.on_route_lane_polygons, lane_polygons=cache.lane_polygons,
-            drivable=cache.drivable_polygons, red_polygons=red,
+            drivable=cache.drivable_polygons, red_polygons=red, centerline=G.Polyline(cache.centerline),
         )
 
 
@@ -202,10 +203,10 @@ def traffic_light_compliance(coords: np.ndarray, prep: ScenePrep) -> np.ndarray:
     return ok
 
 
-def raw_progress(coords: np.ndarray, centerline: shapely.LineString) -> np.ndarray:
+def raw_progress(coords: np.ndarray, centerline: G.Polyline) -> np.ndarray:
     """_calculate_progress: centreline projection of the last minus the first centre, >= 0."""
-    start = shapely.line_locate_point(centerline, shapely.points(coords[:, 0, 4]))
-    end = shapely.line_locate_point(centerline, shapely.points(coords[:, -1, 4]))
+    start = centerline.project(coords[:, 0, 4])
+    end = centerline.project(coords[:, -1, 4])
     return np.maximum(end - start, 0.0)
 
 
@@ -239,12 +240,11 @@ def time_to_collision(states: np.ndarray, coords: np.ndarray, areas: EgoAreas, p
     return score
 
 
-def lane_keeping(coords: np.ndarray, areas: EgoAreas, centerline: shapely.LineString) -> np.ndarray:
+def lane_keeping(coords: np.ndarray, areas: EgoAreas, centerline: G.Polyline) -> np.ndarray:
     """_calculate_lane_keeping: > 0.5 m from the centreline for 20 consecutive non-intersection
     steps -> 0 (intersection steps neither count nor reset)."""
     shape = coords.shape[:2]
-    deviation = shapely.distance(shapely.points(coords[:, :, 4].reshape(-1, 2)), centerline).reshape(shape)
-    exceed = deviation > LK_LIMIT
+    exceed = centerline.distance_exceeds(coords[:, :, 4].reshape(-1, 2), LK_LIMIT).reshape(shape)
     run = np.zeros(shape[0], np.int32)
     failed = np.zeros(shape[0], bool)
     for step in range(shape[1]):
@@ -277,7 +277,7 @@ def score_states(states: np.ndarray, cache: MetricCache, prep: ScenePrep,
     """All sub-metrics of (B, 41, 11) simulated states (PDMScorer.score_proposals)."""
     coords = G.ego_coords(states)  # (B, T, 5, 2)
     areas = ego_areas(coords, states[..., :2], prep)
-    centerline = cache.centerline_line
+    centerline = prep.centerline
     return SubScores(
         nc=no_at_fault_collision(states, coords, areas, prep),
         dac=np.where(areas.non_drivable.any(-1), 0.0, 1.0),

@@ -195,7 +195,7 @@ def _propagate(state: np.ndarray, accel_cmd: np.ndarray, steer_rate_cmd: np.ndar
 
 def simulate_lqr_bicycle(reference: np.ndarray, initial_state: np.ndarray,
                          wheel_base: float = PACIFICA.wheel_base) -> np.ndarray:
-    """(B, 41, 3) global reference poses + (11,) initial state -> (B, 41, 11) simulated states.
+    """(B, 41, 3) global reference poses + (11,) or (B, 11) initial states -> (B, 41, 11).
 
     pdm_simulator.py::simulate_proposals: state 0 is the initial state, then 40 tracker +
     motion-model steps of 0.1 s.
@@ -215,3 +215,13 @@ def simulate_trajectories(local_poses: np.ndarray, ego_state: np.ndarray) -> np.
     """(B, 8, 3) ego-frame predicted poses + (7,) cached ego state -> (B, 41, 11) states."""
     reference = interpolate_poses(local_poses, ego_state[:3])
     return simulate_lqr_bicycle(reference, initial_state_array(ego_state))
+
+
+def simulate_many(references: list[np.ndarray], ego_states: list[np.ndarray]) -> list[np.ndarray]:
+    """One batched simulation for several scenes: global references (B_i, 41, 3) each from its
+    own cached ego state (7,) -> simulated states (B_i, 41, 11) each."""
+    sizes = [len(r) for r in references]
+    init = np.concatenate([np.repeat(initial_state_array(e)[None], n, 0)
+                           for e, n in zip(ego_states, sizes, strict=True)])
+    states = simulate_lqr_bicycle(np.concatenate(references), init)
+    return np.split(states, np.cumsum(sizes)[:-1])

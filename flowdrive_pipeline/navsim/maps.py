@@ -32,6 +32,8 @@ from flowdrive_pipeline.workspace import Workspace
 
 MAP_PARQUET_VERSION = 1
 _METADATA_KEY = b"flowdrive_map"
+# parquet path -> (gpkg mtime, gpkg size, parquet mtime) last verified fresh in this process
+_FRESH: dict[str, tuple[int, int, int | None]] = {}
 
 
 def _source_stamp(gpkg: Path) -> dict[str, object]:
@@ -140,6 +142,18 @@ def load_map(workspace: Workspace, map_name: str) -> MapAPI:
     if not gpkg.is_file():
         raise DataError(gpkg, f"map GeoPackage of {location!r} not found")
     parquet = workspace.map_parquet(location)
-    if not is_map_parquet_fresh(gpkg, parquet):
-        convert_map(gpkg, parquet)
-    return _load_parquet(str(parquet.resolve()), os.stat(parquet).st_mtime_ns)
+    gpkg_stat = gpkg.stat()
+    seen = (gpkg_stat.st_mtime_ns, gpkg_stat.st_size, _mtime_ns(parquet))
+    if _FRESH.get(str(parquet)) != seen:  # skip re-reading the parquet schema on every call
+        if not is_map_parquet_fresh(gpkg, parquet):
+            convert_map(gpkg, parquet)
+        seen = (gpkg_stat.st_mtime_ns, gpkg_stat.st_size, _mtime_ns(parquet))
+        _FRESH[str(parquet)] = seen
+    return _load_parquet(str(parquet.resolve()), seen[2])
+
+
+def _mtime_ns(path: Path) -> int | None:
+    try:
+        return os.stat(path).st_mtime_ns
+    except FileNotFoundError:
+        return None

@@ -26,7 +26,8 @@ ELEVATION_MIN_DEG, ELEVATION_MAX_DEG = -25.0, 10.0  # a 32-beam unit's vertical 
 NUM_LIDARS = 5
 RANGE_NOISE_STD = 0.02  # m
 INTENSITY_NOISE_STD = 2.0
-MATERIAL_RESOLUTION = 0.1  # m, ground-material grid for intensities
+MATERIAL_RESOLUTION = 0.1  # m, ground-material grid for intensities near the car
+NEAR_GRID_RANGE = 30.0  # m, half-size of that fine grid
 # Intensity (0-255) by material: retro-reflective paint and signs bright, asphalt dark.
 GROUND_INTENSITY: dict[Material, float] = {
     Material.OFFROAD: 8.0, Material.WALKWAY: 30.0, Material.CARPARK: 14.0, Material.ROAD: 12.0,
@@ -193,13 +194,32 @@ def _intensity(render_map: RenderMap, xyz: np.ndarray, on_box: np.ndarray, box: 
     classes = np.array([CLASS_INTENSITY.get(n, UNKNOWN_CLASS_INTENSITY) for n in names]
                        if names is not None else [])
     out[on_box] = classes[box[on_box]] if len(classes) else CLASS_INTENSITY["vehicle"]
-    ground = ~on_box
-    if ground.any():
-        centre = lidar2world[:2, 3]
-        grid = rasterize_materials(render_map, centre, max_range, MATERIAL_RESOLUTION)
-        world = xyz[ground] @ lidar2world[:3, :3].T + lidar2world[:3, 3]  # (G, 3)
-        cell = np.floor((world[:, :2] - (centre - max_range)) / MATERIAL_RESOLUTION).astype(int)
+    ground = np.flatnonzero(~on_box)
+    if len(ground):
+        xy = xyz[ground] @ lidar2world[:2, :3].T + lidar2world[:2, 3]  # (G, 2) global
+        out[ground] = _GROUND_TABLE[ground_materials(render_map, xy, lidar2world[:2, 3],
+                                                     max_range)]
+    return out
+
+
+_GROUND_TABLE = np.array([GROUND_INTENSITY[m] for m in sorted(Material)])
+
+
+def ground_materials(render_map: RenderMap, xy: np.ndarray, centre: np.ndarray,
+                     max_range: float) -> np.ndarray:
+    """Material (G,) under global ground points (G, 2) within `max_range` of `centre` (2,).
+
+    Two grids: fine (MATERIAL_RESOLUTION) near the car where the rings are dense and lane
+    paint is resolved, 4× coarser beyond NEAR_GRID_RANGE where returns are sparse.
+    """
+    out = np.zeros(len(xy), dtype=np.int64)
+    near = np.abs(xy - centre).max(1) < min(NEAR_GRID_RANGE, max_range)
+    for subset, half, resolution in ((near, min(NEAR_GRID_RANGE, max_range), MATERIAL_RESOLUTION),
+                                     (~near, max_range, 4 * MATERIAL_RESOLUTION)):
+        if not subset.any():
+            continue
+        grid = rasterize_materials(render_map, centre, half, resolution)
+        cell = np.floor((xy[subset] - (centre - half)) / resolution).astype(np.int64)
         cell = np.clip(cell, 0, grid.shape[0] - 1)
-        table = np.array([GROUND_INTENSITY[Material(m)] for m in range(len(Material))])
-        out[ground] = table[grid[cell[:, 1], cell[:, 0]]]
+        out[subset] = grid[cell[:, 1], cell[:, 0]]
     return out

@@ -98,7 +98,7 @@ def build_layers(network: RoadNetwork, groups: dict[tuple[int, int], list[int]],
                                                     R.JUNCTION_HALF + R.CROSSWALK_DEPTH, R.KERB_HALF))
             u = R.ARM_VECTORS[arm]
             mid, across = c + u * (R.JUNCTION_HALF + R.CROSSWALK_DEPTH / 2), np.array([-u[1], u[0]])
-            reach = R.KERB_HALF + R.SIDEWALK_WIDTH / 2  # sidewalk centre to sidewalk centre
+            reach = R.KERB_HALF + 0.5  # from just inside one sidewalk to the other
             line = Polyline(resample(np.stack([mid - reach * across, mid + reach * across])))
             network.crosswalk_lines.append((junction.index, arm, line))
     # roadblocks, lanes, boundaries, stop lines, crosswalks, parking strips, sidewalks

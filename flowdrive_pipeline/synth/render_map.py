@@ -28,6 +28,7 @@ KERB_WIDTH = 0.3  # m
 STRIPE_WIDTH = 0.5  # m, zebra bars and gaps
 PIECE_LENGTH = 20.0  # m, long lines are cut into pieces of at most this length
 PROBE_OFFSET = 0.8  # m, side probes that decide what kind of line a boundary is
+SIMPLIFY_TOLERANCE = 0.02  # m
 
 
 class Material(IntEnum):
@@ -157,14 +158,13 @@ def zebra_stripes(crosswalks: np.ndarray) -> np.ndarray:
     return polygon_parts(np.concatenate(stripes)) if stripes else np.array([], dtype=object)
 
 
-def classify_boundaries(boundaries: np.ndarray, map_api: MapAPI,
-                        drivable: shapely.Geometry) -> dict[Material, np.ndarray]:
+def classify_boundaries(boundaries: np.ndarray, map_api: MapAPI) -> dict[Material, np.ndarray]:
     """Split lane boundaries into dashed dividers, solid edge lines and centre lines.
 
     Probes PROBE_OFFSET either side of each boundary's midpoint: both in the same roadblock ->
-    a lane divider (dashed); both drivable but in different roadblocks -> the line between
-    opposing roadblocks (yellow); otherwise the road edge (solid white). Boundaries whose
-    midpoint is inside an intersection are not painted (connector boundaries).
+    a lane divider (dashed); in two different roadblocks -> the line between opposing
+    roadblocks (yellow); otherwise the road edge (solid white, also beside a car park strip).
+    Boundaries whose midpoint is inside an intersection are not painted (connector boundaries).
     """
     if len(boundaries) == 0:
         return {}
@@ -180,12 +180,11 @@ def classify_boundaries(boundaries: np.ndarray, map_api: MapAPI,
     left, right = centre + PROBE_OFFSET * normal, centre - PROBE_OFFSET * normal
     group_left = _containing_row(map_api, layers.LANE_GROUPS, left)
     group_right = _containing_row(map_api, layers.LANE_GROUPS, right)
-    drivable_left = shapely.contains_xy(drivable, left[:, 0], left[:, 1])
-    drivable_right = shapely.contains_xy(drivable, right[:, 0], right[:, 1])
     in_junction = _containing_row(map_api, layers.INTERSECTIONS, centre) >= 0
-    divider = (group_left >= 0) & (group_left == group_right)
-    centre_line = drivable_left & drivable_right & ~divider
-    edge = ~(drivable_left & drivable_right)
+    both_in_roadblocks = (group_left >= 0) & (group_right >= 0)
+    divider = both_in_roadblocks & (group_left == group_right)
+    centre_line = both_in_roadblocks & (group_left != group_right)
+    edge = ~both_in_roadblocks  # beside a kerb, a car park or a junction mouth
     paint = ~in_junction
     return {
         Material.LANE_DASH: boundaries[divider & paint],
@@ -221,7 +220,7 @@ def build_render_map(map_api: MapAPI) -> RenderMap:
                 if len(surface) else shapely.Polygon())
     kerb_lines = line_parts(np.array([drivable], dtype=object)) if len(surface) else surface
     boundaries = line_parts(map_api.layer(layers.BOUNDARIES).geometry)
-    kinds = classify_boundaries(boundaries, map_api, drivable)
+    kinds = classify_boundaries(boundaries, map_api)
     empty = np.array([], dtype=object)
     markings = (
         (Material.LANE_DASH, dashed_strips(kinds.get(Material.LANE_DASH, empty))),
@@ -241,7 +240,11 @@ def build_render_map(map_api: MapAPI) -> RenderMap:
         (Material.CROSSWALK, zebra_stripes(crosswalk)),
         *markings,
     )
-    return RenderMap(map_api.name, tuple(GroundLayer(m, p) for m, p in ordered))
+    # Densely sampled map polygons (0.5 m vertices) cost per vertex in every frame; 2 cm
+    # simplification keeps their shape to well under a pixel.
+    return RenderMap(map_api.name, tuple(
+        GroundLayer(m, polygon_parts(shapely.simplify(p, SIMPLIFY_TOLERANCE)) if len(p) else p)
+        for m, p in ordered))
 
 
 def polygon_rings(polygons: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -68,6 +68,34 @@ class Fleet:
         return len(self.seg)
 
 
+class SegmentTable:
+    """All segment polylines concatenated on one increasing station axis, for vectorised
+    pose lookups of many vehicles at once."""
+
+    def __init__(self, network: RoadNetwork) -> None:
+        fids = sorted(network.segments)
+        self.base: dict[int, float] = {}
+        self.length: dict[int, float] = {}
+        rows, base = [], 0.0
+        for fid in fids:
+            line = network.segments[fid].line
+            self.base[fid], self.length[fid] = base, line.length
+            rows.append(np.column_stack([line.stations + base, line.points, line.headings]))
+            base += line.length + 10.0  # a gap so segments never interpolate into each other
+        table = np.concatenate(rows)  # (V, 4) station, x, y, heading
+        self.stations, self.values = table[:, 0], table[:, 1:]
+
+    def poses(self, fids: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """(N, 3) poses of vehicles at stations s (N,) on segments fids (N,)."""
+        base = np.array([self.base[int(f)] for f in fids])
+        length = np.array([self.length[int(f)] for f in fids])
+        g = base + np.clip(s, 0.0, length)
+        k = np.clip(np.searchsorted(self.stations, g, side="right") - 1, 0, len(self.stations) - 2)
+        w = np.clip((g - self.stations[k]) / np.maximum(self.stations[k + 1] - self.stations[k], 1e-12),
+                    0.0, 1.0)[:, None]
+        return self.values[k] * (1.0 - w) + self.values[k + 1] * w
+
+
 def path_chain(fleet: Fleet, i: int, network: RoadNetwork) -> list[tuple[int, float]]:
     """(segment fid, along-distance from vehicle i's reference point to the segment start)."""
     chain = [(int(fleet.seg[i]), -float(fleet.s[i]))]
@@ -161,23 +189,30 @@ def travel_time(distance: float, v0: float, a: float, v_max: float) -> float:
     return (v_max - v0) / a + (distance - d_acc) / v_max
 
 
-def leader_gaps(fleet: Fleet, chains: list[list[tuple[int, float]]]) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) bumper-to-bumper gap to the nearest vehicle ahead on each chain, and its speed."""
+def leader_gaps(fleet: Fleet, chains: list[list[tuple[int, float]]],
+                only: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) bumper-to-bumper gap to the nearest vehicle ahead on each chain, and its speed
+    (just for vehicle `only` when given)."""
     gap = np.full(len(fleet), FAR)
     speed = np.zeros(len(fleet))
-    segs = fleet.seg
+    on_segment: dict[int, list[int]] = {}
+    for j, f in enumerate(fleet.seg.tolist()):
+        on_segment.setdefault(f, []).append(j)
     for i, chain in enumerate(chains):
-        offsets = dict(chain[::-1])  # the first occurrence wins
-        for j in range(len(fleet)):
-            off = offsets.get(int(segs[j])) if j != i else None
-            if off is None:
-                continue
-            along = off + fleet.s[j]
-            if along <= 0.0:
-                continue
-            g = along - fleet.rear[j] - fleet.front[i]
-            if g < gap[i]:
-                gap[i], speed[i] = g, fleet.v[j]
+        if only is not None and i != only:
+            continue
+        for fid, off in chain:
+            best = FAR
+            for j in on_segment.get(fid, ()):
+                along = off + fleet.s[j]
+                if j == i or along <= 0.0:
+                    continue
+                g = along - fleet.rear[j] - fleet.front[i]
+                if g < gap[i]:
+                    gap[i], speed[i] = g, fleet.v[j]
+                best = min(best, g)
+            if best < FAR:
+                break  # the nearest segment with a vehicle holds the leader
     return gap, speed
 
 
@@ -200,8 +235,7 @@ def next_junction(fleet: Fleet, i: int, chain: list[tuple[int, float]], network:
             continue
         if start < -seg.line.length:
             continue
-        kappa = float(np.max(np.abs(seg.line.curvature)))
-        v_turn = min(seg.speed_limit, np.sqrt(p.a_lat / max(kappa, 1e-4)))
+        v_turn = float(np.min(_curve_speeds(network, fid, p.a_lat)[1]))
         return JunctionView(seg.junction, seg.arm, start - STOP_SETBACK - fleet.front[i],
                             start + seg.line.length + fleet.rear[i] + 0.5, v_turn)
     return None

@@ -92,9 +92,9 @@ def spawn_fleet(network: RoadNetwork, params: WorldParams, rng: np.random.Genera
                     front, rear, [[] for _ in range(m)])
 
 
-def fleet_poses(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert) -> np.ndarray:
+def fleet_poses(fleet: tr.Fleet, table: tr.SegmentTable, expert: ex.Expert) -> np.ndarray:
     """(N, 3) reference poses (traffic: box centre, ego: rear axle with lane-change offset)."""
-    poses = np.array([network.segments[int(f)].line.pose_at(s) for f, s in zip(fleet.seg, fleet.s, strict=True)])
+    poses = table.poses(fleet.seg, fleet.s)
     d, slope = expert.lateral()
     if d != 0.0:
         h = poses[0, 2]
@@ -104,12 +104,13 @@ def fleet_poses(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert) -> np.
 
 
 def accelerations(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert, plans: list[SignalPlan],
-                  peds_xy: np.ndarray, t: float) -> np.ndarray:
+                  peds_xy: np.ndarray, t: float, v0_cache: np.ndarray, step: int) -> np.ndarray:
+    """IDM accelerations of every vehicle; traffic refreshes its desired speed every 5th step."""
     chains = [tr.path_chain(fleet, i, network) for i in range(len(fleet))]
     gaps, lead_v = tr.leader_gaps(fleet, chains)
     if expert.changing:  # keep the leader of the lane being left in view
         old = [(expert.lc_old_lane, -float(fleet.s[0]))]
-        g_old, v_old = tr.leader_gaps(fleet, [old] + chains[1:])
+        g_old, v_old = tr.leader_gaps(fleet, [old] + chains[1:], only=0)
         if g_old[0] < gaps[0]:
             gaps[0], lead_v[0] = g_old[0], v_old[0]
     acc = np.zeros(len(fleet))
@@ -119,7 +120,9 @@ def accelerations(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert, plan
         view = tr.next_junction(fleet, i, chain, network, p)
         stop = tr.signal_gap(fleet, i, view, gaps[i] + fleet.front[i], plans, t, p)
         ped = tr.pedestrian_gap(chain, network, peds_xy, fleet.width[i] / 2, fleet.front[i])
-        v0 = tr.desired_speed(chain, network, p)
+        if i == 0 or (step + i) % 5 == 0 or np.isnan(v0_cache[i]):
+            v0_cache[i] = tr.desired_speed(chain, network, p)
+        v0 = v0_cache[i]
         a = tr.idm_acceleration(v, v0, gaps[i], v - lead_v[i], p)
         a = min(a, tr.idm_acceleration(v, v0, min(stop, ped), v, p))
         acc[i] = max(a, -p.b_max)
@@ -149,6 +152,8 @@ def simulate_log(network: RoadNetwork, rng: np.random.Generator, num_frames: int
     peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
     statics = place_static_objects(network, params.parked, params.static_objects, rng)
     expert = ex.Expert(rng)
+    table = tr.SegmentTable(network)
+    v0_cache = np.full(len(fleet), np.nan)
     warm = int(round(params.warmup_s / tr.DT))
     logged = (num_frames - 1) * STEPS_PER_FRAME + 1
     total = warm + logged + int(round(params.tail_s / tr.DT))
@@ -161,9 +166,9 @@ def simulate_log(network: RoadNetwork, rng: np.random.Generator, num_frames: int
         for i in range(1, len(fleet)):
             tr.extend_plan(fleet, i, network, rng)
         tr.extend_plan(fleet, 0, network, rng)
-        poses = fleet_poses(fleet, network, expert)
+        poses = fleet_poses(fleet, table, expert)
         walking = peds.poses()[peds.walking & (peds.crosswalk >= 0), :2]
-        acc = accelerations(fleet, network, expert, plans, walking, t)
+        acc = accelerations(fleet, network, expert, plans, walking, t, v0_cache, k)
         acc[0] = ex.smooth_acceleration(expert, acc[0], tr.DT)
         acc = np.maximum(acc, -fleet.v / tr.DT)  # a vehicle stops, it does not reverse
         if k >= warm:

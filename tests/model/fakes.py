@@ -61,3 +61,19 @@ def fake_anchors(k: int = 20) -> torch.Tensor:
     speeds = torch.linspace(0.0, 12.0, k)
     lateral = torch.linspace(-0.2, 0.2, k)
     return torch.stack([speeds[:, None] * t, lateral[:, None] * speeds[:, None] * t], -1)
+
+
+def micro_config(kind: str = "flowdrive", **planner: Any):
+    """A very small ModelConfig for fast tests (fields on the FIELD_HW grid)."""
+    from flowdrive_pipeline.model.config import (
+        FlowConfig,
+        ModelConfig,
+        PerceptionConfig,
+        PlannerConfig,
+    )
+
+    perception = PerceptionConfig(widths=(8, 16, 16, 32), d_model=32, num_heads=4, ffn_dim=64,
+                                  bev_channels=16, gpt_heads=4)
+    flow = FlowConfig(enabled=planner.pop("flow", True), query_hw=(4, 4), field_hw=FIELD_HW)
+    return ModelConfig(kind=kind, perception=perception, flow=flow,
+                       planner=PlannerConfig(**planner))

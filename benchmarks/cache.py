@@ -1,0 +1,145 @@
+"""Cache format benchmark: our sharded zarr vs NAVSIM's gzip pickles, side by side.
+
+NAVSIM's dataset cache (navsim_v2_metrics.md §5) writes, per sample and per builder, one
+`gzip.open(..., compresslevel=1)` pickle of a dict of float32 tensors (bev_semantic_map int64):
+    <cache>/<log>/<token>/transfuser_feature.gz, transfuser_target.gz
+Both formats get the same synthetic samples (smooth images with sensor noise, sparse LiDAR
+counts, piecewise-constant BEV semantics); we measure write throughput, random whole-sample
+read throughput and disk size.
+
+    .venv/bin/python benchmarks/cache.py [--samples 48] [--reads 48]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import os
+import pickle
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from flowdrive_pipeline.cache.store import CacheStore
+
+
+def synthetic_sample(rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """One sample in our stored dtypes, with image-like content."""
+    h, w = 256, 1024
+    yy, xx = np.mgrid[0:h, 0:w]
+    sky = np.stack([120 + 60 * yy / h, 140 + 40 * xx / w, 200 - 80 * yy / h], 0)
+    camera = sky + rng.normal(0, 4, (3, h, w))
+    for _ in range(12):  # a few "objects"
+        x0, y0 = rng.integers(0, w - 80), rng.integers(h // 2, h - 40)
+        camera[:, y0 : y0 + 40, x0 : x0 + 80] = rng.integers(0, 255, (3, 1, 1))
+    lidar = np.zeros((1, 256, 256), np.uint8)
+    idx = rng.integers(0, 256, (2, 3000))
+    np.add.at(lidar[0], (idx[0], idx[1]), 1)
+    bev = np.zeros((128, 256), np.uint8)
+    cv2.rectangle(bev, (110, 0), (146, 127), 1, -1)
+    cv2.line(bev, (128, 0), (128, 127), 3, 2)
+    for _ in range(5):
+        c = (int(rng.integers(0, 256)), int(rng.integers(0, 128)))
+        cv2.rectangle(bev, c, (c[0] + 8, c[1] + 16), 5, -1)
+    return {
+        "camera": np.clip(camera, 0, 255).astype(np.uint8),
+        "lidar_bev": np.minimum(lidar, 5),
+        "status": rng.normal(size=8).astype(np.float32),
+        "trajectory": rng.normal(size=(8, 3)).astype(np.float32),
+        "agent_states": rng.normal(size=(30, 5)).astype(np.float32),
+        "agent_labels": rng.random(30) < 0.3,
+        "bev_semantic": bev,
+    }
+
+
+def navsim_dicts(s: dict[str, np.ndarray]) -> tuple[dict, dict]:
+    """What navsim's TransFuser builders return: float32 tensors, camera in [0, 1]."""
+    features = {
+        "camera_feature": torch.from_numpy(s["camera"].astype(np.float32) / 255.0),
+        "lidar_feature": torch.from_numpy(s["lidar_bev"].astype(np.float32) / 5.0),
+        "status_feature": torch.from_numpy(s["status"]),
+    }
+    targets = {
+        "trajectory": torch.from_numpy(s["trajectory"]),
+        "agent_states": torch.from_numpy(s["agent_states"]),
+        "agent_labels": torch.from_numpy(s["agent_labels"]),
+        "bev_semantic_map": torch.from_numpy(s["bev_semantic"].astype(np.int64)),
+    }
+    return features, targets
+
+
+def disk_bytes(folder: Path) -> tuple[int, int]:
+    files = [p for p in folder.rglob("*") if p.is_file()]
+    return sum(p.stat().st_size for p in files), len(files)
+
+
+def bench_ours(root: Path, samples: list[dict], reads: np.ndarray) -> dict[str, float]:
+    store = CacheStore(root / "ours")
+    store.folder.mkdir(parents=True)
+    t0 = time.perf_counter()
+    store.create(len(samples), shard_size=1024)
+    for start in range(0, len(samples), 64):  # the stage flushes every 64 samples
+        batch = samples[start : start + 64]
+        store.write_rows(list(range(start, start + len(batch))), batch)
+    write_s = time.perf_counter() - t0
+    arrays = store.arrays()
+    t0 = time.perf_counter()
+    for row in reads:
+        store.read_row(int(row), arrays)
+    read_s = time.perf_counter() - t0
+    size, files = disk_bytes(store.folder)
+    return {"write": len(samples) / write_s, "read": len(reads) / read_s, "mb": size / 1e6,
+            "files": files}
+
+
+def bench_navsim(root: Path, samples: list[dict], reads: np.ndarray) -> dict[str, float]:
+    folder = root / "navsim"
+    t0 = time.perf_counter()
+    for i, s in enumerate(samples):
+        token_dir = folder / "log" / f"token{i:06d}"
+        token_dir.mkdir(parents=True)
+        for name, data in zip(("transfuser_feature", "transfuser_target"), navsim_dicts(s),
+                              strict=True):
+            with gzip.open(token_dir / f"{name}.gz", "wb", compresslevel=1) as f:
+                pickle.dump(data, f)
+    write_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for row in reads:
+        token_dir = folder / "log" / f"token{int(row):06d}"
+        for name in ("transfuser_feature", "transfuser_target"):
+            with gzip.open(token_dir / f"{name}.gz", "rb") as f:
+                pickle.load(f)  # noqa: S301 - our own benchmark files
+    read_s = time.perf_counter() - t0
+    size, files = disk_bytes(folder)
+    return {"write": len(samples) / write_s, "read": len(reads) / read_s, "mb": size / 1e6,
+            "files": files}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=48)
+    parser.add_argument("--reads", type=int, default=48)
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+    samples = [synthetic_sample(rng) for _ in range(args.samples)]
+    reads = rng.integers(0, args.samples, args.reads)
+    with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
+        ours = bench_ours(Path(tmp), samples, reads)
+        navsim = bench_navsim(Path(tmp), samples, reads)
+    print(f"{args.samples} samples, {args.reads} random whole-sample reads")
+    print(f"{'':22s}{'ours (zarr)':>14s}{'navsim (gz pkl)':>17s}{'ratio':>9s}")
+    rows = [("write samples/s", "write", ours["write"] / navsim["write"]),
+            ("random read samples/s", "read", ours["read"] / navsim["read"]),
+            ("disk MB", "mb", navsim["mb"] / ours["mb"]),
+            ("files", "files", navsim["files"] / max(ours["files"], 1))]
+    for label, key, ratio in rows:
+        print(f"{label:22s}{ours[key]:14.1f}{navsim[key]:17.1f}{ratio:8.1f}x")
+    print("(ratios: ours faster / smaller / fewer files)")
+
+
+if __name__ == "__main__":
+    main()

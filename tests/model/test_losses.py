@@ -1,0 +1,50 @@
+"""Hungarian matching, positive-mode selection, focal and detection losses."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from flowdrive_pipeline.model.losses import (
+    detection_loss,
+    hungarian_match,
+    positive_mode,
+    sigmoid_focal_loss,
+)
+
+
+def test_hungarian_match_on_hand_built_cost() -> None:
+    cost = np.array([[4.0, 1.0, 3.0], [2.0, 0.0, 5.0], [3.0, 2.0, 2.0]])
+    rows, cols = hungarian_match(cost)
+    # greedy would take (1, 1) = 0 first; the optimum is 1 + 2 + 2 = 5
+    assert dict(zip(rows.tolist(), cols.tolist(), strict=True)) == {0: 1, 1: 0, 2: 2}
+    assert cost[rows, cols].sum() == 5.0
+
+
+def test_detection_loss_is_zero_box_error_for_permuted_exact_predictions() -> None:
+    gt = torch.zeros(1, 4, 5)
+    gt[0, :2] = torch.tensor([[10.0, 2.0, 0.1, 4.5, 2.0], [-5.0, 8.0, 0.0, 4.0, 1.8]])
+    labels = torch.tensor([[True, True, False, False]])
+    boxes = torch.zeros(1, 3, 5)
+    boxes[0, 0] = torch.tensor([100.0, 100.0, 0.0, 1.0, 1.0])  # far off: unmatched
+    boxes[0, 1], boxes[0, 2] = gt[0, 1], gt[0, 0]
+    logits = torch.tensor([[-20.0, 20.0, 20.0]])
+    cls, box = detection_loss(boxes, logits, gt, labels)
+    assert float(box) == 0.0
+    assert float(cls) < 1e-6
+
+
+def test_positive_mode_is_nearest_anchor() -> None:
+    anchors = torch.zeros(1, 3, 8, 2)
+    anchors[0, 1, :, 0] = 10.0
+    anchors[0, 2, :, 0] = 20.0
+    gt = torch.full((2, 8, 2), 0.0)
+    gt[0, :, 0], gt[1, :, 0] = 12.0, 19.0
+    assert positive_mode(anchors, gt).tolist() == [1, 2]
+
+
+def test_focal_loss_value() -> None:
+    loss = sigmoid_focal_loss(torch.zeros(1), torch.ones(1), gamma=2.0, alpha=0.25)
+    assert math.isclose(float(loss), 0.25 * 0.5**2 * math.log(2.0), rel_tol=1e-6)
