@@ -49,9 +49,7 @@ def write_report(
 def main(workspace: Workspace, name: str, tables: list[str] | None, split: str | None) -> None:
     specs = load_table_specs()
     if split:
-        specs = {
-            k: TableSpec(v.name, v.title, split, v.rows, v.extra_columns) for k, v in specs.items()
-        }
+        specs = {k: replace(v, split=split) for k, v in specs.items()}
     for markdown in write_report(workspace, name, tables, specs):
         print(markdown)
     print(f"written to {workspace.report_dir(name)}")

@@ -63,7 +63,7 @@ def spawn_pedestrians(network: RoadNetwork, n_walkers: int, n_crossers: int,
     direction[n_walkers:] = np.where(s[n_walkers:] > 0, -1.0, 1.0)
     junction = np.concatenate([np.full(n_walkers, -1), [network.crosswalk_lines[i][0] for i in cross_idx]])
     walking = np.arange(n) < n_walkers
-    return Pedestrians(lines, junction.astype(np.int64), s, direction, rng.uniform(1.4, 1.8, n),
+    return Pedestrians(lines, junction.astype(np.int64), s, direction, rng.uniform(1.6, 2.0, n),
                        walking, rng.uniform(0.0, 20.0, n))
 
 

@@ -37,10 +37,10 @@ KERB_HALF = ROAD_HALF + PARKING_WIDTH  # 9.5 m: divider to sidewalk
 
 # Town layouts per nuPlan location: (nx, ny, spacing m). All four must exist (nuplan_maps.md).
 LAYOUTS: dict[str, tuple[int, int, float]] = {
-    "sg-one-north": (3, 3, 120.0),
-    "us-ma-boston": (4, 3, 110.0),
-    "us-nv-las-vegas-strip": (4, 4, 100.0),
-    "us-pa-pittsburgh-hazelwood": (3, 4, 115.0),
+    "sg-one-north": (3, 3, 210.0),
+    "us-ma-boston": (4, 3, 170.0),
+    "us-nv-las-vegas-strip": (4, 4, 150.0),
+    "us-pa-pittsburgh-hazelwood": (3, 4, 180.0),
 }
 MAP_VERSION = "synthetic-1.0"  # marks the maps as ours in nuplan-maps-v1.0.json
 # Arms: 0 east, 1 north, 2 west, 3 south (direction from the junction centre).

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GREEN_S = 9.0
+GREEN_S = 8.0
 YELLOW_S = 3.0
 ALL_RED_S = 1.5
-WALK_S = 14.0
+WALK_S = 12.0
 APPROACH_S = GREEN_S + YELLOW_S + ALL_RED_S
 
 

@@ -33,7 +33,7 @@ CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
 class WorldParams:
     warmup_s: float = 8.0
     tail_s: float = 12.0  # simulated after the last frame, for routes and commands
-    vehicles_per_lane_km: float = 12.0
+    vehicles_per_lane_km: float = 8.0
     walkers: int = 14
     crossers: int = 10
     parked: int = 14
