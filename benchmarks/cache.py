@@ -3,8 +3,9 @@
 NAVSIM's dataset cache (navsim_v2_metrics.md §5) writes, per sample and per builder, one
 `gzip.open(..., compresslevel=1)` pickle of a dict of float32 tensors (bev_semantic_map int64):
     <cache>/<log>/<token>/transfuser_feature.gz, transfuser_target.gz
-Both formats get the same synthetic samples (smooth images with sensor noise, sparse LiDAR
-counts, piecewise-constant BEV semantics); we measure write throughput, random whole-sample
+Both formats get the same synthetic samples (1920x1080 frames with sensor noise, JPEG
+round-tripped and run through our camera feature builder; sparse LiDAR counts;
+piecewise-constant BEV semantics); we measure write throughput, random whole-sample
 read throughput and disk size.
 
     .venv/bin/python benchmarks/cache.py [--samples 48] [--reads 48]
@@ -24,18 +25,28 @@ import cv2
 import numpy as np
 import torch
 
+from flowdrive_pipeline.cache.features import camera_feature
 from flowdrive_pipeline.cache.store import CacheStore
 
 
+def _native_frame(rng: np.random.Generator, h: int = 1080, w: int = 1920) -> np.ndarray:
+    """A 1920x1080 RGB frame as the sensor blobs hold it: sky/road gradients, a few objects,
+    sensor noise, then a JPEG (quality 90) round trip like the real `.jpg` blobs."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    sky = np.stack([120 + 60 * yy / h, 140 + 40 * xx / w, 200 - 80 * yy / h], -1)
+    road = yy > h * 0.55
+    sky[road] = (90 + 30 * (yy[road] / h))[:, None]
+    for _ in range(10):
+        x0, y0 = int(rng.integers(0, w - 200)), int(rng.integers(h // 2, h - 120))
+        sky[y0 : y0 + 120, x0 : x0 + 200] = rng.integers(0, 255, 3)
+    image = np.clip(sky + rng.normal(0, 4, sky.shape), 0, 255).astype(np.uint8)
+    ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    return cv2.imdecode(jpg, cv2.IMREAD_COLOR)
+
+
 def synthetic_sample(rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """One sample in our stored dtypes, with image-like content."""
-    h, w = 256, 1024
-    yy, xx = np.mgrid[0:h, 0:w]
-    sky = np.stack([120 + 60 * yy / h, 140 + 40 * xx / w, 200 - 80 * yy / h], 0)
-    camera = sky + rng.normal(0, 4, (3, h, w))
-    for _ in range(12):  # a few "objects"
-        x0, y0 = rng.integers(0, w - 80), rng.integers(h // 2, h - 40)
-        camera[:, y0 : y0 + 40, x0 : x0 + 80] = rng.integers(0, 255, (3, 1, 1))
+    """One sample in our stored dtypes; the camera goes through the real feature builder."""
+    camera = camera_feature(_native_frame(rng), _native_frame(rng), _native_frame(rng))
     lidar = np.zeros((1, 256, 256), np.uint8)
     idx = rng.integers(0, 256, (2, 3000))
     np.add.at(lidar[0], (idx[0], idx[1]), 1)
@@ -46,7 +57,7 @@ def synthetic_sample(rng: np.random.Generator) -> dict[str, np.ndarray]:
         c = (int(rng.integers(0, 256)), int(rng.integers(0, 128)))
         cv2.rectangle(bev, c, (c[0] + 8, c[1] + 16), 5, -1)
     return {
-        "camera": np.clip(camera, 0, 255).astype(np.uint8),
+        "camera": camera,
         "lidar_bev": np.minimum(lidar, 5),
         "status": rng.normal(size=8).astype(np.float32),
         "trajectory": rng.normal(size=(8, 3)).astype(np.float32),

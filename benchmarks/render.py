@@ -145,17 +145,20 @@ def naive_lidar(boxes: np.ndarray, ego: np.ndarray, unions: list[tuple[int, shap
 
 
 def ms_per_call(fn: Callable[[], object], repeats: int) -> float:
+    """Median wall time in ms (robust to other processes on a shared machine)."""
     fn()  # warm caches (backdrop, STRtrees)
-    start = time.perf_counter()
+    times = []
     for _ in range(repeats):
+        start = time.perf_counter()
         fn()
-    return (time.perf_counter() - start) / repeats * 1e3
+        times.append(time.perf_counter() - start)
+    return float(np.median(times)) * 1e3
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--boxes", type=int, default=30)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=9)
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     map_api = crossing_map()

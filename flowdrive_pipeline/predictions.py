@@ -97,3 +97,51 @@ def read_predictions(path: str | Path) -> Predictions:
         selected=table.column("selected").to_numpy(zero_copy_only=False).astype(bool),
         poses=values.reshape(-1, NUM_POSES, 3),
     )
+
+
+def read_selected_lenient(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """The selected trajectory per token, never failing on a bad row.
+
+    Returns (token -> (8, 3) float64 poses, token -> reason) where a token is invalid when its
+    selected row has the wrong number of floats or non-finite values, when it has no selected
+    row, or when several rows are selected. A missing file or missing columns still raise
+    DataError (nothing can be scored then).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DataError(path, "predictions file not found")
+    table = pq.read_table(path)
+    missing = {"token", "selected", "poses"} - set(table.column_names)
+    if missing:
+        raise DataError(path, f"missing columns {sorted(missing)}")
+    tokens = [str(t) for t in table.column("token").to_pylist()]
+    selected = np.asarray(table.column("selected").to_pylist(), dtype=object)
+    poses = table.column("poses").to_pylist()
+    good: dict[str, np.ndarray] = {}
+    bad: dict[str, str] = {}
+    count: dict[str, int] = {}
+    for token, is_selected, row in zip(tokens, selected, poses, strict=True):
+        count.setdefault(token, 0)
+        if not is_selected:
+            continue
+        count[token] += 1
+        if row is None or len(row) != NUM_POSES * 3:
+            bad[token] = (
+                f"selected poses hold {0 if row is None else len(row)} floats, need {NUM_POSES * 3}"
+            )
+            continue
+        values = np.asarray([np.nan if v is None else v for v in row], np.float64).reshape(
+            NUM_POSES, 3
+        )
+        if not np.isfinite(values).all():
+            bad[token] = "selected poses contain NaN or inf"
+            continue
+        good[token] = values
+    for token, n in count.items():
+        if n == 0:
+            bad[token] = "no selected mode"
+        elif n > 1:
+            bad[token] = f"{n} selected modes, need exactly 1"
+    for token in bad:
+        good.pop(token, None)
+    return good, bad

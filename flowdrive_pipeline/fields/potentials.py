@@ -60,6 +60,71 @@ class RouteCenterlines:
         return shapely.length(self.lines)
 
 
+def _segments(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Segments of all lines: start (S, 2), end (S, 2), owning line (S,), arc length of the
+    segment start along its line (S,)."""
+    coords, owner = shapely.get_coordinates(lines, return_index=True)  # (V, 2), (V,)
+    same = owner[1:] == owner[:-1]  # consecutive vertices of one line form a segment
+    start, end, line = coords[:-1][same], coords[1:][same], owner[:-1][same]
+    seg_len = np.linalg.norm(end - start, axis=-1)  # (S,)
+    cum = np.cumsum(seg_len) - seg_len  # running total over all lines
+    first = np.searchsorted(line, line, side="left")  # index of each line's first segment
+    return start, end, line, cum - cum[first]
+
+
+def _project_block(p: np.ndarray, a: np.ndarray, ab: np.ndarray,
+                   ab2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points (B, 2) on segments a (S, 2) + t ab: nearest segment (B,), squared distance (B,),
+    projection parameter t in [0, 1] (B,)."""
+    apx = p[:, :1] - a[:, 0]  # (B, S)
+    apy = p[:, 1:] - a[:, 1]  # (B, S)
+    t = np.clip((apx * ab[:, 0] + apy * ab[:, 1]) / ab2, 0.0, 1.0)  # (B, S)
+    d2 = (apx - t * ab[:, 0]) ** 2 + (apy - t * ab[:, 1]) ** 2  # (B, S)
+    k = d2.argmin(1)  # (B,)
+    rows = np.arange(len(p))
+    return k, d2[rows, k], t[rows, k]
+
+
+def project_on_lines(points: np.ndarray, lines: np.ndarray,
+                     tile_m: float = 8.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For points (P, 2): nearest line (P,), distance to it (P,), arc length of the projection
+    along it (P,). Exact point-to-segment projection in numpy.
+
+    Points are grouped in tiles of `tile_m` metres; a tile only tests the segments that can be
+    nearest to one of its points: with c the tile centre, h its half-diagonal and D the distance
+    from c to its nearest segment, every point's nearest segment lies within D + 2h of c.
+    """
+    a, b, line, s0 = _segments(lines)
+    ab = b - a  # (S, 2)
+    ab2 = np.maximum(np.einsum("sk,sk->s", ab, ab), 1e-12)  # (S,)
+    nearest = np.empty(len(points), np.int64)
+    dist = np.empty(len(points))
+    arc = np.empty(len(points))
+    tiles = np.floor((points - points.min(0)) / tile_m).astype(np.int64)  # (P, 2)
+    _, tile_of = np.unique(tiles, axis=0, return_inverse=True)
+    order = np.argsort(tile_of.ravel(), kind="stable")
+    groups = np.split(order, np.flatnonzero(np.diff(tile_of.ravel()[order])) + 1)
+    for idx in groups:
+        p = points[idx]  # (B, 2)
+        lo, hi = p.min(0), p.max(0)
+        centre, h = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2
+        cd = np.sqrt(_centre_d2(centre, a, ab, ab2))  # (S,)
+        keep = np.flatnonzero(cd <= cd.min() + 2 * h + 1e-9)
+        k, d2, t = _project_block(p, a[keep], ab[keep], ab2[keep])
+        seg = keep[k]
+        nearest[idx], dist[idx] = line[seg], np.sqrt(d2)
+        arc[idx] = s0[seg] + t * np.sqrt(ab2[seg])
+    return nearest, dist, arc
+
+
+def _centre_d2(c: np.ndarray, a: np.ndarray, ab: np.ndarray, ab2: np.ndarray) -> np.ndarray:
+    """(S,) squared distances from one point c (2,) to every segment."""
+    ap = c - a  # (S, 2)
+    t = np.clip(np.einsum("sk,sk->s", ap, ab) / ab2, 0.0, 1.0)
+    off = ap - t[:, None] * ab
+    return np.einsum("sk,sk->s", off, off)
+
+
 def lane_attraction_field(points: np.ndarray, route: RouteCenterlines, k_lat: float,
                           k_lon: float) -> np.ndarray:
     """FlowDrive eq. 3: U_lane(p) = 1/2 k_lat d(p)^2 + k_lon (L - s(p)).
@@ -71,14 +136,7 @@ def lane_attraction_field(points: np.ndarray, route: RouteCenterlines, k_lat: fl
     points (..., 2) in metres -> (...) field.
     """
     flat = points.reshape(-1, 2)  # (P, 2)
-    cells = shapely.points(flat)
-    tree = shapely.STRtree(route.lines)
-    nearest = tree.query_nearest(cells, all_matches=False)  # (2, P): cell index, line index
-    line_of = np.empty(len(flat), np.int64)
-    line_of[nearest[0]] = nearest[1]
-    lines = route.lines[line_of]  # (P,)
-    d = shapely.distance(cells, lines)  # (P,)
-    s = shapely.line_locate_point(lines, cells)  # (P,)
+    line_of, d, s = project_on_lines(flat, route.lines)  # (P,) each
     L = route.lengths[line_of] + route.downstream[line_of]  # (P,)
     field = 0.5 * k_lat * d**2 + k_lon * (L - s)
     return field.reshape(points.shape[:-1])

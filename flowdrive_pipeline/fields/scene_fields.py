@@ -90,7 +90,8 @@ def route_centerlines(scene: Scene, map_api: MapAPI) -> RouteCenterlines:
         raise DataError(scene.token, str(exc)) from None
     lengths = dict(zip(ids, shapely.length(lines).tolist(), strict=True))
     on_route = set(ids)
-    graph = {i: [n for n in lane_successors(map_api).get(i, ()) if n in on_route] for i in ids}
+    successors = lane_successors(map_api)
+    graph = {i: [n for n in successors.get(i, ()) if n in on_route] for i in ids}
     ahead = _downstream(graph, lengths)
     pose = scene.current.ego.pose
     local = shapely.transform(lines, lambda xy: global_to_local(xy, pose))

@@ -37,7 +37,11 @@ def _ego_vector(frame: Frame) -> np.ndarray:
 
 
 def _track_type(name: str) -> int:
-    return mc.TRACK_TYPES.index(name) if name in mc.TRACK_TYPES else mc.TRACK_TYPES.index("generic_object")
+    return (
+        mc.TRACK_TYPES.index(name)
+        if name in mc.TRACK_TYPES
+        else mc.TRACK_TYPES.index("generic_object")
+    )
 
 
 def _interpolate_track(times: np.ndarray, poses: np.ndarray) -> np.ndarray:
@@ -64,9 +68,16 @@ def agent_arrays(frames: tuple[Frame, ...]) -> dict[str, np.ndarray]:
         local = ann.boxes[:, [0, 1, 6]]
         poses = local_to_global(local, frame.ego.pose)  # (N, 3)
         for i, token in enumerate(ann.track_tokens):
-            entry = tracks.setdefault(token, {"t": [], "pose": [], "size": ann.boxes[i, 3:5],
-                                              "name": ann.names[i],
-                                              "speed": float(np.hypot(*ann.velocity_3d[i, :2]))})
+            entry = tracks.setdefault(
+                token,
+                {
+                    "t": [],
+                    "pose": [],
+                    "size": ann.boxes[i, 3:5],
+                    "name": ann.names[i],
+                    "speed": float(np.hypot(*ann.velocity_3d[i, :2])),
+                },
+            )
             entry["t"].append(k * 0.5)
             entry["pose"].append(poses[i])
     ids = sorted(tracks)
@@ -82,11 +93,18 @@ def agent_arrays(frames: tuple[Frame, ...]) -> dict[str, np.ndarray]:
     types = np.asarray([_track_type(tracks[t]["name"]) for t in ids], np.int8)
     speed = np.asarray([tracks[t]["speed"] for t in ids], np.float64)
     speed[types >= mc.NUM_AGENT_TYPES] = 0.0  # static objects carry no velocity
-    return {"agent_boxes": boxes, "agent_types": types, "agent_speed": speed,
-            "agent_first_pose": first, "track_ids": np.asarray(ids, dtype=str)}
+    return {
+        "agent_boxes": boxes,
+        "agent_types": types,
+        "agent_speed": speed,
+        "agent_first_pose": first,
+        "track_ids": np.asarray(ids, dtype=str),
+    }
 
 
-def _nearby(map_api: MapAPI, layer_name: str, area: shapely.Geometry) -> tuple[np.ndarray, np.ndarray]:
+def _nearby(
+    map_api: MapAPI, layer_name: str, area: shapely.Geometry
+) -> tuple[np.ndarray, np.ndarray]:
     layer = map_api.layer(layer_name)
     if not len(layer):
         return np.zeros(0, int), np.zeros(0, object)
@@ -100,28 +118,44 @@ def map_arrays(map_api: MapAPI, pose: np.ndarray) -> dict[str, np.ndarray]:
     lane_rows, lane_geoms = _nearby(map_api, LANES, area)
     conn_rows, conn_geoms = _nearby(map_api, LANE_CONNECTOR_POLYGONS, area)
     conn_layer = map_api.layer(LANE_CONNECTOR_POLYGONS)
-    conn_ids = (conn_layer.column("lane_connector_fid")[conn_rows].astype(np.int64)
-                if len(conn_rows) else np.zeros(0, np.int64))
+    conn_ids = (
+        conn_layer.column("lane_connector_fid")[conn_rows].astype(np.int64)
+        if len(conn_rows)
+        else np.zeros(0, np.int64)
+    )
     drivable, kinds = [], []
-    for layer, kind in ((LANE_GROUPS, mc.ROADBLOCK), (INTERSECTIONS, mc.INTERSECTION), (CARPARK_AREAS, mc.CARPARK)):
+    for layer, kind in (
+        (LANE_GROUPS, mc.ROADBLOCK),
+        (INTERSECTIONS, mc.INTERSECTION),
+        (CARPARK_AREAS, mc.CARPARK),
+    ):
         _, geoms = _nearby(map_api, layer, area)
         drivable.append(geoms)
         kinds.append(np.full(len(geoms), kind, np.int8))
     return {
-        "lane_ids": np.concatenate([map_api.layer(LANES).fid[lane_rows].astype(np.int64), conn_ids]),
-        "lane_kinds": np.concatenate([np.zeros(len(lane_rows), np.int8), np.ones(len(conn_ids), np.int8)]),
+        "lane_ids": np.concatenate(
+            [map_api.layer(LANES).fid[lane_rows].astype(np.int64), conn_ids]
+        ),
+        "lane_kinds": np.concatenate(
+            [np.zeros(len(lane_rows), np.int8), np.ones(len(conn_ids), np.int8)]
+        ),
         "lane_polygons": np.concatenate([lane_geoms, conn_geoms]).astype(object),
         "drivable_kinds": np.concatenate(kinds),
         "drivable_polygons": np.concatenate(drivable).astype(object),
     }
 
 
-def light_arrays(frames: tuple[Frame, ...], route_ids: np.ndarray, lanes: dict[str, np.ndarray]
-                 ) -> dict[str, np.ndarray]:
+def light_arrays(
+    frames: tuple[Frame, ...], route_ids: np.ndarray, lanes: dict[str, np.ndarray]
+) -> dict[str, np.ndarray]:
     """On-route connectors with a light status: polygons and (41, L) red mask."""
     on_route = set(int(i) for i in route_ids)
     ids = sorted({int(c) for f in frames for c, _ in f.traffic_lights if int(c) in on_route})
-    row = {int(i): k for k, i in enumerate(lanes["lane_ids"]) if lanes["lane_kinds"][k] == mc.LANE_CONNECTOR}
+    row = {
+        int(i): k
+        for k, i in enumerate(lanes["lane_ids"])
+        if lanes["lane_kinds"][k] == mc.LANE_CONNECTOR
+    }
     ids = [i for i in ids if i in row]
     red = np.zeros((mc.NUM_SIM_STEPS, len(ids)), bool)
     for step in range(mc.NUM_SIM_STEPS):
@@ -129,8 +163,11 @@ def light_arrays(frames: tuple[Frame, ...], route_ids: np.ndarray, lanes: dict[s
         status = {int(c): bool(r) for c, r in frame.traffic_lights}
         red[step] = [status.get(i, False) for i in ids]
     polygons = np.asarray([lanes["lane_polygons"][row[i]] for i in ids], dtype=object).reshape(-1)
-    return {"light_connector_ids": np.asarray(ids, np.int64), "light_polygons": polygons,
-            "red_light_mask": red}
+    return {
+        "light_connector_ids": np.asarray(ids, np.int64),
+        "light_polygons": polygons,
+        "red_light_mask": red,
+    }
 
 
 def _speed_limit(map_api: MapAPI, lane_id: int | None) -> float | None:
@@ -155,16 +192,26 @@ def build_metric_cache(scene: Scene, map_api: MapAPI) -> mc.MetricCache:
     centerline = route_centerline(map_api, route_ids, ego[:3])
     past = np.stack([_ego_vector(f) for f in scene.frames[: scene.num_history]])
     cache = mc.MetricCache(
-        token=scene.token, log_name=scene.log_name, map_name=scene.map_name,
-        timestamp=int(current.timestamp), previous_token=scene.previous_token,
-        ego_state=ego, human_trajectory=scene.future_trajectory(8), past_human_states=past,
-        route_lane_ids=route_ids, centerline=centerline,
-        pdm_trajectory=np.zeros((mc.NUM_SIM_STEPS, 3)), pdm_progress=0.0,
-        **agent_arrays(frames), **lanes, **light_arrays(frames, route_ids, lanes),
+        token=scene.token,
+        log_name=scene.log_name,
+        map_name=scene.map_name,
+        timestamp=int(current.timestamp),
+        previous_token=scene.previous_token,
+        ego_state=ego,
+        human_trajectory=scene.future_trajectory(8),
+        past_human_states=past,
+        route_lane_ids=route_ids,
+        centerline=centerline,
+        pdm_trajectory=np.zeros((mc.NUM_SIM_STEPS, 3)),
+        pdm_progress=0.0,
+        **agent_arrays(frames),
+        **lanes,
+        **light_arrays(frames, route_ids, lanes),
     )
     from flowdrive_pipeline.metrics.route import _baselines, starting_lane
 
     start = starting_lane(_baselines(map_api), route_ids, ego[:3])
     cache.pdm_trajectory, cache.pdm_progress = pdm_closed_reference(
-        cache, ScenePrep.from_cache(cache), _speed_limit(map_api, start))
+        cache, ScenePrep.from_cache(cache), _speed_limit(map_api, start)
+    )
     return cache

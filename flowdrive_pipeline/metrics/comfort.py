@@ -12,7 +12,15 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from flowdrive_pipeline.geometry import PACIFICA
-from flowdrive_pipeline.metrics.simulation import ACC_X, ACC_Y, ANG_ACC, ANG_VEL, DT, HEADING, STATE_SIZE
+from flowdrive_pipeline.metrics.simulation import (
+    ACC_X,
+    ACC_Y,
+    ANG_ACC,
+    ANG_VEL,
+    DT,
+    HEADING,
+    STATE_SIZE,
+)
 
 # nuPlan comfort bounds (strict min < v < max)
 MAX_ABS_MAG_JERK = 8.37
@@ -29,7 +37,9 @@ EC_OVERLAP = 5  # round(0.5 s / 0.1 s)
 @lru_cache(maxsize=64)
 def _savgol_matrix(n: int, window: int, poly: int, deriv: int) -> np.ndarray:
     """savgol_filter (mode "interp") is linear in y: its (n, n) operator, applied as y @ M."""
-    return savgol_filter(np.eye(n), window_length=window, polyorder=poly, deriv=deriv, delta=DT, axis=-1)
+    return savgol_filter(
+        np.eye(n), window_length=window, polyorder=poly, deriv=deriv, delta=DT, axis=-1
+    )
 
 
 def _savgol(y: np.ndarray, window: int, poly: int, deriv: int = 0) -> np.ndarray:

@@ -29,10 +29,15 @@ PROGRESS_DISTANCE_THRESHOLD = 5.0  # m
 FILTERED = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc")  # PDMResults columns
 # navsim's CSV column names (§5), in METRICS order
 NAVSIM_COLUMNS = {
-    "nc": "no_at_fault_collisions", "dac": "drivable_area_compliance",
-    "ddc": "driving_direction_compliance", "tlc": "traffic_light_compliance",
-    "ep": "ego_progress", "ttc": "time_to_collision_within_bound", "lk": "lane_keeping",
-    "hc": "history_comfort", "ec": "two_frame_extended_comfort",
+    "nc": "no_at_fault_collisions",
+    "dac": "drivable_area_compliance",
+    "ddc": "driving_direction_compliance",
+    "tlc": "traffic_light_compliance",
+    "ep": "ego_progress",
+    "ttc": "time_to_collision_within_bound",
+    "lk": "lane_keeping",
+    "hc": "history_comfort",
+    "ec": "two_frame_extended_comfort",
 }
 
 
@@ -45,7 +50,9 @@ class TrajectoryScores:
 
 
 def _as_dict(sub: SubScores, sel: slice | np.ndarray) -> dict[str, np.ndarray]:
-    return {name: getattr(sub, name)[sel] for name in ("nc", "dac", "ddc", "tlc", "ttc", "lk", "hc")}
+    return {
+        name: getattr(sub, name)[sel] for name in ("nc", "dac", "ddc", "tlc", "ttc", "lk", "hc")
+    }
 
 
 def scene_references(cache: MetricCache, local_poses: np.ndarray) -> np.ndarray:
@@ -56,8 +63,9 @@ def scene_references(cache: MetricCache, local_poses: np.ndarray) -> np.ndarray:
     return np.concatenate([cache.pdm_trajectory[None], agent, human])
 
 
-def score_simulated(cache: MetricCache, prep: ScenePrep, states: np.ndarray,
-                    human_filter: bool = True) -> TrajectoryScores:
+def score_simulated(
+    cache: MetricCache, prep: ScenePrep, states: np.ndarray, human_filter: bool = True
+) -> TrajectoryScores:
     """Sub-metrics (EC excluded) of the K agents in simulated `states` (K + 2, 41, 11).
 
     Each agent is normalised against the PDM-Closed reference exactly as navsim's lone agent
@@ -72,7 +80,9 @@ def score_simulated(cache: MetricCache, prep: ScenePrep, states: np.ndarray,
     raw = sub.progress[agents]
     norm = np.maximum(pdm_norm, raw * sub.multiplier[agents])
     with np.errstate(divide="ignore", invalid="ignore"):
-        metrics["ep"] = np.where(norm > PROGRESS_DISTANCE_THRESHOLD, np.clip(raw / norm, 0.0, 1.0), 1.0)
+        metrics["ep"] = np.where(
+            norm > PROGRESS_DISTANCE_THRESHOLD, np.clip(raw / norm, 0.0, 1.0), 1.0
+        )
     if human_filter:
         human = _as_dict(sub, slice(-1, None))
         human["hc"], human["ep"] = np.ones(1), np.ones(1)
@@ -82,21 +92,28 @@ def score_simulated(cache: MetricCache, prep: ScenePrep, states: np.ndarray,
     return TrajectoryScores(metrics, states[agents])
 
 
-def score_trajectories(cache: MetricCache, prep: ScenePrep, local_poses: np.ndarray,
-                       human_filter: bool = True) -> TrajectoryScores:
+def score_trajectories(
+    cache: MetricCache, prep: ScenePrep, local_poses: np.ndarray, human_filter: bool = True
+) -> TrajectoryScores:
     """(K, 8, 3) ego-frame trajectories of one scene -> their sub-metrics (EC excluded)."""
     refs = scene_references(cache, local_poses)
     states = simulate_lqr_bicycle(refs, initial_state_array(cache.ego_state))
     return score_simulated(cache, prep, states, human_filter)
 
 
-def score_scenes(caches: list[MetricCache], preps: list[ScenePrep], poses: list[np.ndarray],
-                 human_filter: bool = True) -> list[TrajectoryScores]:
+def score_scenes(
+    caches: list[MetricCache],
+    preps: list[ScenePrep],
+    poses: list[np.ndarray],
+    human_filter: bool = True,
+) -> list[TrajectoryScores]:
     """Several scenes with one batched simulation (amortises the per-step Python overhead)."""
     refs = [scene_references(c, p) for c, p in zip(caches, poses, strict=True)]
     states = simulate_many(refs, [c.ego_state for c in caches])
-    return [score_simulated(c, pr, st, human_filter)
-            for c, pr, st in zip(caches, preps, states, strict=True)]
+    return [
+        score_simulated(c, pr, st, human_filter)
+        for c, pr, st in zip(caches, preps, states, strict=True)
+    ]
 
 
 def epdms(metrics: dict[str, np.ndarray]) -> np.ndarray:

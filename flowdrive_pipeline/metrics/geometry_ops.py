@@ -46,8 +46,9 @@ def _axes(corners: np.ndarray) -> np.ndarray:
 
 def _separated(a: np.ndarray, b: np.ndarray, axes: np.ndarray) -> np.ndarray:
     """Any axis (K, A, 2) separating point sets a (K, Pa, 2) and b (K, Pb, 2) -> (K,)."""
-    pa = np.einsum("kpd,kad->kap", a, axes)
-    pb = np.einsum("kpd,kad->kap", b, axes)
+    ax, ay = axes[:, :, None, 0], axes[:, :, None, 1]  # (K, A, 1)
+    pa = a[:, None, :, 0] * ax + a[:, None, :, 1] * ay  # (K, A, Pa)
+    pb = b[:, None, :, 0] * ax + b[:, None, :, 1] * ay
     return ((pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))).any(-1)
 
 
@@ -111,6 +112,16 @@ class Polyline:
         self.arc = np.concatenate([[0.0], np.cumsum(seg)])
         self.max_segment = float(seg.max()) if len(seg) else 0.0
         self.tree = cKDTree(self.points)
+        # points on the line every <= 0.1 m: their nearest distance brackets the line distance
+        # within 0.05 m, so few points need an exact segment test
+        steps = np.maximum(np.ceil(seg / 0.1).astype(int), 1)
+        dense = [self.points[:1]] + [
+            self.points[i] + (self.points[i + 1] - self.points[i]) * (np.arange(1, n + 1) / n)[:, None]
+            for i, n in enumerate(steps)
+        ]
+        self.dense = np.concatenate(dense)
+        self.dense_step = float((seg / steps).max()) if len(seg) else 0.0
+        self.dense_tree = cKDTree(self.dense)
         self.line = shapely.LineString(self.points)
 
     def _nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -137,9 +148,10 @@ class Polyline:
     def distance_exceeds(self, xy: np.ndarray, limit: float) -> np.ndarray:
         """(P, 2) -> (P,) shapely distance(point, line) > limit. Any point of a segment lies
         within max_segment / 2 of a vertex, so the nearest-vertex distance d bounds the line
-        distance to [d - max_segment / 2, d]; only points in between are computed exactly."""
-        d, _ = self.tree.query(xy)
-        out = d - self.max_segment / 2.0 > limit
+        distance to [d - max_segment / 2, d] (here on the 0.1 m resampled points); only points
+        in between are computed exactly."""
+        d, _ = self.dense_tree.query(xy)
+        out = d - self.dense_step / 2.0 > limit
         unsure = np.flatnonzero((d > limit) & ~out)
         if len(unsure):
             dist, _, complete = self._nearest(xy[unsure])

@@ -29,7 +29,14 @@ from flowdrive_pipeline.errors import DataError
 # nuPlan `TrackedObjectType` names in our code order; AGENT_TYPES are the first four
 # (nuplan common/actor_state/tracked_objects_types.py).
 TRACK_TYPES: tuple[str, ...] = (
-    "vehicle", "pedestrian", "bicycle", "ego", "traffic_cone", "barrier", "czone_sign", "generic_object",
+    "vehicle",
+    "pedestrian",
+    "bicycle",
+    "ego",
+    "traffic_cone",
+    "barrier",
+    "czone_sign",
+    "generic_object",
 )
 NUM_AGENT_TYPES = 4
 # Drivable polygon kinds (navsim PDMDrivableMap: ROADBLOCK, INTERSECTION, CARPARK_AREA).
@@ -145,31 +152,46 @@ class MetricCacheStore:
         return sorted(self.directory.glob("shard-*.npz")) if self.directory.exists() else []
 
     def write_shard(self, items: list[MetricCache]) -> None:
-        """Write one shard atomically; its name is a hash of its tokens (rewrites are idempotent)."""
+        """Write one shard atomically, named by a hash of its tokens (rewrites are idempotent)."""
         if not items:
             return
         tokens = [c.token for c in items]
-        arrays: dict[str, np.ndarray] = {"tokens": np.asarray(tokens, dtype=str),
-                                         "format": np.asarray(CACHE_FORMAT)}
+        arrays: dict[str, np.ndarray] = {
+            "tokens": np.asarray(tokens, dtype=str),
+            "log_names": np.asarray([c.log_name for c in items], dtype=str),
+            "format": np.asarray(CACHE_FORMAT),
+        }
         for i, cache in enumerate(items):
             arrays.update(_to_arrays(cache, f"s{i}__"))
         name = hashlib.sha256("\n".join(sorted(tokens)).encode()).hexdigest()[:16]
         target = self.directory / f"shard-{name}.npz"
         with atomic.atomic_path(target) as tmp, open(tmp, "wb") as f:
             np.savez(f, **arrays)
-        self.__dict__.pop("_index", None)
+        self.__dict__.pop("_header", None)
 
     @cached_property
-    def _index(self) -> dict[str, tuple[Path, int]]:
+    def _header(self) -> tuple[dict[str, tuple[Path, int]], dict[str, str]]:
         index: dict[str, tuple[Path, int]] = {}
+        logs: dict[str, str] = {}
         for shard in self._shards():
             try:
                 with np.load(shard, allow_pickle=False) as data:
-                    for i, token in enumerate(data["tokens"].tolist()):
+                    for i, (token, log) in enumerate(
+                        zip(data["tokens"].tolist(), data["log_names"].tolist(), strict=True)
+                    ):
                         index[str(token)] = (shard, i)
+                        logs[str(token)] = str(log)
             except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
                 raise DataError(shard, f"unreadable metric-cache shard ({exc})") from exc
-        return index
+        return index, logs
+
+    @property
+    def _index(self) -> dict[str, tuple[Path, int]]:
+        return self._header[0]
+
+    def log_names(self) -> dict[str, str]:
+        """token -> log name, without loading the caches."""
+        return dict(self._header[1])
 
     def tokens(self) -> set[str]:
         return set(self._index)

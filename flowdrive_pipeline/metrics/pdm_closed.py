@@ -18,7 +18,12 @@ import shapely
 from flowdrive_pipeline.geometry import PACIFICA
 from flowdrive_pipeline.metrics.metric_cache import MetricCache
 from flowdrive_pipeline.metrics.scorer import ScenePrep, score_states
-from flowdrive_pipeline.metrics.simulation import DT, NUM_STEPS, initial_state_array, simulate_lqr_bicycle
+from flowdrive_pipeline.metrics.simulation import (
+    DT,
+    NUM_STEPS,
+    initial_state_array,
+    simulate_lqr_bicycle,
+)
 
 SPEED_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
 LATERAL_OFFSETS = (-1.0, 0.0, 1.0)
@@ -60,7 +65,9 @@ def _lead_progress(line: shapely.LineString, prep: ScenePrep, cache: MetricCache
         lead[t[near], n[near]] = proj.reshape(-1, 4).min(1)[near]
     for k, (polygon, red) in enumerate(prep.red_polygons):
         if shapely.distance(polygon, line) < PACIFICA.width / 2.0:
-            start = shapely.line_locate_point(line, shapely.points(shapely.get_coordinates(polygon))).min()
+            start = shapely.line_locate_point(
+                line, shapely.points(shapely.get_coordinates(polygon))
+            ).min()
             lead[red[:num_t], num_n + k] = start
     return lead
 
@@ -73,11 +80,11 @@ def idm_progress(s0: float, v0: float, target: np.ndarray, lead: np.ndarray) -> 
     prev_gap_pos = None
     for step in range(NUM_STEPS):
         ahead = np.where(lead[step][None] > s[:, None], lead[step][None], np.inf)
-        lead_pos = ahead.min(1)  # (F,)
+        lead_pos = ahead.min(1, initial=np.inf)  # (F,)
         lead_v = np.zeros_like(v)
         if prev_gap_pos is not None:
-            lead_v = np.where(np.isfinite(lead_pos) & np.isfinite(prev_gap_pos),
-                              np.maximum((lead_pos - prev_gap_pos) / DT, 0.0), 0.0)
+            both = np.isfinite(lead_pos) & np.isfinite(prev_gap_pos)
+            lead_v[both] = np.maximum((lead_pos[both] - prev_gap_pos[both]) / DT, 0.0)
         prev_gap_pos = lead_pos
         gap = np.maximum(lead_pos - (s + PACIFICA.front_length), 1e-2)
         desired = MIN_GAP + v * HEADWAY + v * (v - lead_v) / (2.0 * np.sqrt(ACCEL_MAX * DECEL_MAX))
@@ -91,11 +98,16 @@ def idm_progress(s0: float, v0: float, target: np.ndarray, lead: np.ndarray) -> 
     return np.stack(out, 1)
 
 
-def pdm_closed_reference(cache: MetricCache, prep: ScenePrep, speed_limit: float | None
-                         ) -> tuple[np.ndarray, float]:
+def pdm_closed_reference(
+    cache: MetricCache, prep: ScenePrep, speed_limit: float | None
+) -> tuple[np.ndarray, float]:
     """(41, 3) global reference poses of the best of the 15 IDM proposals, and its raw
     progress x multiplier product."""
-    limit = speed_limit if speed_limit and np.isfinite(speed_limit) and speed_limit > 0 else FALLBACK_SPEED
+    limit = (
+        speed_limit
+        if speed_limit and np.isfinite(speed_limit) and speed_limit > 0
+        else FALLBACK_SPEED
+    )
     targets = np.asarray(SPEED_FRACTIONS) * limit
     ego = cache.ego_state
     proposals = []
@@ -103,7 +115,9 @@ def pdm_closed_reference(cache: MetricCache, prep: ScenePrep, speed_limit: float
         path = offset_path(cache.centerline, offset) if offset else cache.centerline
         line = shapely.LineString(path)
         s0 = float(shapely.line_locate_point(line, shapely.Point(ego[:2])))
-        progress = idm_progress(s0, float(np.hypot(ego[3], ego[4])), targets, _lead_progress(line, prep, cache))
+        progress = idm_progress(
+            s0, float(np.hypot(ego[3], ego[4])), targets, _lead_progress(line, prep, cache)
+        )
         proposals.append(_path_poses(path, progress))  # (F, 41, 3)
     poses = np.concatenate(proposals)  # (15, 41, 3)
     poses[:, 0] = ego[:3]  # the planner's trajectory starts at the current state

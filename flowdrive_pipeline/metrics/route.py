@@ -34,7 +34,11 @@ def route_lane_ids(map_api: MapAPI, roadblock_ids: tuple[int, ...]) -> np.ndarra
     if len(lanes):
         ids.append(lanes.fid[np.isin(lanes.column("lane_group_fid").astype(np.int64), blocks)])
     if len(connectors):
-        ids.append(connectors.fid[np.isin(connectors.column("lane_group_connector_fid").astype(np.int64), blocks)])
+        ids.append(
+            connectors.fid[
+                np.isin(connectors.column("lane_group_connector_fid").astype(np.int64), blocks)
+            ]
+        )
     return np.unique(np.concatenate(ids)) if ids else np.zeros(0, np.int64)
 
 
@@ -68,7 +72,9 @@ def _successors(map_api: MapAPI, on_route: set[int]) -> dict[int, list[int]]:
     return graph
 
 
-def starting_lane(baselines: dict[int, np.ndarray], lane_ids: np.ndarray, pose: np.ndarray) -> int | None:
+def starting_lane(
+    baselines: dict[int, np.ndarray], lane_ids: np.ndarray, pose: np.ndarray
+) -> int | None:
     """The on-route lane whose baseline vertex is nearest the ego with a heading within pi/4
     (navsim compares the ego with baseline vertices)."""
     best, best_d = None, np.inf
@@ -94,7 +100,9 @@ def route_centerline(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray) ->
     if start is None:
         return np.stack([pose[:2], pose[:2] + 1.0 * np.array([np.cos(pose[2]), np.sin(pose[2])])])
     graph = _successors(map_api, {int(i) for i in lane_ids})
-    length = {i: float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) for i, p in baselines.items()}
+    length = {
+        i: float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) for i, p in baselines.items()
+    }
     # longest chain by label correction: best[n] = longest route length reaching n from start
     best = {start: length.get(start, 0.0)}
     parent: dict[int, int] = {}

@@ -45,6 +45,8 @@ class ScenePrep:
     route_lanes: np.ndarray  # (R,) on-route lane / connector polygons
     lane_polygons: np.ndarray  # (M,) lane and connector polygons
     drivable: np.ndarray  # (D,) ROADBLOCK / INTERSECTION / CARPARK polygons
+    drivable_kinds: np.ndarray  # (D,)
+    lane_on_route: np.ndarray  # (M,) bool
     centerline: G.Polyline | None = None
     red_polygons: list[tuple[shapely.Geometry, np.ndarray]] = field(default_factory=list)
 
@@ -58,22 +60,37 @@ class ScenePrep:
         present = present & ~removed[None]
         for polys in (cache.lane_polygons, cache.drivable_polygons, cache.light_polygons):
             G.prepare_all(polys)
-        red = [(cache.light_polygons[i], cache.red_light_mask[:, i])
-               for i in range(len(cache.light_polygons)) if cache.red_light_mask[:, i].any()]
+        red = [
+            (cache.light_polygons[i], cache.red_light_mask[:, i])
+            for i in range(len(cache.light_polygons))
+            if cache.red_light_mask[:, i].any()
+        ]
         return cls(
-            corners=corners, centers=boxes[..., :2], present=present,
-            radius=G.bounding_radius(boxes[0, :, 3] if len(boxes) else 0.0,
-                                     boxes[0, :, 4] if len(boxes) else 0.0)
-            if boxes.shape[1] else np.zeros(0),
+            corners=corners,
+            centers=boxes[..., :2],
+            present=present,
+            radius=G.bounding_radius(
+                boxes[0, :, 3] if len(boxes) else 0.0, boxes[0, :, 4] if len(boxes) else 0.0
+            )
+            if boxes.shape[1]
+            else np.zeros(0),
             is_agent=cache.agent_types < NUM_AGENT_TYPES,
-            stopped=(cache.agent_types >= NUM_AGENT_TYPES) | (cache.agent_speed <= STOPPED_TRACK_SPEED),
+            stopped=(cache.agent_types >= NUM_AGENT_TYPES)
+            | (cache.agent_speed <= STOPPED_TRACK_SPEED),
             intersections=cache.drivable_polygons[cache.drivable_kinds == INTERSECTION],
-            route_lanes=cache.on_route_lane_polygons, lane_polygons=cache.lane_polygons,
-            drivable=cache.drivable_polygons, red_polygons=red, centerline=G.Polyline(cache.centerline),
+            route_lanes=cache.on_route_lane_polygons,
+            lane_polygons=cache.lane_polygons,
+            drivable=cache.drivable_polygons,
+            drivable_kinds=cache.drivable_kinds,
+            lane_on_route=np.isin(cache.lane_ids, cache.route_lane_ids),
+            red_polygons=red,
+            centerline=G.Polyline(cache.centerline),
         )
 
 
-def _overlapping_at_start(cache: MetricCache, corners0: np.ndarray, present0: np.ndarray) -> np.ndarray:
+def _overlapping_at_start(
+    cache: MetricCache, corners0: np.ndarray, present0: np.ndarray
+) -> np.ndarray:
     """log_replay_traffic_agents.py: tracks intersecting the ego box at t = 0 are removed."""
     state = np.zeros(11)
     state[:3] = cache.ego_state[:3]
@@ -94,28 +111,39 @@ class EgoAreas:
 
 
 def ego_areas(coords: np.ndarray, rear_axle: np.ndarray, prep: ScenePrep) -> EgoAreas:
-    """pdm_scorer.py::_calculate_ego_area on (B, T, 5, 2) coordinates."""
+    """pdm_scorer.py::_calculate_ego_area on (B, T, 5, 2) coordinates (+ the rear axle, for
+    TTC's intersection test). Each polygon is tested once on all points it is needed for."""
     shape = coords.shape[:2]
-    corners = coords[:, :, :4].reshape(-1, 2)  # (B*T*4, 2)
-    center = coords[:, :, 4].reshape(-1, 2)
-    covered = G.points_in_any(prep.drivable, corners).reshape(*shape, 4)
+    points = np.concatenate([coords, rear_axle[:, :, None]], 2).reshape(-1, 2)  # (B*T*6, 2)
+    covered = np.zeros(shape + (4,), bool)
+    in_intersection = np.zeros(shape + (2,), bool)  # centre, rear axle
+    for polygon, kind in zip(prep.drivable, prep.drivable_kinds, strict=True):
+        inside = G.points_in_polygon(polygon, points).reshape(*shape, 6)
+        covered |= inside[..., :4]
+        if kind == INTERSECTION:
+            in_intersection |= inside[..., 4:]
     lanes_touched = np.zeros(shape, np.int32)
     single_lane = np.zeros(shape, bool)
-    for polygon in prep.lane_polygons:
-        inside = G.points_in_polygon(polygon, corners).reshape(*shape, 4)
-        lanes_touched += inside.any(-1)
-        single_lane |= inside.all(-1)
+    center_on_route = np.zeros(shape, bool)
+    lane_points = coords.reshape(-1, 2)  # corners + centre
+    for polygon, on_route in zip(prep.lane_polygons, prep.lane_on_route, strict=True):
+        inside = G.points_in_polygon(polygon, lane_points).reshape(*shape, 5)
+        lanes_touched += inside[..., :4].any(-1)
+        single_lane |= inside[..., :4].all(-1)
+        if on_route:
+            center_on_route |= inside[..., 4]
     return EgoAreas(
         multiple_lanes=(lanes_touched > 1) & ~single_lane,
         non_drivable=covered.sum(-1) < 4,
-        oncoming=~G.points_in_any(prep.route_lanes, center).reshape(shape),
-        center_in_intersection=G.points_in_any(prep.intersections, center).reshape(shape),
-        rear_axle_in_intersection=G.points_in_any(prep.intersections, rear_axle.reshape(-1, 2)).reshape(shape),
+        oncoming=~center_on_route,
+        center_in_intersection=in_intersection[..., 0],
+        rear_axle_in_intersection=in_intersection[..., 1],
     )
 
 
-def _candidate_pairs(centers: np.ndarray, radius: float, prep: ScenePrep, time_idx: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _candidate_pairs(
+    centers: np.ndarray, radius: float, prep: ScenePrep, time_idx: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(B, S, 2) ego centres at observation steps time_idx (S,) -> (b, s, n) index triples of
     ego/track pairs whose bounding circles overlap."""
     agent_c = prep.centers[time_idx]  # (S, N, 2)
@@ -125,7 +153,9 @@ def _candidate_pairs(centers: np.ndarray, radius: float, prep: ScenePrep, time_i
     return np.nonzero(close)
 
 
-def _first_per_track(b: np.ndarray, n: np.ndarray, order: np.ndarray, num_tracks: int) -> np.ndarray:
+def _first_per_track(
+    b: np.ndarray, n: np.ndarray, order: np.ndarray, num_tracks: int
+) -> np.ndarray:
     """Indices of the earliest event (by `order`) of every (proposal, track) pair."""
     key = b.astype(np.int64) * max(num_tracks, 1) + n
     sort = np.lexsort((order, key))
@@ -134,7 +164,9 @@ def _first_per_track(b: np.ndarray, n: np.ndarray, order: np.ndarray, num_tracks
     return sort[first]
 
 
-def no_at_fault_collision(states: np.ndarray, coords: np.ndarray, areas: EgoAreas, prep: ScenePrep) -> np.ndarray:
+def no_at_fault_collision(
+    states: np.ndarray, coords: np.ndarray, areas: EgoAreas, prep: ScenePrep
+) -> np.ndarray:
     """_calculate_no_at_fault_collision + get_collision_type -> (B,) in {0, 0.5, 1}."""
     num_b, num_t = states.shape[:2]
     radius = G.bounding_radius(PACIFICA.length, PACIFICA.width)
@@ -192,8 +224,13 @@ def traffic_light_compliance(coords: np.ndarray, prep: ScenePrep) -> np.ndarray:
     for polygon, red in prep.red_polygons:
         x0, y0, x1, y1 = shapely.bounds(polygon)
         c = coords[:, :, :4]
-        near = ((c[..., 0].max(-1) >= x0) & (c[..., 0].min(-1) <= x1)
-                & (c[..., 1].max(-1) >= y0) & (c[..., 1].min(-1) <= y1) & red[None])
+        near = (
+            (c[..., 0].max(-1) >= x0)
+            & (c[..., 0].min(-1) <= x1)
+            & (c[..., 1].max(-1) >= y0)
+            & (c[..., 1].min(-1) <= y1)
+            & red[None]
+        )
         b, t = np.nonzero(near & (ok[:, None] > 0))
         if len(b) == 0:
             continue
@@ -210,13 +247,18 @@ def raw_progress(coords: np.ndarray, centerline: G.Polyline) -> np.ndarray:
     return np.maximum(end - start, 0.0)
 
 
-def time_to_collision(states: np.ndarray, coords: np.ndarray, areas: EgoAreas, prep: ScenePrep) -> np.ndarray:
+def time_to_collision(
+    states: np.ndarray, coords: np.ndarray, areas: EgoAreas, prep: ScenePrep
+) -> np.ndarray:
     """_calculate_ttc: the ego box shifted along its heading at its speed by 0/0.3/0.6/0.9 s,
     at steps 0..31, against tracks at the shifted step -> (B,) in {0, 1}."""
     num_b, num_t = states.shape[:2]
     steps = np.arange(num_t - TTC_OFFSETS.max())  # 0..31
     speed = np.hypot(states[..., VEL_X], states[..., VEL_Y])  # (B, T)
-    direction = np.stack([np.cos(states[..., HEADING]), np.sin(states[..., HEADING])], -1) * speed[..., None]
+    direction = (
+        np.stack([np.cos(states[..., HEADING]), np.sin(states[..., HEADING])], -1)
+        * speed[..., None]
+    )
     radius = G.bounding_radius(PACIFICA.length, PACIFICA.width)
     events = []
     for k, offset in enumerate(TTC_OFFSETS):
@@ -234,7 +276,11 @@ def time_to_collision(states: np.ndarray, coords: np.ndarray, areas: EgoAreas, p
     first = _first_per_track(b, n, s * len(TTC_OFFSETS) + k, prep.corners.shape[1])
     b, s, n, k = b[first], s[first], n[first], k[first]
     angle = _relative_angle(states[b, s], prep.centers[s + TTC_OFFSETS[k], n])
-    risky_area = areas.multiple_lanes[b, s] | areas.non_drivable[b, s] | areas.rear_axle_in_intersection[b, s]
+    risky_area = (
+        areas.multiple_lanes[b, s]
+        | areas.non_drivable[b, s]
+        | areas.rear_axle_in_intersection[b, s]
+    )
     violation = (angle < AHEAD_ANGLE) | (risky_area & (angle <= BEHIND_ANGLE))
     score[b[violation]] = 0.0
     return score
@@ -272,8 +318,9 @@ class SubScores:
         return self.nc * self.dac * self.ddc * self.tlc
 
 
-def score_states(states: np.ndarray, cache: MetricCache, prep: ScenePrep,
-                 past: np.ndarray | None = None) -> SubScores:
+def score_states(
+    states: np.ndarray, cache: MetricCache, prep: ScenePrep, past: np.ndarray | None = None
+) -> SubScores:
     """All sub-metrics of (B, 41, 11) simulated states (PDMScorer.score_proposals)."""
     coords = G.ego_coords(states)  # (B, T, 5, 2)
     areas = ego_areas(coords, states[..., :2], prep)

@@ -37,14 +37,15 @@ STEERING_TIME_CONSTANT = 0.05
 
 
 def initial_state_array(ego_state: np.ndarray) -> np.ndarray:
-    """(7,) x, y, heading, vx, vy, ax, ay -> (11,) state; tire steering, rates 0 (navsim ego state)."""
+    """(7,) x, y, heading, vx, vy, ax, ay -> (11,) state; steering and rates 0 (navsim)."""
     state = np.zeros(STATE_SIZE)
     state[:7] = ego_state[:7]
     return state
 
 
-def interpolate_poses(local_poses: np.ndarray, ego_pose: np.ndarray,
-                      interval: float = POSE_INTERVAL) -> np.ndarray:
+def interpolate_poses(
+    local_poses: np.ndarray, ego_pose: np.ndarray, interval: float = POSE_INTERVAL
+) -> np.ndarray:
     """(B, P, 3) ego-frame poses at interval..P*interval s -> (B, 41, 3) global poses at 10 Hz.
 
     The initial pose (t = 0) is prepended (transform_trajectory), then nuPlan's
@@ -111,8 +112,9 @@ def fit_velocity_curvature(poses: np.ndarray, dt: float = DT) -> tuple[np.ndarra
     return velocity, curvature
 
 
-def _lateral_lqr(lateral: np.ndarray, velocity: np.ndarray, curvature: np.ndarray,
-                 wheel_base: float) -> np.ndarray:
+def _lateral_lqr(
+    lateral: np.ndarray, velocity: np.ndarray, curvature: np.ndarray, wheel_base: float
+) -> np.ndarray:
     """Steering-rate command (B,) from lateral state (B, 3) and (B, H) profiles (batch_lqr.py).
 
     The per-step matrices [[1, v dt, 0], [0, 1, v dt / L], [0, 0, 1]] are unit upper
@@ -143,8 +145,14 @@ def _lateral_lqr(lateral: np.ndarray, velocity: np.ndarray, curvature: np.ndarra
     return -tail / (b0 * q0 * b0 + b1 * q1 * b1 + b2 * q2 * b2 + R_LAT)
 
 
-def _track(state: np.ndarray, ref: np.ndarray, velocity: np.ndarray, curvature: np.ndarray,
-           step: int, wheel_base: float) -> tuple[np.ndarray, np.ndarray]:
+def _track(
+    state: np.ndarray,
+    ref: np.ndarray,
+    velocity: np.ndarray,
+    curvature: np.ndarray,
+    step: int,
+    wheel_base: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """BatchLQRTracker.track_trajectory at iteration `step`: (accel, steering rate) commands."""
     num = velocity.shape[1]
     ref_idx = min(step + TRACKING_HORIZON, num - 1)
@@ -155,8 +163,14 @@ def _track(state: np.ndarray, ref: np.ndarray, velocity: np.ndarray, curvature: 
     curv[:, length:] = curvature[:, ref_idx, None]
     dx, dy = state[:, X] - ref[:, step, 0], state[:, Y] - ref[:, step, 1]
     href = ref[:, step, 2]
-    lateral = np.stack([-dx * np.sin(href) + dy * np.cos(href),
-                        normalize_angle(state[:, HEADING] - href), state[:, STEER]], -1)
+    lateral = np.stack(
+        [
+            -dx * np.sin(href) + dy * np.cos(href),
+            normalize_angle(state[:, HEADING] - href),
+            state[:, STEER],
+        ],
+        -1,
+    )
     v0 = state[:, VEL_X]
     stop = (v_ref <= STOPPING_VELOCITY) & (v0 <= STOPPING_VELOCITY)
     b_lon = TRACKING_HORIZON * DT
@@ -170,8 +184,9 @@ def _track(state: np.ndarray, ref: np.ndarray, velocity: np.ndarray, curvature: 
     return accel, steer_rate
 
 
-def _propagate(state: np.ndarray, accel_cmd: np.ndarray, steer_rate_cmd: np.ndarray,
-               wheel_base: float) -> np.ndarray:
+def _propagate(
+    state: np.ndarray, accel_cmd: np.ndarray, steer_rate_cmd: np.ndarray, wheel_base: float
+) -> np.ndarray:
     """BatchKinematicBicycleModel.propagate_state: first-order lag, then Euler for DT."""
     accel = state[:, ACC_X] + DT / (DT + ACCEL_TIME_CONSTANT) * (accel_cmd - state[:, ACC_X])
     ideal_steer = state[:, STEER] + DT * steer_rate_cmd
@@ -181,7 +196,9 @@ def _propagate(state: np.ndarray, accel_cmd: np.ndarray, steer_rate_cmd: np.ndar
     out = state.copy()
     out[:, X] = state[:, X] + v * np.cos(state[:, HEADING]) * DT
     out[:, Y] = state[:, Y] + v * np.sin(state[:, HEADING]) * DT
-    out[:, HEADING] = normalize_angle(state[:, HEADING] + v * np.tan(state[:, STEER]) / wheel_base * DT)
+    out[:, HEADING] = normalize_angle(
+        state[:, HEADING] + v * np.tan(state[:, STEER]) / wheel_base * DT
+    )
     out[:, VEL_X] = v + accel * DT
     out[:, VEL_Y] = 0.0
     out[:, STEER] = np.clip(state[:, STEER] + steer_rate * DT, -MAX_STEERING, MAX_STEERING)
@@ -193,8 +210,9 @@ def _propagate(state: np.ndarray, accel_cmd: np.ndarray, steer_rate_cmd: np.ndar
     return out
 
 
-def simulate_lqr_bicycle(reference: np.ndarray, initial_state: np.ndarray,
-                         wheel_base: float = PACIFICA.wheel_base) -> np.ndarray:
+def simulate_lqr_bicycle(
+    reference: np.ndarray, initial_state: np.ndarray, wheel_base: float = PACIFICA.wheel_base
+) -> np.ndarray:
     """(B, 41, 3) global reference poses + (11,) or (B, 11) initial states -> (B, 41, 11).
 
     pdm_simulator.py::simulate_proposals: state 0 is the initial state, then 40 tracker +
@@ -205,8 +223,9 @@ def simulate_lqr_bicycle(reference: np.ndarray, initial_state: np.ndarray,
     states = np.zeros((batch, num, STATE_SIZE))
     states[:, 0] = initial_state
     for step in range(1, num):
-        accel, steer_rate = _track(states[:, step - 1], reference, velocity, curvature, step - 1,
-                                   wheel_base)
+        accel, steer_rate = _track(
+            states[:, step - 1], reference, velocity, curvature, step - 1, wheel_base
+        )
         states[:, step] = _propagate(states[:, step - 1], accel, steer_rate, wheel_base)
     return states
 
@@ -221,7 +240,11 @@ def simulate_many(references: list[np.ndarray], ego_states: list[np.ndarray]) ->
     """One batched simulation for several scenes: global references (B_i, 41, 3) each from its
     own cached ego state (7,) -> simulated states (B_i, 41, 11) each."""
     sizes = [len(r) for r in references]
-    init = np.concatenate([np.repeat(initial_state_array(e)[None], n, 0)
-                           for e, n in zip(ego_states, sizes, strict=True)])
+    init = np.concatenate(
+        [
+            np.repeat(initial_state_array(e)[None], n, 0)
+            for e, n in zip(ego_states, sizes, strict=True)
+        ]
+    )
     states = simulate_lqr_bicycle(np.concatenate(references), init)
     return np.split(states, np.cumsum(sizes)[:-1])

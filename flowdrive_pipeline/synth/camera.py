@@ -31,6 +31,9 @@ NEAR_PLANE = 0.2  # m
 VIEW_RANGE = 150.0  # m, ground polygons and boxes farther than this are not drawn
 FRUSTUM_MARGIN_PX = 4.0  # clip a little outside the image so clipped edges stay invisible
 SHIFT = 3  # cv2 fixed-point bits: vertices at 1/8 px
+# cv2's anti-aliased fill grows every polygon by about a pixel (thin lane paint would double
+# in width), so fills are exact 8-connected; only box outlines are anti-aliased.
+FILL_LINE_TYPE = cv2.LINE_8
 
 SKY_HORIZON = np.array([196.0, 214.0, 232.0])
 SKY_ZENITH = np.array([92.0, 142.0, 214.0])
@@ -66,6 +69,14 @@ _FACES = np.array([[4, 6, 7, 5], [0, 2, 3, 1], [2, 6, 7, 3], [0, 4, 5, 1], [1, 5
                    [0, 4, 6, 2]])  # (6, 4): +x, -x, +y, -y, +z, -z
 _FACE_NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
                          dtype=np.float64)  # (6, 3) in the box frame
+
+# Window band of a vehicle's four upright faces, in box-frame signs: 60-88 % of the height,
+# the middle 84 % of the face's width.
+_WINDOW_SIGNS = _CORNER_SIGNS[_FACES[:4]] * np.array([1.0, 1.0, 0.0])  # (4, 4, 3)
+_WINDOW_SIGNS[..., 2] = np.where(_CORNER_SIGNS[_FACES[:4]][..., 2] > 0, 0.76, 0.2)
+_WINDOW_SIGNS[:2, :, 1] *= 0.84  # front / back faces: shrink across
+_WINDOW_SIGNS[2:, :, 0] *= 0.84  # side faces: shrink along
+WINDOW_COLOR = (58, 66, 78)
 
 _backdrops: dict[tuple, np.ndarray] = {}
 
@@ -188,7 +199,7 @@ def paint_rings(image: np.ndarray, vertices: np.ndarray, starts: np.ndarray,
             else:
                 contours.append(fixed[starts[r]:starts[r + 1]])
         if contours:
-            cv2.fillPoly(image, contours, colors[polygon], lineType=cv2.LINE_AA, shift=SHIFT)
+            cv2.fillPoly(image, contours, colors[polygon], lineType=FILL_LINE_TYPE, shift=SHIFT)
 
 
 def paint_ground(image: np.ndarray, render_map: RenderMap, world2cam: np.ndarray,
@@ -206,13 +217,20 @@ def paint_ground(image: np.ndarray, render_map: RenderMap, world2cam: np.ndarray
                     planes, rig.intrinsic)
 
 
+def box_points(boxes: np.ndarray, signs: np.ndarray) -> np.ndarray:
+    """Points (N, *S, 3) at box-frame `signs` (*S, 3) (±1 = the faces) of boxes (N, 7)."""
+    half = boxes.reshape(-1, *([1] * (signs.ndim - 1)), 7)[..., 3:6] / 2.0 * signs  # (N, *S, 3)
+    yaw = boxes[:, 6].reshape(-1, *([1] * (signs.ndim - 1)))
+    c, s = np.cos(yaw), np.sin(yaw)
+    centre = boxes.reshape(-1, *([1] * (signs.ndim - 1)), 7)
+    return np.stack([c * half[..., 0] - s * half[..., 1] + centre[..., 0],
+                     s * half[..., 0] + c * half[..., 1] + centre[..., 1],
+                     half[..., 2] + centre[..., 2]], -1)
+
+
 def box_corners_3d(boxes: np.ndarray) -> np.ndarray:
     """Corners (N, 8, 3) of boxes (N, 7) x, y, z_center, length, width, height, yaw."""
-    half = boxes[:, None, 3:6] / 2.0 * _CORNER_SIGNS  # (N, 8, 3) in the box frame
-    c, s = np.cos(boxes[:, 6:7]), np.sin(boxes[:, 6:7])  # (N, 1)
-    x = c * half[..., 0] - s * half[..., 1] + boxes[:, 0:1]
-    y = s * half[..., 0] + c * half[..., 1] + boxes[:, 1:2]
-    return np.stack([x, y, half[..., 2] + boxes[:, 2:3]], -1)
+    return box_points(boxes, _CORNER_SIGNS)
 
 
 def shade(color: tuple[int, int, int], normal: np.ndarray) -> tuple[int, int, int]:
@@ -221,45 +239,61 @@ def shade(color: tuple[int, int, int], normal: np.ndarray) -> tuple[int, int, in
     return tuple(int(round(channel * factor)) for channel in color)
 
 
+def paint_polygon(image: np.ndarray, points: np.ndarray, planes: np.ndarray,
+                  intrinsic: np.ndarray, color: tuple[int, int, int], outline: bool) -> None:
+    """Clip a camera-frame polygon (K, 3) to the frustum, fill it, optionally outline it."""
+    outside = points @ planes[:, :3].T + planes[:, 3] < 0.0  # (K, P)
+    if outside.all(0).any():  # wholly beyond one plane
+        return
+    crossed = outside.any(0)  # (P,)
+    if crossed.any():
+        points = clip_polygon(points, planes[crossed])
+        if len(points) < 3:
+            return
+    contour = to_fixed_point(project(points, intrinsic))
+    cv2.fillPoly(image, [contour], color, lineType=FILL_LINE_TYPE, shift=SHIFT)
+    if outline:
+        edge = tuple(int(v * 0.6) for v in color)
+        cv2.polylines(image, [contour], True, edge, 1, lineType=cv2.LINE_AA, shift=SHIFT)
+
+
 def paint_boxes(image: np.ndarray, boxes: np.ndarray, names: Sequence[str],
                 world2cam: np.ndarray, rig: CameraRig, planes: np.ndarray) -> None:
-    """Painter's algorithm: boxes far to near, front faces only (they never overlap in a box)."""
+    """Painter's algorithm: boxes far to near, front faces only (they never overlap in a box).
+
+    Vehicles get a dark window band on their side, front and back faces.
+    """
     if len(boxes) == 0:
         return
     camera = np.linalg.inv(world2cam)[:3, 3]  # (3,) camera position, global
-    corners = box_corners_3d(boxes)  # (N, 8, 3)
     c, s = np.cos(boxes[:, 6]), np.sin(boxes[:, 6])
     rot = np.stack([np.stack([c, -s, 0 * c], -1), np.stack([s, c, 0 * c], -1),
                     np.tile([0.0, 0.0, 1.0], (len(boxes), 1))], -2)  # (N, 3, 3)
     normals = np.einsum("nij,fj->nfi", rot, _FACE_NORMALS)  # (N, 6, 3)
-    face_centres = corners[:, _FACES].mean(2)  # (N, 6, 3)
-    facing = np.einsum("nfi,nfi->nf", normals, camera - face_centres) > 0.0  # (N, 6)
+    faces = box_points(boxes, _CORNER_SIGNS[_FACES])  # (N, 6, 4, 3)
+    facing = np.einsum("nfi,nfi->nf", normals, camera - faces.mean(2)) > 0.0  # (N, 6)
     # Distance from the camera to each box's nearest point orders disjoint boxes robustly.
     local = np.einsum("nji,nj->ni", rot, camera - boxes[:, :3])  # (N, 3) camera in box frames
     nearest = np.clip(local, -boxes[:, 3:6] / 2.0, boxes[:, 3:6] / 2.0)
     distance = np.linalg.norm(local - nearest, axis=1)  # (N,)
-    cam_corners = (np.concatenate([corners, np.ones((*corners.shape[:2], 1))], -1)
-                   @ world2cam.T)[..., :3]  # (N, 8, 3)
-    face_dist = (cam_corners @ planes[:, :3].T + planes[:, 3])[:, _FACES]  # (N, 6, 4, P)
-    drawn = facing & ~(face_dist.max(2) < 0.0).any(-1)  # (N, 6) front faces not wholly outside
-    straddles = face_dist.min(2) < 0.0  # (N, 6, P) planes each face crosses
-    uv = project(cam_corners.reshape(-1, 3), rig.intrinsic).reshape(-1, 8, 2)  # (N, 8, 2)
+    to_cam = world2cam[:3, :3].T
+
+    def in_camera(points: np.ndarray) -> np.ndarray:
+        return points @ to_cam + world2cam[:3, 3]
+
+    corners = in_camera(box_corners_3d(boxes))  # (N, 8, 3)
+    culled = ((corners @ planes[:, :3].T + planes[:, 3]) < 0.0).all(1).any(-1)  # (N,)
     for n in np.argsort(-distance, kind="stable"):
-        if distance[n] > VIEW_RANGE or not drawn[n].any():
+        if distance[n] > VIEW_RANGE or culled[n]:
             continue
         base = CLASS_COLORS.get(names[n], UNKNOWN_CLASS_COLOR)
-        for f in np.flatnonzero(drawn[n]):
-            if straddles[n, f].any():
-                face = clip_polygon(cam_corners[n, _FACES[f]], planes[straddles[n, f]])
-                if len(face) < 3:
-                    continue
-                contour = to_fixed_point(project(face, rig.intrinsic))
-            else:
-                contour = to_fixed_point(uv[n, _FACES[f]])
-            color = shade(base, normals[n, f])
-            cv2.fillPoly(image, [contour], color, lineType=cv2.LINE_AA, shift=SHIFT)
-            edge = tuple(int(v * 0.6) for v in color)
-            cv2.polylines(image, [contour], True, edge, 1, lineType=cv2.LINE_AA, shift=SHIFT)
+        windows = box_points(boxes[n:n + 1], _WINDOW_SIGNS)[0] if names[n] == "vehicle" else None
+        for f in np.flatnonzero(facing[n]):
+            paint_polygon(image, in_camera(faces[n, f]), planes, rig.intrinsic,
+                          shade(base, normals[n, f]), outline=True)
+            if windows is not None and f < 4:
+                paint_polygon(image, in_camera(windows[f]), planes, rig.intrinsic,
+                              shade(WINDOW_COLOR, normals[n, f]), outline=False)
 
 
 def render_camera(render_map: RenderMap, boxes: np.ndarray, names: Sequence[str],
@@ -271,6 +305,9 @@ def render_camera(render_map: RenderMap, boxes: np.ndarray, names: Sequence[str]
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
     if len(names) != len(boxes):
         raise ValueError(f"{len(boxes)} boxes but {len(names)} names")
+    valid = np.isfinite(boxes).all(1) & (boxes[:, 3:6] > 0).all(1)  # skip degenerate boxes
+    if not valid.all():
+        boxes, names = boxes[valid], [n for n, ok in zip(names, valid, strict=True) if ok]
     world2cam = world_to_camera(np.asarray(ego_pose, dtype=np.float64), rig)
     planes = frustum_planes(rig)
     image = backdrop(rig)

@@ -137,6 +137,29 @@ def boxes_in_lidar_frame(boxes: np.ndarray, lidar2world: np.ndarray) -> np.ndarr
     return np.column_stack([centres[:, :3], boxes[:, 3:6], yaw])
 
 
+def visible_boxes(boxes: np.ndarray, names: Sequence[str] | None, lidar2world: np.ndarray,
+                  max_range: float) -> tuple[np.ndarray, Sequence[str] | None]:
+    """Global boxes (N, 7) -> the LiDAR-frame boxes (K, 7) the sensor can see, and their names.
+
+    Degenerate boxes and boxes beyond `max_range` are skipped, and so is a box under the sensor
+    (its own car, should the caller pass the ego's box): real merged clouds hold no returns
+    from the ego's roof.
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    if names is not None and len(names) != len(boxes):
+        raise ValueError(f"{len(boxes)} boxes but {len(names)} names")
+    keep = np.isfinite(boxes).all(1) & (boxes[:, 3:6] > 0).all(1)
+    local = boxes_in_lidar_frame(np.where(keep[:, None], boxes, 1.0), lidar2world)  # (N, 7)
+    sensor = _to_box_frame(np.zeros((len(local), 2)), local)  # (N, 2) in each box frame
+    half = local[:, 3:5] / 2.0
+    under_sensor = np.all(np.abs(sensor) <= half, axis=1)
+    gap = np.linalg.norm(sensor - np.clip(sensor, -half, half), axis=1)  # to the footprint
+    keep &= ~under_sensor & (gap <= max_range)
+    if names is not None:
+        names = [n for n, ok in zip(names, keep, strict=True) if ok]
+    return local[keep], names
+
+
 def lidar_to_world(ego_pose: np.ndarray) -> np.ndarray:
     """(4, 4) LiDAR -> global transform for the ego at rear-axle pose (x, y, heading)."""
     c, s = np.cos(ego_pose[2]), np.sin(ego_pose[2])
@@ -162,10 +185,8 @@ def cast_lidar(render_map: RenderMap, boxes: np.ndarray, ego_pose: np.ndarray,
     their classes for the return intensity. Points are in the LiDAR frame (default) or the ego
     frame (`frame="ego"`, as navsim's merged clouds).
     """
-    ego_pose = np.asarray(ego_pose, dtype=np.float64)
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
-    lidar2world = lidar_to_world(ego_pose)
-    local_boxes = boxes_in_lidar_frame(boxes, lidar2world)
+    lidar2world = lidar_to_world(np.asarray(ego_pose, dtype=np.float64))
+    local_boxes, names = visible_boxes(boxes, names, lidar2world, max_range)
     directions = beam_directions(num_beams, azimuth_steps)  # (B, A, 3)
     flat = directions.reshape(-1, 3)
     t_box, hit_box = box_hits(directions, local_boxes, box_columns(local_boxes, azimuth_steps))

@@ -31,6 +31,7 @@ AREA_STYLES: tuple[tuple[str, str, str, float], ...] = (
     (layers.CARPARK_AREAS, "#e3dccb", "none", 1.1),
     (layers.LANE_GROUPS, "#d6d6d6", "#b0b0b0", 1.2),
     (layers.LANE_GROUP_CONNECTORS, "#cfcfcf", "none", 1.3),
+    (layers.LANES, "none", "#b4b4b4", 1.35),
     (layers.INTERSECTIONS, "#c4c4c4", "#a8a8a8", 1.4),
     (layers.CROSSWALKS, "#ffffff", "#8c8c8c", 1.6),
 )

@@ -10,7 +10,7 @@ touches the geometry near the car.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
 from functools import cached_property
 
@@ -69,7 +69,6 @@ class RenderMap:
 
     name: str
     layers: tuple[GroundLayer, ...]
-    extra: dict[str, np.ndarray] = field(default_factory=dict)  # reserved for later layers
 
 
 def polygon_parts(geometries: np.ndarray) -> np.ndarray:
@@ -77,7 +76,8 @@ def polygon_parts(geometries: np.ndarray) -> np.ndarray:
     geometries = np.asarray(geometries, dtype=object)
     if len(geometries) == 0:
         return np.array([], dtype=object)
-    parts = shapely.get_parts(geometries)
+    # make_valid may return collections holding multi-polygons: split twice.
+    parts = shapely.get_parts(shapely.get_parts(shapely.make_valid(geometries)))
     keep = (shapely.get_type_id(parts) == 3) & ~shapely.is_empty(parts)
     parts = parts[keep]
     return parts[shapely.area(parts) > 1e-6]
@@ -117,6 +117,16 @@ def line_strips(lines: np.ndarray, width: float) -> np.ndarray:
     if len(pieces) == 0:
         return pieces
     return polygon_parts(shapely.buffer(pieces, width / 2.0, cap_style="flat", join_style="mitre"))
+
+
+def kerb_strips(outline: np.ndarray) -> np.ndarray:
+    """Kerb strips (Q,) KERB_WIDTH wide just outside the drivable outline (road on its left)."""
+    pieces = cut_lines(outline)
+    if len(pieces) == 0:
+        return pieces
+    # A negative single-sided buffer grows to the right of the line, away from the road.
+    return polygon_parts(shapely.buffer(pieces, -KERB_WIDTH, single_sided=True,
+                                        cap_style="flat", join_style="mitre"))
 
 
 def dashed_strips(lines: np.ndarray, width: float = MARKING_WIDTH) -> np.ndarray:
@@ -218,7 +228,9 @@ def build_render_map(map_api: MapAPI) -> RenderMap:
     # Close hairline gaps between neighbouring polygons so the outline has no inner slivers.
     drivable = (shapely.union_all(shapely.buffer(surface, 0.05)).buffer(-0.05)
                 if len(surface) else shapely.Polygon())
-    kerb_lines = line_parts(np.array([drivable], dtype=object)) if len(surface) else surface
+    # Oriented outline (exterior counter-clockwise, holes clockwise): the road is on its left.
+    kerb_lines = (line_parts(np.array([shapely.orient_polygons(drivable)], dtype=object))
+                  if len(surface) else surface)
     boundaries = line_parts(map_api.layer(layers.BOUNDARIES).geometry)
     kinds = classify_boundaries(boundaries, map_api)
     empty = np.array([], dtype=object)
@@ -236,7 +248,7 @@ def build_render_map(map_api: MapAPI) -> RenderMap:
         (Material.WALKWAY, walkway),
         (Material.CARPARK, carpark),
         (Material.ROAD, road),
-        (Material.KERB, line_strips(kerb_lines, KERB_WIDTH)),
+        (Material.KERB, kerb_strips(kerb_lines)),
         (Material.CROSSWALK, zebra_stripes(crosswalk)),
         *markings,
     )

@@ -100,6 +100,7 @@ class RoadNetwork:
     crosswalk_lines: list[tuple[int, int, Polyline]] = field(default_factory=list)  # (j, arm, line)
     parking_lines: list[Polyline] = field(default_factory=list)  # parking-strip centres
     map_api: object = None  # MapAPI, filled by map_layers.build_layers
+    conflicts: dict[int, set[int]] = field(default_factory=dict)  # connector -> crossing ones
 
     @property
     def lanes(self) -> list[Segment]:
@@ -243,4 +244,24 @@ def build_network(location: str) -> RoadNetwork:
     add_lanes(network, ids)
     groups = add_connectors(network, ids)
     network.map_api = build_layers(network, groups, ids)
+    network.conflicts = connector_conflicts(network)
     return network
+
+
+def connector_conflicts(network: RoadNetwork) -> dict[int, set[int]]:
+    """Connectors of one junction whose paths cross or merge (polygons overlap), excluding
+    pairs from the same lane (those queue behind each other instead)."""
+    out: dict[int, set[int]] = {c.fid: set() for c in network.connectors}
+    by_junction: dict[int, list[Segment]] = {}
+    for c in network.connectors:
+        by_junction.setdefault(c.junction, []).append(c)
+    for conns in by_junction.values():
+        shrunk = [c.polygon.buffer(-0.3) for c in conns]
+        for a in range(len(conns)):
+            for b in range(a + 1, len(conns)):
+                if conns[a].predecessors == conns[b].predecessors:
+                    continue
+                if shrunk[a].intersects(shrunk[b]):
+                    out[conns[a].fid].add(conns[b].fid)
+                    out[conns[b].fid].add(conns[a].fid)
+    return out

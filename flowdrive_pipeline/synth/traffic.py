@@ -57,12 +57,15 @@ class Fleet:
     plan: list[list[int]] = field(default_factory=list)  # upcoming segments after `seg`
     committed: np.ndarray | None = None  # (N,) junction a vehicle committed to enter, -1 none
     commit_arm: np.ndarray | None = None  # (N,) the approach arm it enters from
+    commit_conn: np.ndarray | None = None  # (N,) the connector it enters by
 
     def __post_init__(self) -> None:
         if self.committed is None:
             self.committed = np.full(len(self.seg), -1, dtype=np.int64)
         if self.commit_arm is None:
             self.commit_arm = np.full(len(self.seg), -1, dtype=np.int64)
+        if self.commit_conn is None:
+            self.commit_conn = np.full(len(self.seg), -1, dtype=np.int64)
 
     def __len__(self) -> int:
         return len(self.seg)
@@ -225,6 +228,7 @@ class JunctionView:
     stop_gap: float  # front bumper to stop line (negative once past it)
     clear_distance: float  # reference point travel until the rear clears the connector
     connector_speed: float  # the lowest curve speed on the connector
+    connector: int
 
 
 def next_junction(fleet: Fleet, i: int, chain: list[tuple[int, float]], network: RoadNetwork,
@@ -237,34 +241,63 @@ def next_junction(fleet: Fleet, i: int, chain: list[tuple[int, float]], network:
             continue
         v_turn = float(np.min(_curve_speeds(network, fid, p.a_lat)[1]))
         return JunctionView(seg.junction, seg.arm, start - STOP_SETBACK - fleet.front[i],
-                            start + seg.line.length + fleet.rear[i] + 0.5, v_turn)
+                            start + seg.line.length + fleet.rear[i] + 0.5, v_turn, fid)
     return None
 
 
+def occupied_connectors(fleet: Fleet, network: RoadNetwork, junction: int, skip: int) -> set[int]:
+    """Connectors of `junction` that vehicles are on or committed to (vehicle `skip` aside)."""
+    out = set()
+    for j in np.flatnonzero(fleet.committed == junction):
+        if j != skip:
+            out.add(int(fleet.commit_conn[j]))
+    for j, f in enumerate(fleet.seg.tolist()):
+        seg = network.segments[f]
+        if j != skip and seg.is_connector and seg.junction == junction:
+            out.add(f)
+    return out
+
+
+def oncoming_traffic(fleet: Fleet, network: RoadNetwork, i: int, view: JunctionView,
+                     plans: list[SignalPlan], t: float) -> bool:
+    """A yielding (left) turn: any vehicle within 70 m heading for a crossing connector on green."""
+    crossing = network.conflicts[view.connector]
+    for j, f in enumerate(fleet.seg.tolist()):
+        seg = network.segments[f]
+        if j == i or seg.is_connector or seg.junction != view.junction or not fleet.plan[j]:
+            continue
+        if fleet.plan[j][0] in crossing and seg.line.length - fleet.s[j] < 70.0 \
+                and not plans[view.junction].is_red(seg.arm, t):
+            return True
+    return False
+
+
 def may_enter(fleet: Fleet, i: int, view: JunctionView, gap_after: float, plans: list[SignalPlan],
-              t: float, p: DriverParams) -> bool:
-    """Light long enough non-red to clear the connector, box free of other approaches, room."""
+              t: float, p: DriverParams, network: RoadNetwork) -> bool:
+    """Light long enough non-red to clear the connector, no crossing vehicle in the junction
+    (nor oncoming, for a left turn), and room after the junction."""
     time_needed = travel_time(max(view.clear_distance, 0.0), float(fleet.v[i]), p.a_max, view.connector_speed)
     if plans[view.junction].time_to_red(view.arm, t) < time_needed + p.clear_margin:
         return False
-    crossing = fleet.committed == view.junction
-    crossing[i] = False
-    if np.any(crossing & (fleet.commit_arm != view.arm)):
+    if occupied_connectors(fleet, network, view.junction, i) & network.conflicts[view.connector]:
+        return False
+    if network.segments[view.connector].turn == "left" and oncoming_traffic(fleet, network, i, view, plans, t):
         return False
     return gap_after > view.clear_distance - fleet.front[i] + fleet.length[i] + 2.0
 
 
 def signal_gap(fleet: Fleet, i: int, view: JunctionView | None, gap_after: float,
-               plans: list[SignalPlan], t: float, p: DriverParams) -> float:
+               plans: list[SignalPlan], t: float, p: DriverParams, network: RoadNetwork) -> float:
     """Gap to the stop line when vehicle i must stop there, else FAR; updates commitment."""
     if view is None or view.stop_gap < -0.5 or fleet.committed[i] == view.junction:
         return FAR
-    go = may_enter(fleet, i, view, gap_after, plans, t, p)
+    go = may_enter(fleet, i, view, gap_after, plans, t, p, network)
     v = float(fleet.v[i])
     commit_distance = v * v / (2.0 * 1.5) + 2.0
     if go and view.stop_gap <= commit_distance:
         fleet.committed[i] = view.junction
         fleet.commit_arm[i] = view.arm
+        fleet.commit_conn[i] = view.connector
         return FAR
     return view.stop_gap if not go else FAR
 
@@ -276,15 +309,12 @@ def release_commitments(fleet: Fleet, network: RoadNetwork) -> None:
         if not seg.is_connector and seg.junction != fleet.committed[i] and fleet.s[i] - fleet.rear[i] > 0.5:
             fleet.committed[i] = -1
             fleet.commit_arm[i] = -1
+            fleet.commit_conn[i] = -1
 
 
 def pedestrian_gap(chain: list[tuple[int, float]], network: RoadNetwork, peds_xy: np.ndarray,
                    half_width: float, front: float) -> float:
     """Gap from the front bumper to the first pedestrian within reach of the path ahead."""
-    if len(peds_xy) == 0:
-        return FAR
-    here = network.segments[chain[0][0]].line.pose_at(-chain[0][1])
-    peds_xy = peds_xy[np.linalg.norm(peds_xy - here[:2], axis=1) < 45.0]
     if len(peds_xy) == 0:
         return FAR
     along = np.arange(0.0, 40.0, 1.0)  # (K,)

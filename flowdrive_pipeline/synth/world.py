@@ -33,7 +33,7 @@ CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
 class WorldParams:
     warmup_s: float = 8.0
     tail_s: float = 12.0  # simulated after the last frame, for routes and commands
-    vehicles_per_lane_km: float = 8.0
+    vehicles_per_lane_km: float = 7.0
     walkers: int = 14
     crossers: int = 10
     parked: int = 14
@@ -73,7 +73,7 @@ def spawn_fleet(network: RoadNetwork, params: WorldParams, rng: np.random.Genera
         if len(seg) == n:
             break
         lane = lanes[int(rng.integers(len(lanes)))]
-        pos = float(rng.uniform(5.0, lane.stop_s - 8.0))
+        pos = float(rng.uniform(5.0, 30.0) if not seg else rng.uniform(5.0, lane.stop_s - 8.0))
         crowded = any(f == lane.fid and abs(pos - p) < 12.0 for f, p in zip(seg, s, strict=True))
         if seg:  # keep 40 m clear around the ego (index 0) on its roadblock
             ego_lane = network.segments[seg[0]]
@@ -104,7 +104,8 @@ def fleet_poses(fleet: tr.Fleet, table: tr.SegmentTable, expert: ex.Expert) -> n
 
 
 def accelerations(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert, plans: list[SignalPlan],
-                  peds_xy: np.ndarray, t: float, v0_cache: np.ndarray, step: int) -> np.ndarray:
+                  peds_xy: np.ndarray, t: float, v0_cache: np.ndarray, step: int,
+                  poses: np.ndarray) -> np.ndarray:
     """IDM accelerations of every vehicle; traffic refreshes its desired speed every 5th step."""
     chains = [tr.path_chain(fleet, i, network) for i in range(len(fleet))]
     gaps, lead_v = tr.leader_gaps(fleet, chains)
@@ -114,12 +115,13 @@ def accelerations(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert, plan
         if g_old[0] < gaps[0]:
             gaps[0], lead_v[0] = g_old[0], v_old[0]
     acc = np.zeros(len(fleet))
+    near_peds = np.linalg.norm(poses[:, None, :2] - peds_xy[None], axis=-1) < 45.0  # (N, P)
     for i, chain in enumerate(chains):
         p = ex.EGO_DRIVER if i == 0 else tr.TRAFFIC_DRIVER
         v = float(fleet.v[i])
         view = tr.next_junction(fleet, i, chain, network, p)
-        stop = tr.signal_gap(fleet, i, view, gaps[i] + fleet.front[i], plans, t, p)
-        ped = tr.pedestrian_gap(chain, network, peds_xy, fleet.width[i] / 2, fleet.front[i])
+        stop = tr.signal_gap(fleet, i, view, gaps[i] + fleet.front[i], plans, t, p, network)
+        ped = tr.pedestrian_gap(chain, network, peds_xy[near_peds[i]], fleet.width[i] / 2, fleet.front[i])
         if i == 0 or (step + i) % 5 == 0 or np.isnan(v0_cache[i]):
             v0_cache[i] = tr.desired_speed(chain, network, p)
         v0 = v0_cache[i]
@@ -168,7 +170,7 @@ def simulate_log(network: RoadNetwork, rng: np.random.Generator, num_frames: int
         tr.extend_plan(fleet, 0, network, rng)
         poses = fleet_poses(fleet, table, expert)
         walking = peds.poses()[peds.walking & (peds.crosswalk >= 0), :2]
-        acc = accelerations(fleet, network, expert, plans, walking, t, v0_cache, k)
+        acc = accelerations(fleet, network, expert, plans, walking, t, v0_cache, k, poses)
         acc[0] = ex.smooth_acceleration(expert, acc[0], tr.DT)
         acc = np.maximum(acc, -fleet.v / tr.DT)  # a vehicle stops, it does not reverse
         if k >= warm:

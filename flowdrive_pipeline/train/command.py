@@ -1,8 +1,8 @@
 """`flowdrive train` and `flowdrive predict`.
 
-    flowdrive train --config manifests/experiments/tiny.toml [--run NAME] [--resume] [--dry-run]
-    torchrun --nproc_per_node=2 -m flowdrive_pipeline.cli train --config ... --run NAME
-    flowdrive predict --run NAME --split navtest [--figures 4] [--submission]
+flowdrive train --config manifests/experiments/tiny.toml [--run NAME] [--resume] [--dry-run]
+torchrun --nproc_per_node=2 -m flowdrive_pipeline.cli train --config ... --run NAME
+flowdrive predict --run NAME --split navtest [--figures 4] [--submission]
 """
 
 from __future__ import annotations
@@ -85,15 +85,21 @@ def _dry_run(config: ExperimentConfig) -> None:
 
 def train(
     config: ConfigOption,
-    run: Annotated[str | None, typer.Option("--run", help="Run name (default: config name).")] = None,
-    resume: Annotated[bool, typer.Option("--resume", help="Continue from the last checkpoint.")] = False,
-    dry_run: Annotated[bool, typer.Option("--dry-run", help="Print params and FLOPs only.")] = False,
+    run: Annotated[
+        str | None, typer.Option("--run", help="Run name (default: config name).")
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue from the last checkpoint.")
+    ] = False,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print params and FLOPs only.")
+    ] = False,
     epochs: Annotated[int | None, typer.Option("--epochs")] = None,
     batch_size: Annotated[int | None, typer.Option("--batch-size")] = None,
     max_train_samples: Annotated[int | None, typer.Option("--max-train-samples")] = None,
     workspace: Workspace_ = Path("data"),
 ) -> None:
-    """Train a FlowDrive (or baseline) experiment; checkpoints and metrics under data/runs/<run>/."""
+    """Train FlowDrive (or a baseline); checkpoints and metrics under data/runs/<run>/."""
     from flowdrive_pipeline.train.loop import run_training, setup_distributed
 
     overrides = {"epochs": epochs, "batch_size": batch_size, "max_train_samples": max_train_samples}
@@ -112,15 +118,24 @@ def train(
         inputs["anchors"] = manifest_fingerprint(ws.anchors_dir(experiment.train.anchors_k))
     summary = run_training(experiment, run_dir, train_set, val_set, anchors, resume=resume)
     if setup_distributed().is_main:
-        manifest = Manifest(stage="train", params=experiment.to_dict(), inputs=inputs,
-                            counts={"train_samples": len(train_set), "val_samples": len(val_set),
-                                    "steps": summary["step"]},
-                            extra={"epochs": summary["epochs"]})
+        manifest = Manifest(
+            stage="train",
+            params=experiment.to_dict(),
+            inputs=inputs,
+            counts={
+                "train_samples": len(train_set),
+                "val_samples": len(val_set),
+                "steps": summary["step"],
+            },
+            extra={"epochs": summary["epochs"]},
+        )
         manifest.write(run_dir)
         last = summary["epochs"][-1] if summary["epochs"] else {}
-        typer.echo(f"{run_dir}: {summary['step']} steps; last epoch "
-                   f"train {last.get('train/total', float('nan')):.4g}, "
-                   f"val {last.get('val/total', float('nan')):.4g}")
+        typer.echo(
+            f"{run_dir}: {summary['step']} steps; last epoch "
+            f"train {last.get('train/total', float('nan')):.4g}, "
+            f"val {last.get('val/total', float('nan')):.4g}"
+        )
 
 
 def _field_extent(ws: Workspace, run_dir: Path) -> tuple[float, float, float, float]:
@@ -128,7 +143,9 @@ def _field_extent(ws: Workspace, run_dir: Path) -> tuple[float, float, float, fl
     import tomllib
 
     path = run_dir / "config.toml"
-    fields = tomllib.loads(path.read_text()).get("train", {}).get("fields") if path.exists() else None
+    fields = (
+        tomllib.loads(path.read_text()).get("train", {}).get("fields") if path.exists() else None
+    )
     try:
         grid = fields_grid(ws, fields) if fields and fields != "auto" else {}
     except DataError:
@@ -142,7 +159,9 @@ def predict(
     run: RunOption,
     split: Annotated[str | None, typer.Option("--split", help="Cached split to predict.")] = None,
     figures: Annotated[int | None, typer.Option("--figures", help="PNGs for N scenes.")] = None,
-    submission: Annotated[bool, typer.Option("--submission", help="Also write navsim's pickle.")] = False,
+    submission: Annotated[
+        bool, typer.Option("--submission", help="Also write navsim's pickle.")
+    ] = False,
     batch_size: Annotated[int | None, typer.Option("--batch-size")] = None,
     checkpoint: Annotated[str | None, typer.Option("--checkpoint")] = None,
     workspace: Workspace_ = Path("data"),
@@ -151,8 +170,13 @@ def predict(
     from flowdrive_pipeline.cache.dataset import CacheDataset
     from flowdrive_pipeline.train.predict import run_prediction
 
-    overrides = {"split": split, "figures": figures, "submission": submission or None,
-                 "batch_size": batch_size, "checkpoint": checkpoint}
+    overrides = {
+        "split": split,
+        "figures": figures,
+        "submission": submission or None,
+        "batch_size": batch_size,
+        "checkpoint": checkpoint,
+    }
     cfg = load_stage_config(PredictConfig, "predict", overrides)
     ws = Workspace.at(workspace)
     run_dir = ws.run_dir(run)

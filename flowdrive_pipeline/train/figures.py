@@ -49,24 +49,39 @@ def _bev_axes(ax: plt.Axes, title: str) -> None:
     ax.set_ylabel("x [m]", fontsize=8)
 
 
-def _draw_plan(ax: plt.Axes, poses: np.ndarray, scores: np.ndarray, selected: int,
-               gt: np.ndarray | None) -> None:
+def _draw_plan(
+    ax: plt.Axes, poses: np.ndarray, scores: np.ndarray, selected: int, gt: np.ndarray | None
+) -> None:
     """All modes shaded by score, the selected one in red, the GT in green (BEV: -y, x)."""
     shade = scores / max(float(scores.max()), 1e-6)
     for k in np.argsort(scores):
-        ax.plot(-poses[k, :, 1], poses[k, :, 0], color=plt.cm.Blues(0.25 + 0.75 * shade[k]),
-                lw=0.8, alpha=0.9)
+        ax.plot(
+            -poses[k, :, 1],
+            poses[k, :, 0],
+            color=plt.cm.Blues(0.25 + 0.75 * shade[k]),
+            lw=0.8,
+            alpha=0.9,
+        )
     ax.plot(-poses[selected, :, 1], poses[selected, :, 0], "r.-", lw=1.6, ms=3, label="selected")
     if gt is not None:
         ax.plot(-gt[:, 1], gt[:, 0], "g.-", lw=1.2, ms=3, label="GT")
     ax.legend(fontsize=7, loc="lower right")
 
 
-def scene_figure(path: Path, token: str, camera: np.ndarray, lidar: np.ndarray, poses: np.ndarray,
-                 scores: np.ndarray, selected: int, gt: np.ndarray | None = None,
-                 fields: np.ndarray | None = None,
-                 field_extent: tuple[float, float, float, float] = BEV_EXTENT) -> None:
-    """Write one PNG. camera (3, 256, 1024) uint8, lidar (256, 256), poses (K, 8, 3), fields (2, Hf, Wf)."""
+def scene_figure(
+    path: Path,
+    token: str,
+    camera: np.ndarray,
+    lidar: np.ndarray,
+    poses: np.ndarray,
+    scores: np.ndarray,
+    selected: int,
+    gt: np.ndarray | None = None,
+    fields: np.ndarray | None = None,
+    field_extent: tuple[float, float, float, float] = BEV_EXTENT,
+) -> None:
+    """Write one PNG: camera (3, 256, 1024) uint8, lidar (256, 256), poses (K, 8, 3),
+    fields (2, Hf, Wf) over `field_extent` (x_min, x_max, y_min, y_max)."""
     n_bev = 1 + (0 if fields is None else 2)
     fig = plt.figure(figsize=(4 * n_bev, 6.5))
     grid = fig.add_gridspec(2, n_bev, height_ratios=[1, 2.2])

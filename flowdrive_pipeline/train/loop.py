@@ -94,7 +94,11 @@ def autocast(device: torch.device, enabled: bool):
 def validation_loss(model: torch.nn.Module, dataset: Dataset, cfg: TrainConfig, dd: Distributed):
     """Mean loss parts over `dataset`, with its own seeded RNG (the training RNG is untouched)."""
     loader = DataLoader(
-        dataset, batch_size=cfg.batch_size, collate_fn=collate, num_workers=cfg.num_workers
+        dataset,
+        batch_size=cfg.batch_size,
+        collate_fn=collate,
+        num_workers=cfg.num_workers,
+        generator=torch.Generator().manual_seed(cfg.seed),
     )
     sums: dict[str, float] = {}
     count = 0
@@ -275,6 +279,9 @@ def run_training(
             train_set,
             batch_size=cfg.batch_size,
             sampler=sampler,
+            # its own generator: a DataLoader iterator otherwise draws from the global RNG,
+            # which would make a resumed run differ from a straight one
+            generator=torch.Generator().manual_seed(cfg.seed + epoch),
             collate_fn=collate,
             num_workers=cfg.num_workers,
         )

@@ -25,7 +25,9 @@ from flowdrive_pipeline.train.data import collate, to_device
 from flowdrive_pipeline.train.figures import BEV_EXTENT, scene_figure
 
 
-def load_trained_model(checkpoint: Path, device: torch.device) -> tuple[torch.nn.Module, ExperimentConfig]:
+def load_trained_model(
+    checkpoint: Path, device: torch.device
+) -> tuple[torch.nn.Module, ExperimentConfig]:
     """The model of a checkpoint, in eval mode, built from the config stored in it."""
     ckpt = load_checkpoint(checkpoint, device)
     config = experiment_from_dict(ckpt["config"], str(checkpoint))
@@ -34,11 +36,21 @@ def load_trained_model(checkpoint: Path, device: torch.device) -> tuple[torch.nn
     return model.to(device).eval(), config
 
 
-def predict_dataset(model: torch.nn.Module, dataset: Dataset, cfg: PredictConfig,
-                    device: torch.device, keep: int = 0) -> dict[str, Any]:
+def predict_dataset(
+    model: torch.nn.Module,
+    dataset: Dataset,
+    cfg: PredictConfig,
+    device: torch.device,
+    keep: int = 0,
+) -> dict[str, Any]:
     """All modes and scores for every sample; the first `keep` samples' inputs for figures."""
-    loader = DataLoader(dataset, batch_size=cfg.batch_size, collate_fn=collate,
-                        num_workers=cfg.num_workers)
+    loader = DataLoader(
+        dataset,
+        batch_size=cfg.batch_size,
+        collate_fn=collate,
+        num_workers=cfg.num_workers,
+        generator=torch.Generator().manual_seed(cfg.seed),
+    )
     generator = torch.Generator(device).manual_seed(cfg.seed)
     tokens: list[str] = []
     poses, scores, kept = [], [], []
@@ -51,8 +63,12 @@ def predict_dataset(model: torch.nn.Module, dataset: Dataset, cfg: PredictConfig
         for i in range(len(batch["token"])):
             if len(kept) < keep:
                 kept.append(_figure_inputs(batch, out, i))
-    return {"tokens": tokens, "poses": np.concatenate(poses), "scores": np.concatenate(scores),
-            "figures": kept}
+    return {
+        "tokens": tokens,
+        "poses": np.concatenate(poses),
+        "scores": np.concatenate(scores),
+        "figures": kept,
+    }
 
 
 def _figure_inputs(batch: dict[str, Any], out: dict[str, Any], i: int) -> dict[str, Any]:
@@ -83,23 +99,40 @@ def submission(tokens: list[str], poses: np.ndarray, cfg: PredictConfig) -> dict
     }
 
 
-def run_prediction(run_dir: Path, dataset: Dataset, cfg: PredictConfig, device: torch.device,
-                   field_extent: tuple[float, float, float, float] = BEV_EXTENT) -> dict[str, Path]:
+def run_prediction(
+    run_dir: Path,
+    dataset: Dataset,
+    cfg: PredictConfig,
+    device: torch.device,
+    field_extent: tuple[float, float, float, float] = BEV_EXTENT,
+) -> dict[str, Path]:
     """Predict `dataset` with the run's checkpoint; write parquet (+ pickle, + figures)."""
     model, _ = load_trained_model(run_dir / "checkpoints" / cfg.checkpoint, device)
     result = predict_dataset(model, dataset, cfg, device, keep=cfg.figures)
     selected = result["scores"].argmax(axis=1)  # (T,)
     written = {"predictions": run_dir / "predictions" / f"{cfg.split}.parquet"}
-    write_predictions(written["predictions"], result["tokens"], result["poses"], result["scores"],
-                      selected)
+    write_predictions(
+        written["predictions"], result["tokens"], result["poses"], result["scores"], selected
+    )
     if cfg.submission:
         chosen = result["poses"][np.arange(len(selected)), selected]  # (T, 8, 3)
         written["submission"] = run_dir / "predictions" / f"{cfg.split}_submission.pkl"
-        atomic.write_bytes(written["submission"], pickle.dumps(submission(result["tokens"], chosen, cfg)))
+        atomic.write_bytes(
+            written["submission"], pickle.dumps(submission(result["tokens"], chosen, cfg))
+        )
     for item in result["figures"]:
         path = run_dir / "figures" / cfg.split / f"{item['token']}.png"
-        scene_figure(path, item["token"], item["camera"], item["lidar"], item["poses"],
-                     item["scores"], int(item["scores"].argmax()), item["gt"], item["fields"],
-                     field_extent)
+        scene_figure(
+            path,
+            item["token"],
+            item["camera"],
+            item["lidar"],
+            item["poses"],
+            item["scores"],
+            int(item["scores"].argmax()),
+            item["gt"],
+            item["fields"],
+            field_extent,
+        )
         written[f"figure:{item['token']}"] = path
     return written

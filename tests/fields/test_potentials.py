@@ -12,6 +12,7 @@ from flowdrive_pipeline.fields.potentials import (
     RouteCenterlines,
     flow,
     lane_attraction_field,
+    project_on_lines,
     risk_potential_field,
 )
 
@@ -80,3 +81,17 @@ def test_flow_is_the_negative_gradient_per_metre() -> None:
     assert f.shape == (2, 16, 16)
     np.testing.assert_allclose(f[0], -3.0)
     np.testing.assert_allclose(f[1], 2.0)
+
+
+def test_segment_projection_agrees_with_shapely() -> None:
+    rng = np.random.default_rng(1)
+    xs = np.linspace(-30, 30, 61)
+    lines = np.array([shapely.LineString(np.stack([xs, 5 * np.sin(xs / 7)], -1)),
+                      shapely.LineString([(-30, 20), (0, 25), (30, 18)])])
+    points = rng.uniform(-35, 35, (500, 2))
+    line_of, d, s = project_on_lines(points, lines, tile_m=5.0)
+    cells = shapely.points(points)
+    dists = np.stack([shapely.distance(cells, line) for line in lines], 1)  # (P, 2)
+    np.testing.assert_array_equal(line_of, dists.argmin(1))
+    np.testing.assert_allclose(d, dists.min(1), atol=1e-9)
+    np.testing.assert_allclose(s, shapely.line_locate_point(lines[line_of], cells), atol=1e-9)

@@ -74,3 +74,23 @@ def test_changed_parameter_makes_a_new_folder_and_keeps_the_old(workspace: Works
 def test_fields_need_a_complete_cache(workspace: Workspace) -> None:
     with pytest.raises(DataError, match="missing"):
         run_fields(CONFIG, workspace, scenes=[], progress=False)
+
+
+def test_dataset_serves_fields_of_rows_valid_in_both(workspace: Workspace,
+                                                    cached: list[Scene]) -> None:
+    from flowdrive_pipeline.cache.dataset import CacheDataset
+
+    config = dataclasses.replace(CONFIG, max_failure_rate=0.5)
+    result = run_fields(config, workspace, scenes=cached, progress=False)
+    store = CacheStore(workspace.cache_dir("navtrain"))
+    store.write_valid(np.array([True, True, False]))  # row 1: no fields; row 2: not cached
+    dataset = CacheDataset(workspace, "navtrain", fields=result.param_id)
+    assert len(dataset) == 1
+    sample = dataset[0]
+    assert sample["token"] == "scene-0" and tuple(sample["u_risk"].shape) == (64, 64)
+    stored = RowStore(workspace.fields_dir(result.param_id), fields_schema(config)).read_row(0)
+    np.testing.assert_array_equal(sample["u_lane"].numpy(), stored["u_lane"])
+    assert len(CacheDataset(workspace, "navtrain")) == 2
+    Manifest(stage="cache", params={"split": "navtrain", "changed": True}).write(store.folder)
+    with pytest.raises(DataError, match="stale"):
+        CacheDataset(workspace, "navtrain", fields=result.param_id)

@@ -11,7 +11,7 @@ FIELD_HW = (16, 16)
 
 
 def fake_sample(seed: int, field_hw: tuple[int, int] = FIELD_HW) -> dict[str, Any]:
-    """One sample shaped like `CacheDataset` items (fields included); its future depends on speed."""
+    """One sample shaped like a `CacheDataset` item (with fields); its future follows its speed."""
     g = torch.Generator().manual_seed(seed)
     speed = float(torch.rand(1, generator=g)) * 10.0
     command = torch.zeros(4)
@@ -49,10 +49,9 @@ class FakeCache(Dataset):
 
 
 def fake_batch(batch_size: int = 2, field_hw: tuple[int, int] = FIELD_HW) -> dict[str, Any]:
-    samples = [fake_sample(i, field_hw) for i in range(batch_size)]
-    batch: dict[str, Any] = {k: torch.stack([s[k] for s in samples]) for k in samples[0] if k != "token"}
-    batch["token"] = [s["token"] for s in samples]
-    return batch
+    from flowdrive_pipeline.train.data import collate
+
+    return collate([fake_sample(i, field_hw) for i in range(batch_size)])
 
 
 def fake_anchors(k: int = 20) -> torch.Tensor:
@@ -72,8 +71,10 @@ def micro_config(kind: str = "flowdrive", **planner: Any):
         PlannerConfig,
     )
 
-    perception = PerceptionConfig(widths=(8, 16, 16, 32), d_model=32, num_heads=4, ffn_dim=64,
-                                  bev_channels=16, gpt_heads=4)
+    perception = PerceptionConfig(
+        widths=(8, 16, 16, 32), d_model=32, num_heads=4, ffn_dim=64, bev_channels=16, gpt_heads=4
+    )
     flow = FlowConfig(enabled=planner.pop("flow", True), query_hw=(4, 4), field_hw=FIELD_HW)
-    return ModelConfig(kind=kind, perception=perception, flow=flow,
-                       planner=PlannerConfig(**planner))
+    return ModelConfig(
+        kind=kind, perception=perception, flow=flow, planner=PlannerConfig(**planner)
+    )

@@ -8,7 +8,7 @@ import torch
 from flowdrive_pipeline.model import build_model
 from flowdrive_pipeline.model.backbone import BasicBlock, ResNetBackbone
 from flowdrive_pipeline.model.planner import LayerGate
-from model.fakes import FIELD_HW, fake_anchors, fake_batch, micro_config
+from tests.model.fakes import FIELD_HW, fake_anchors, fake_batch, micro_config
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +33,8 @@ def test_flowdrive_shapes(batch: dict) -> None:
         assert scores.shape == (2, 20) and poses.shape == (2, 20, 8, 3)
     losses = model.compute_loss(out, batch)
     assert set(losses) == {"mode", "traj", "anchor", "flow", "seg", "det_cls", "det_box", "total"}
-    parts = sum(float(v) for k, v in losses.items() if k != "total")
-    assert abs(float(losses["total"]) - parts) < 1e-3 * max(1.0, parts)
+    parts = sum(float(v.detach()) for k, v in losses.items() if k != "total")
+    assert abs(float(losses["total"].detach()) - parts) < 1e-3 * max(1.0, parts)
     pred = model.eval().predict(batch, torch.Generator().manual_seed(0))
     assert pred["poses"].shape == (2, 20, 8, 3)
     assert ((pred["scores"] >= 0) & (pred["scores"] <= 1)).all()

@@ -98,7 +98,7 @@ def test_point_lands_on_expected_pixel(rigs):
 
 
 def test_box_in_front_shows_its_class_colour_at_the_centre(road, rigs):
-    boxes = np.array([[12.0, LANE_CENTRE, 1.25, 4.5, 2.0, 2.5, 0.0]])
+    boxes = np.array([[12.0, LANE_CENTRE, 1.75, 9.0, 2.5, 3.5, 0.0]])  # a bus: windows higher up
     image = render_camera(road, boxes, ["vehicle"], EGO, rigs["CAM_F0"])
     assert image.shape == (H, W, 3) and image.dtype == np.uint8
     facing_camera = shade(CLASS_COLORS["vehicle"], np.array([-1.0, 0.0, 0.0]))
@@ -141,6 +141,19 @@ def test_sky_above_horizon_road_below(road, rigs):
     row = image[H - 3].astype(int)
     yellow = np.flatnonzero((row[:, 0] > 180) & (row[:, 2] < 100))
     assert len(yellow) and yellow.min() > W // 2
+    # Kerb and sidewalk on both sides, about 15 m ahead.
+    row = image[H // 2 + 25]
+    for material in (Material.WALKWAY, Material.KERB):
+        hits = np.flatnonzero(np.all(row == GROUND_COLORS[material], axis=1))
+        assert hits.min() < W // 2 < hits.max(), material
+
+
+def test_degenerate_boxes_are_skipped(road, rigs):
+    empty = render_camera(road, np.zeros((0, 7)), [], EGO, rigs["CAM_F0"])
+    bad = np.array([[12.0, LANE_CENTRE, np.nan, 4.5, 2.0, 2.5, 0.0],
+                    [12.0, LANE_CENTRE, 1.0, 0.0, 2.0, 2.5, 0.0]])
+    np.testing.assert_array_equal(render_camera(road, bad, ["vehicle"] * 2, EGO, rigs["CAM_F0"]),
+                                  empty)
 
 
 def test_render_map_classifies_lane_lines(road):

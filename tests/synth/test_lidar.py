@@ -94,6 +94,9 @@ def test_intensity_by_material(paved):
     on_box = cloud[:, 2] + LIDAR_HEIGHT > 0.2
     assert np.median(cloud[on_box, 3]) == pytest.approx(CLASS_INTENSITY["traffic_cone"], abs=3)
     assert np.median(cloud[~on_box, 3]) == pytest.approx(GROUND_INTENSITY[Material.ROAD], abs=3)
+    far = ~on_box & (np.abs(cloud[:, :2]).max(1) > 40.0)  # on the coarse material grid
+    assert far.sum() > 100
+    assert np.median(cloud[far, 3]) == pytest.approx(GROUND_INTENSITY[Material.ROAD], abs=3)
 
 
 def test_slab_test_hits_a_rotated_box_corner():
@@ -103,3 +106,11 @@ def test_slab_test_hits_a_rotated_box_corner():
     t, box = box_hits(directions, boxes, [np.array([0, 1])])
     assert t[0] == pytest.approx(10.0 - np.sqrt(2.0))
     assert box.tolist() == [0, -1] and np.isinf(t[1])
+
+
+def test_the_sensors_own_car_is_not_seen(bare):
+    """A box around the sensor (the ego's own footprint) gives no returns."""
+    own = box_ahead_of_lidar(0.0)
+    with_own = cast_lidar(bare, own, EGO, np.random.default_rng(0))
+    without = cast_lidar(bare, np.zeros((0, 7)), EGO, np.random.default_rng(0))
+    np.testing.assert_array_equal(with_own, without)

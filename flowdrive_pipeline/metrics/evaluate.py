@@ -1,0 +1,207 @@
+"""The evaluate stage: predictions parquet + a split's metric cache -> eval/<split>.{parquet,csv}
+and eval/<split>_summary.json (DESIGN.md "Evaluation parquet").
+
+Work item = the tokens of one log (EC pairs each frame with its predecessor in the same log),
+scored with one batched simulation per item. navsim's `run_pdm_score_one_stage.py` keeps a
+failed agent as a NaN row with valid=False; we do the same and also name the reason.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from flowdrive_pipeline import atomic
+from flowdrive_pipeline.config import as_params
+from flowdrive_pipeline.errors import ConfigError, DataError
+from flowdrive_pipeline.manifest import file_hash, read_manifest, stable_hash
+from flowdrive_pipeline.metrics.epdms import (
+    METRICS,
+    NAVSIM_COLUMNS,
+    epdms,
+    extended_comfort,
+    score_scenes,
+)
+from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
+from flowdrive_pipeline.metrics.scorer import ScenePrep
+from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate, run_items
+from flowdrive_pipeline.predictions import read_selected_lenient
+
+COLUMNS = ("token", "valid", "reason", *METRICS, "epdms")
+
+
+@dataclass
+class EvaluateConfig:
+    backend: str = "process"  # process | serial | ray
+    workers: int = 0  # 0 = all cores
+    ray_address: str = ""
+    human_filter: bool = True  # navsim pdm_scorer.yaml human_penalty_filter
+    max_failure_rate: float = 0.05  # scoring errors (not invalid predictions) tolerated
+
+    def validate(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"evaluate: backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.workers < 0 or not 0.0 <= self.max_failure_rate <= 1.0:
+            raise ConfigError("evaluate: workers >= 0 and 0 <= max_failure_rate <= 1")
+
+
+class ScoreLog:
+    """Picklable work function: (tokens of one log, token -> poses) -> per-token result rows."""
+
+    def __init__(self, cache_dir: Path, human_filter: bool) -> None:
+        self.cache_dir = Path(cache_dir)
+        self.human_filter = human_filter
+
+    def __call__(self, item: tuple[list[str], dict[str, np.ndarray]]) -> list[dict]:
+        tokens, poses = item
+        tokens = [t for t in tokens if t in poses]
+        caches = MetricCacheStore(self.cache_dir).load_many(tokens)
+        preps = [ScenePrep.from_cache(caches[t]) for t in tokens]
+        scores = score_scenes(
+            [caches[t] for t in tokens], preps, [poses[t][None] for t in tokens], self.human_filter
+        )
+        states = {t: s.states[0] for t, s in zip(tokens, scores, strict=True)}
+        rows = []
+        for token, score in zip(tokens, scores, strict=True):
+            metrics = {k: v.astype(np.float64) for k, v in score.metrics.items()}
+            metrics["ec"] = extended_comfort(
+                score.states, states.get(caches[token].previous_token or "")
+            )
+            row = {"token": token, "valid": True, "reason": ""}
+            row.update({k: float(metrics[k][0]) for k in METRICS})
+            row["epdms"] = float(epdms(metrics)[0])
+            rows.append(row)
+        return rows
+
+
+def _invalid_row(token: str, reason: str) -> dict:
+    row = {"token": token, "valid": False, "reason": reason}
+    row.update({k: float("nan") for k in (*METRICS, "epdms")})
+    return row
+
+
+def _work_items(
+    store: MetricCacheStore, poses: dict[str, np.ndarray]
+) -> list[tuple[list[str], dict]]:
+    by_log: dict[str, list[str]] = {}
+    for token, log in sorted(store.log_names().items()):
+        by_log.setdefault(log, []).append(token)
+    return [
+        (tokens, {t: poses[t] for t in tokens if t in poses})
+        for tokens in by_log.values()
+        if any(t in poses for t in tokens)
+    ]
+
+
+def score_predictions(
+    cache_dir: Path, predictions: Path, config: EvaluateConfig
+) -> tuple[list[dict], dict]:
+    """All rows (valid and invalid) and the per-item scoring failures."""
+    store = MetricCacheStore(cache_dir)
+    cached = store.tokens()
+    if not cached:
+        raise DataError(
+            cache_dir, "no metric cache here: run `flowdrive cache` for this split first"
+        )
+    good, bad = read_selected_lenient(predictions)
+    rows = [
+        _invalid_row(t, "unknown token (not in this split's metric cache)")
+        for t in sorted(set(good) | set(bad))
+        if t not in cached
+    ]
+    rows += [_invalid_row(t, bad[t]) for t in sorted(bad) if t in cached]
+    rows += [_invalid_row(t, "missing prediction") for t in sorted(cached - set(good) - set(bad))]
+    failures: dict[str, str] = {}
+    items = _work_items(store, {t: p for t, p in good.items() if t in cached})
+    for outcome in run_items(
+        ScoreLog(cache_dir, config.human_filter),
+        items,
+        backend=config.backend,
+        workers=config.workers or None,
+        desc="evaluate",
+        ray_address=config.ray_address or None,
+    ):
+        if outcome.ok:
+            rows.extend(outcome.value)
+        else:
+            for token in outcome.item[1]:
+                failures[token] = outcome.error
+                rows.append(_invalid_row(token, f"scoring failed: {outcome.error}"))
+    check_failure_rate("evaluate", failures, len(cached), config.max_failure_rate)
+    rows.sort(key=lambda r: r["token"])
+    return rows, failures
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Means of every metric over valid rows (navsim's average_all_frames skips NaN), counts."""
+    valid = [r for r in rows if r["valid"]]
+    means = {k: _nanmean([r[k] for r in valid]) for k in (*METRICS, "epdms")}
+    total = len(rows)
+    return {
+        "epdms": means["epdms"],
+        # invalid rows counted as 0, the stricter number for comparing agents
+        "epdms_invalid_as_zero": float(sum(r["epdms"] for r in valid) / total)
+        if total
+        else float("nan"),
+        "means": means,
+        "num_rows": total,
+        "num_valid": len(valid),
+        "num_invalid": total - len(valid),
+        "num_with_ec": int(sum(not np.isnan(r["ec"]) for r in valid)),
+        "invalid_reasons": _reason_counts(rows),
+    }
+
+
+def _nanmean(values: list[float]) -> float:
+    finite = [v for v in values if not np.isnan(v)]
+    return float(np.mean(finite)) if finite else float("nan")
+
+
+def _reason_counts(rows: list[dict]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for r in rows:
+        if not r["valid"]:
+            key = r["reason"].split(":")[0]
+            counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
+def write_outputs(rows: list[dict], summary: dict, eval_dir: Path, split: str) -> None:
+    """eval/<split>.parquet (our names), eval/<split>.csv (navsim's), eval/<split>_summary.json."""
+    columns = {name: [r[name] for r in rows] for name in COLUMNS}
+    types = {"token": pa.string(), "valid": pa.bool_(), "reason": pa.string()}
+    table = pa.table({k: pa.array(v, types.get(k, pa.float64())) for k, v in columns.items()})
+    atomic.write_parquet(eval_dir / f"{split}.parquet", table)
+    # navsim's one-stage columns (§5); its unnamed index column and summary row are left out
+    header = ["token", "valid", *(NAVSIM_COLUMNS[m] for m in METRICS), "score"]
+    lines = [",".join(header)]
+    for r in rows:
+        values = [r["token"], str(bool(r["valid"]))]
+        values += ["" if np.isnan(r[m]) else repr(float(r[m])) for m in (*METRICS, "epdms")]
+        lines.append(",".join(values))
+    atomic.write_text(eval_dir / f"{split}.csv", "\n".join(lines) + "\n")
+    atomic.write_text(
+        eval_dir / f"{split}_summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n"
+    )
+
+
+def evaluate_predictions(
+    cache_dir: Path, predictions: Path, eval_dir: Path, split: str, config: EvaluateConfig
+) -> dict:
+    """Score `predictions` against the cache and write the three outputs; returns the summary."""
+    rows, failures = score_predictions(cache_dir, predictions, config)
+    summary = summarise(rows)
+    cache_manifest = read_manifest(cache_dir.parent)
+    summary["inputs"] = {
+        "predictions": file_hash(predictions),
+        "metric_cache": cache_manifest.fingerprint if cache_manifest else "",
+    }
+    summary["params"] = as_params(config)
+    summary["fingerprint"] = stable_hash({"inputs": summary["inputs"], "params": summary["params"]})
+    summary["failures"] = failures
+    write_outputs(rows, summary, eval_dir, split)
+    return summary

@@ -1,0 +1,51 @@
+"""Scene previews read back through the NAVSIM reader (what every later stage sees)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.navsim.maps import load_map
+from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.navsim.sensors import read_camera
+from flowdrive_pipeline.navsim.splits import load_scenes, scene_index
+from flowdrive_pipeline.workspace import Workspace
+
+
+def scene_images(workspace: Workspace, scene: Scene) -> dict[str, np.ndarray]:
+    """The current frame's camera images that exist on disk."""
+    blobs = workspace.sensor_blobs_dir(scene.data_split)
+    images = {}
+    for name, cam in scene.current.cameras.items():
+        if (blobs / cam.data_path).is_file():
+            images[name] = read_camera(blobs / cam.data_path)
+    return images
+
+
+def render_preview(workspace: Workspace, scene: Scene, path: Path) -> Path:
+    from flowdrive_pipeline.synth.preview import write_scene_preview
+
+    write_scene_preview(path, scene, load_map(workspace, scene.map_name), scene_images(workspace, scene))
+    return path
+
+
+def preview_scene(workspace: Workspace, split: str, token: str, path: Path) -> Path:
+    scenes = scene_index(load_scenes(workspace, split, progress=False))
+    if token not in scenes:
+        raise DataError(workspace.raw / "splits" / f"{split}.toml", f"no scene with token {token!r}")
+    return render_preview(workspace, scenes[token], path)
+
+
+def write_previews(workspace: Workspace, count: int) -> list[Path]:
+    """Previews of `count` scenes spread over navtest then navtrain, in raw/previews/."""
+    out = []
+    for split in ("navtest", "navtrain"):
+        scenes = load_scenes(workspace, split, progress=False)
+        step = max(1, len(scenes) // max(count - len(out), 1))
+        for scene in scenes[::step][: count - len(out)]:
+            out.append(render_preview(workspace, scene, workspace.raw / "previews" / f"{scene.token}.png"))
+        if len(out) >= count:
+            break
+    return out

@@ -1,0 +1,57 @@
+"""MetricCache building and the npz shard store (no pickle)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
+from flowdrive_pipeline.metrics.synthetic import SceneSpec, Track
+
+
+def test_cache_holds_route_agents_lights_and_reference(build) -> None:
+    spec = SceneSpec(
+        x=80.0, tracks=[Track("car", "vehicle", 100.0, 3.5, speed=5.0)], red_connectors=(31,)
+    )
+    cache = build(spec)
+    assert set(cache.route_lane_ids) == {11, 12, 21, 22, 31, 32}
+    assert cache.agent_boxes.shape == (41, 1, 5)
+    np.testing.assert_allclose(
+        cache.agent_boxes[[0, 10, 40], 0, 0], [100.0, 105.0, 120.0], atol=1e-9
+    )
+    assert list(cache.light_connector_ids) == [31] and cache.red_light_mask.all()
+    assert cache.human_trajectory.shape == (8, 3) and cache.past_human_states.shape == (4, 7)
+    assert cache.pdm_trajectory.shape == (41, 3) and cache.pdm_progress >= 0.0
+    # the centreline starts on lane 11 and continues through connector 31 onto lane 21
+    assert cache.centerline[0, 1] == 0.0 and cache.centerline[-1, 0] == pytest.approx(500.0)
+
+
+def test_store_round_trip(build, tmp_path: Path) -> None:
+    a = build(SceneSpec(token="a", tracks=[Track("cone", "traffic_cone", 20.0, 0.0)]))
+    b = build(SceneSpec(token="b", previous_token="a"))
+    store = MetricCacheStore(tmp_path / "metric")
+    store.write_shard([a, b])
+    assert store.tokens() == {"a", "b"} and store.log_names() == {"a": "log0", "b": "log0"}
+    back = MetricCacheStore(tmp_path / "metric").load("b")
+    assert back.previous_token == "a" and store.load("a").previous_token is None
+    np.testing.assert_array_equal(back.pdm_trajectory, b.pdm_trajectory)
+    assert all(
+        shapely.equals(x, y) for x, y in zip(back.lane_polygons, b.lane_polygons, strict=True)
+    )
+    assert store.load_all()["a"].track_ids.tolist() == ["cone"]
+    with pytest.raises(DataError, match="no metric cache for token zzz"):
+        store.load("zzz")
+    with np.load(next((tmp_path / "metric").glob("shard-*.npz")), allow_pickle=False) as data:
+        assert "tokens" in data  # readable without pickle
+
+
+def test_corrupt_shard_names_the_file(tmp_path: Path) -> None:
+    folder = tmp_path / "metric"
+    folder.mkdir()
+    (folder / "shard-bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(DataError, match="shard-bad.npz"):
+        MetricCacheStore(folder).tokens()

@@ -1,0 +1,110 @@
+"""Training loop: schedule, sampler, metrics, checkpoint + resume exactness."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from flowdrive_pipeline.train.checkpoint import load_checkpoint
+from flowdrive_pipeline.train.config import ExperimentConfig, TrainConfig
+from flowdrive_pipeline.train.data import EpochSampler
+from flowdrive_pipeline.train.loop import lr_factor, run_training
+from tests.model.fakes import FakeCache, fake_anchors, micro_config
+
+
+def micro_experiment(**train) -> ExperimentConfig:
+    defaults = dict(epochs=2, batch_size=2, warmup_steps=2, log_every=1, max_val_samples=2)
+    return ExperimentConfig(
+        name="micro", model=micro_config(), train=TrainConfig(**{**defaults, **train})
+    )
+
+
+def test_lr_warmup_then_cosine() -> None:
+    assert lr_factor(0, 4, 20, 0.0) == 0.25
+    assert lr_factor(3, 4, 20, 0.0) == 1.0
+    assert lr_factor(4, 4, 20, 0.0) == 1.0
+    assert abs(lr_factor(12, 4, 20, 0.0) - 0.5) < 1e-9  # half-way through the cosine
+    assert abs(lr_factor(20, 4, 20, 0.1) - 0.1) < 1e-9
+
+
+def test_epoch_sampler_shards_and_restarts_mid_epoch() -> None:
+    full = list(EpochSampler(10, 2, seed=3))
+    assert len(full) == 10 and sorted(full) == list(range(10))
+    late = EpochSampler(10, 2, seed=3)
+    late.set_epoch(0, start_batch=2)
+    assert list(late) == full[4:]
+    ranks = [list(EpochSampler(10, 2, seed=3, rank=r, world=2)) for r in range(2)]
+    assert len(ranks[0]) == len(ranks[1]) == 4  # 10 // (2 x 2) batches each
+    assert not set(ranks[0]) & set(ranks[1])
+    other = EpochSampler(10, 2, seed=3)
+    other.set_epoch(1)
+    assert list(other) != full
+
+
+@pytest.fixture(scope="module")
+def data() -> tuple[FakeCache, FakeCache]:
+    return FakeCache(8), FakeCache(2)
+
+
+def test_resume_continues_exactly(tmp_path: Path, data) -> None:
+    train, val = data
+    straight = run_training(
+        micro_experiment(), tmp_path / "a", train, val, fake_anchors(), progress=False
+    )
+    assert straight["step"] == 8
+    half = run_training(
+        micro_experiment(stop_after_steps=3),
+        tmp_path / "b",
+        train,
+        val,
+        fake_anchors(),
+        progress=False,
+    )
+    assert half["step"] == 3
+    resumed = run_training(
+        micro_experiment(), tmp_path / "b", train, val, fake_anchors(), resume=True, progress=False
+    )
+    assert resumed["step"] == 8
+    a = load_checkpoint(tmp_path / "a" / "checkpoints" / "last.pt")["model"]
+    b = load_checkpoint(tmp_path / "b" / "checkpoints" / "last.pt")["model"]
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    rows_a = [json.loads(x) for x in (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()]
+    rows_b = [json.loads(x) for x in (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows_a] == [r["step"] for r in rows_b]
+    epochs = [r for r in rows_a if "epoch" in r]
+    assert [r["epoch"] for r in epochs] == [1, 2]
+    assert {"val/total", "train/total", "val/flow", "train/anchor"} <= set(epochs[0])
+    assert epochs[1]["val/total"] == [r for r in rows_b if "epoch" in r][1]["val/total"]
+
+
+def test_checkpoint_is_self_describing(tmp_path: Path, data) -> None:
+    train, val = data
+    run_training(
+        micro_experiment(epochs=1), tmp_path / "c", train, val, fake_anchors(), progress=False
+    )
+    ckpt = load_checkpoint(tmp_path / "c" / "checkpoints" / "last.pt")  # weights_only=True
+    assert {"model", "optimizer", "scheduler", "rng", "step", "config"} <= set(ckpt)
+    assert ckpt["config"]["model"]["perception"]["d_model"] == 32
+    assert torch.equal(ckpt["model"]["anchors"], fake_anchors())
+    assert (tmp_path / "c" / "config.toml").exists()
+
+
+def test_training_reduces_the_loss(tmp_path: Path) -> None:
+    """Fitting 4 fixed samples: the last epoch's training loss is below the first's."""
+    train = FakeCache(4)
+    summary = run_training(
+        micro_experiment(epochs=6, lr=2e-3),
+        tmp_path / "d",
+        train,
+        train,
+        fake_anchors(),
+        progress=False,
+    )
+    first, last = summary["epochs"][0], summary["epochs"][-1]
+    assert last["train/traj"] < first["train/traj"]
+    assert last["train/total"] < first["train/total"]

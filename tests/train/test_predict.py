@@ -1,0 +1,61 @@
+"""Prediction from a checkpoint: parquet with all modes, submission pickle, figures."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from flowdrive_pipeline.predictions import read_predictions
+from flowdrive_pipeline.train.config import ExperimentConfig, PredictConfig, TrainConfig
+from flowdrive_pipeline.train.figures import project_to_strip
+from flowdrive_pipeline.train.loop import run_training
+from flowdrive_pipeline.train.predict import run_prediction
+from tests.model.fakes import FakeCache, fake_anchors, micro_config
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run_dir = tmp_path_factory.mktemp("runs") / "micro"
+    config = ExperimentConfig(
+        name="micro",
+        model=micro_config(),
+        train=TrainConfig(epochs=1, batch_size=2, max_val_samples=2),
+    )
+    run_training(config, run_dir, FakeCache(4), FakeCache(2), fake_anchors(), progress=False)
+    return run_dir
+
+
+def test_predictions_parquet_submission_and_figures(trained_run: Path) -> None:
+    cfg = PredictConfig(split="navtest", batch_size=2, figures=1, submission=True)
+    written = run_prediction(trained_run, FakeCache(3), cfg, torch.device("cpu"))
+    pred = read_predictions(written["predictions"])
+    assert len(pred.token) == 3 * 20  # every mode of every token
+    tokens, counts = np.unique(pred.token[pred.selected], return_counts=True)
+    assert tokens.tolist() == ["tok0000", "tok0001", "tok0002"] and (counts == 1).all()
+    for tok in tokens:  # the selected mode is the highest-scoring one
+        rows = pred.token == tok
+        assert pred.score[rows & pred.selected][0] == pred.score[rows].max()
+    sub = pickle.loads(written["submission"].read_bytes())
+    assert {
+        "team_name",
+        "authors",
+        "email",
+        "institution",
+        "country / region",
+        "first_stage_predictions",
+    } <= set(sub)
+    first = sub["first_stage_predictions"][0]
+    assert set(first) == set(tokens) and first["tok0000"].shape == (8, 3)
+    figure = written["figure:tok0000"]
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_projection_puts_straight_ahead_on_the_front_camera_centre() -> None:
+    uv = project_to_strip(np.array([[12.0, 0.0], [1.0, 0.0], [52.0, 0.0]]))
+    assert len(uv) == 2  # the point behind the camera is dropped
+    assert np.allclose(uv[:, 0], (1088 + 960) / 4)  # centre column of the f0 crop
+    assert uv[0, 1] > uv[1, 1]  # nearer ground points are lower in the image
