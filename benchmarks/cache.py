@@ -93,14 +93,14 @@ def bench_ours(root: Path, samples: list[dict], reads: np.ndarray) -> dict[str, 
     store.folder.mkdir(parents=True)
     t0 = time.perf_counter()
     store.create(len(samples), shard_size=1024)
-    for start in range(0, len(samples), 64):  # the stage flushes every 64 samples
-        batch = samples[start : start + 64]
+    for start in range(0, len(samples), 256):  # the stage flushes every 256 samples
+        batch = samples[start : start + 256]
         store.write_rows(list(range(start, start + len(batch))), batch)
     write_s = time.perf_counter() - t0
-    arrays = store.arrays()
+    reader = store.reader()  # what CacheDataset uses: all arrays of a row read concurrently
     t0 = time.perf_counter()
     for row in reads:
-        store.read_row(int(row), arrays)
+        reader.read(int(row))
     read_s = time.perf_counter() - t0
     size, files = disk_bytes(store.folder)
     return {"write": len(samples) / write_s, "read": len(reads) / read_s, "mb": size / 1e6,

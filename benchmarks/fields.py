@@ -58,7 +58,7 @@ def naive_fields(scene: Scene, route: RouteCenterlines, p: FieldParams) -> np.nd
     out = np.zeros((2, h, w))
     agents = [b[:2] for b, n in zip(scene.current.annotations.boxes,
                                     scene.current.annotations.names, strict=True) if n != "ego"]
-    lengths = [line.length for line in route.lines]
+    path = route.reference
     for i in range(h):
         for j in range(w):
             x = p.grid.x_min + (i + 0.5) * p.grid.resolution
@@ -66,10 +66,8 @@ def naive_fields(scene: Scene, route: RouteCenterlines, p: FieldParams) -> np.nd
             out[0, i, j] = sum(p.eta * math.exp(-((x - ax) ** 2 + (y - ay) ** 2)
                                                 / (2 * p.sigma_m**2)) for ax, ay in agents)
             point = shapely.Point(x, y)
-            k = min(range(len(route.lines)), key=lambda n: route.lines[n].distance(point))
-            d = route.lines[k].distance(point)
-            s = route.lines[k].project(point)
-            out[1, i, j] = 0.5 * p.k_lat * d**2 + p.k_lon * (lengths[k] + route.downstream[k] - s)
+            d = min(line.distance(point) for line in route.lines)
+            out[1, i, j] = 0.5 * p.k_lat * d**2 + p.k_lon * (path.length - path.project(point))
     return out
 
 
@@ -90,7 +88,7 @@ def main() -> None:
     naive_rate = args.naive_scenes / (time.perf_counter() - t0)
     np.testing.assert_allclose(ours["u_risk_raw"], naive[0], rtol=1e-4)
     np.testing.assert_allclose(ours["u_lane_raw"], naive[1], rtol=1e-4)
-    print(f"grid {params.grid.shape}, 40 agents, 4 route/off-route centerlines (results agree)")
+    print(f"grid {params.grid.shape}, 40 agents, 3 route centerlines + 1 off-route (results agree)")
     print(f"{'':14s}{'ours':>12s}{'naive loop':>14s}{'ratio':>9s}")
     print(f"{'scenes/s':14s}{ours_rate:12.1f}{naive_rate:14.2f}{ours_rate / naive_rate:8.0f}x")
 

@@ -17,11 +17,11 @@ import typer
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.anchors.kmeans import AnchorFit, fit_anchors
-from flowdrive_pipeline.cache.store import CacheStore
+from flowdrive_pipeline.cache.store import CacheStore, require_cache
 from flowdrive_pipeline.cli_common import WorkspaceOption
 from flowdrive_pipeline.config import as_params, load_stage_config
 from flowdrive_pipeline.errors import ConfigError, DataError
-from flowdrive_pipeline.manifest import Manifest, is_up_to_date, manifest_fingerprint
+from flowdrive_pipeline.manifest import Manifest, is_up_to_date
 from flowdrive_pipeline.workspace import Workspace
 
 BUILDER_VERSION = "anchors-1"
@@ -68,7 +68,12 @@ def plot_anchors(anchors: np.ndarray, path: Path, title: str) -> None:
     for i, anchor in enumerate(anchors):  # ego frame drawn with x up and y (left) to the left
         ax.plot(anchor[:, 1], anchor[:, 0], "o-", ms=2.5, lw=1.2, label=str(i) if i < 20 else None)
     ax.plot([0], [0], "k^", ms=8)
-    ax.invert_xaxis()
+    # a square window around the anchors (and the ego), with +y to the left
+    x_lo, x_hi = min(0.0, float(anchors[..., 0].min())), float(anchors[..., 0].max())
+    half = max(float(np.abs(anchors[..., 1]).max()), (x_hi - x_lo) / 2) + 2.0
+    centre = (x_lo + x_hi) / 2
+    ax.set_xlim(half, -half)
+    ax.set_ylim(centre - half, centre + half)
     ax.set_aspect("equal")
     ax.set_xlabel("y (m, left)")
     ax.set_ylabel("x (m, forward)")
@@ -84,7 +89,7 @@ def run_anchors(config: AnchorsConfig, workspace: Workspace) -> tuple[Manifest, 
     folder = workspace.anchors_dir(config.k)
     cache_folder = workspace.cache_dir(config.split)
     expected = Manifest(stage="anchors", params=as_params(config),
-                        inputs={"cache": manifest_fingerprint(cache_folder)},
+                        inputs={"cache": require_cache(workspace, config.split)},
                         builder_version=BUILDER_VERSION)
     if is_up_to_date(folder, expected):
         return expected, True

@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 import torch
-import zarr
 from torch.utils.data import Dataset
 
 from flowdrive_pipeline.cache.features import LIDAR_HIST_MAX
-from flowdrive_pipeline.cache.store import VALID, CacheStore
+from flowdrive_pipeline.cache.rows import RowReader
+from flowdrive_pipeline.cache.store import VALID, CacheStore, require_cache
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, read_manifest
 from flowdrive_pipeline.workspace import Workspace
@@ -36,16 +36,14 @@ class CacheDataset(Dataset):
         self.split = split
         self.fields = fields
         store = CacheStore(workspace.cache_dir(split))
-        if read_manifest(store.folder) is None:
-            raise DataError(store.folder / MANIFEST_NAME,
-                            f"cache incomplete: run `flowdrive cache --split {split}`")
+        require_cache(workspace, split)
         self.tokens_all: list[str] = store.tokens()
         self.rows = np.flatnonzero(store.valid())  # (M,) cache rows exposed, in order
         if fields is not None:
             self._check_fields(fields)
             fields_valid = np.load(workspace.fields_dir(fields) / VALID, allow_pickle=False)
             self.rows = self.rows[fields_valid[self.rows]]  # rows valid in both
-        self._arrays: dict[str, zarr.Array] | None = None
+        self._reader: RowReader | None = None
         self._pid = -1
 
     def _check_fields(self, param_id: str) -> None:
@@ -66,37 +64,36 @@ class CacheDataset(Dataset):
     def __len__(self) -> int:
         return len(self.rows)
 
-    def _open(self) -> dict[str, zarr.Array]:
+    def _open(self) -> RowReader:
         # Opened per process: zarr handles are not shared across fork/spawn.
-        if self._arrays is None or self._pid != os.getpid():
-            arrays = CacheStore(self.workspace.cache_dir(self.split)).arrays()
+        if self._reader is None or self._pid != os.getpid():
+            paths = CacheStore(self.workspace.cache_dir(self.split)).array_paths()
             if self.fields is not None:
-                path = self.workspace.fields_dir(self.fields) / FIELDS_STORE
-                group = zarr.open_group(path, mode="r")
-                arrays.update({name: group[name] for name in FIELD_ARRAYS})  # type: ignore[misc]
-            self._arrays, self._pid = arrays, os.getpid()
-        return self._arrays
+                folder = self.workspace.fields_dir(self.fields) / FIELDS_STORE
+                paths.update({name: folder / name for name in FIELD_ARRAYS})
+            self._reader, self._pid = RowReader(paths), os.getpid()
+        return self._reader
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         row = int(self.rows[index])
-        a = self._open()
+        a = self._open().read(row)
         sample: dict[str, Any] = {
             "token": self.tokens_all[row],
-            "camera": torch.from_numpy(np.asarray(a["camera"][row])),  # (3, 256, 1024) uint8
+            "camera": torch.from_numpy(a["camera"]),  # (3, 256, 1024) uint8
             "lidar_bev": torch.from_numpy(
-                np.asarray(a["lidar_bev"][row], np.float32) / LIDAR_HIST_MAX),  # (1, 256, 256)
-            "status": torch.from_numpy(np.asarray(a["status"][row], np.float32)),  # (8,)
-            "trajectory": torch.from_numpy(np.asarray(a["trajectory"][row], np.float32)),  # (8, 3)
-            "agent_states": torch.from_numpy(np.asarray(a["agent_states"][row], np.float32)),
-            "agent_labels": torch.from_numpy(np.asarray(a["agent_labels"][row], bool)),  # (30,)
-            "bev_semantic": torch.from_numpy(np.asarray(a["bev_semantic"][row], np.int64)),
+                a["lidar_bev"].astype(np.float32) / LIDAR_HIST_MAX),  # (1, 256, 256) in [0, 1]
+            "status": torch.from_numpy(a["status"].astype(np.float32)),  # (8,)
+            "trajectory": torch.from_numpy(a["trajectory"].astype(np.float32)),  # (8, 3)
+            "agent_states": torch.from_numpy(a["agent_states"].astype(np.float32)),  # (30, 5)
+            "agent_labels": torch.from_numpy(a["agent_labels"].astype(bool)),  # (30,)
+            "bev_semantic": torch.from_numpy(a["bev_semantic"].astype(np.int64)),  # (128, 256)
         }
         if self.fields is not None:
             for name in FIELD_ARRAYS:
-                sample[name] = torch.from_numpy(np.asarray(a[name][row], np.float32))  # (Hf, Wf)
+                sample[name] = torch.from_numpy(a[name].astype(np.float32))  # (Hf, Wf)
         return sample
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
-        state["_arrays"], state["_pid"] = None, -1
+        state["_reader"], state["_pid"] = None, -1
         return state

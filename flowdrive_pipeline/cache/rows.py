@@ -9,6 +9,7 @@ with the same fingerprint resumes and anything else starts afresh.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import shutil
 from collections.abc import Callable, Sequence
@@ -17,7 +18,9 @@ from typing import Any
 
 import numpy as np
 import zarr
+import zarr.api.asynchronous as zarr_async
 from zarr.codecs import Crc32cCodec, ZstdCodec
+from zarr.core.sync import sync
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import DataError
@@ -92,6 +95,33 @@ class RowStore:
                  arrays: dict[str, zarr.Array] | None = None) -> dict[str, np.ndarray]:
         arrays = arrays or self.arrays()
         return {name: np.asarray(array[row]) for name, array in arrays.items()}
+
+
+    def array_paths(self) -> dict[str, Path]:
+        return {name: self.folder / group / name for group, arrays in self.schema.items()
+                for name in arrays}
+
+    def reader(self) -> RowReader:
+        return RowReader(self.array_paths())
+
+
+class RowReader:
+    """Reads one row of many zarr arrays concurrently: one event-loop round trip per sample
+    instead of one per array (zarr's per-call overhead dominates the small arrays)."""
+
+    def __init__(self, paths: dict[str, Path]) -> None:
+        async def open_all() -> dict[str, Any]:
+            opened = await asyncio.gather(*[zarr_async.open_array(store=str(p), mode="r")
+                                            for p in paths.values()])
+            return dict(zip(paths, opened, strict=True))
+
+        self.arrays = sync(open_all())
+
+    def read(self, row: int) -> dict[str, np.ndarray]:
+        async def read_all() -> list[Any]:
+            return await asyncio.gather(*[a.getitem(row) for a in self.arrays.values()])
+
+        return {name: np.asarray(v) for name, v in zip(self.arrays, sync(read_all()), strict=True)}
 
 
 def resume_or_reset(folder: Path, fingerprint: str, owned: Sequence[str],

@@ -36,7 +36,7 @@ RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failu
 class CacheConfig:
     split: str = "navtrain"  # split manifest name under manifests/splits/
     shard_size: int = 1024  # samples per shard file of the large arrays (small ones: 8x)
-    flush_every: int = 64  # samples buffered before a write + valid-mask update
+    flush_every: int = 256  # samples buffered per flush (arrays, one metric shard, valid mask)
     max_failure_rate: float = 0.1  # stage fails when more scenes than this fraction fail
     metric_cache: bool = True  # also build the per-scene metric cache for `evaluate`
     backend: str = "process"  # process, serial or ray

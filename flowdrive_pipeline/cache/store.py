@@ -21,12 +21,15 @@ import pyarrow.parquet as pq
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.cache.rows import VALID, RowStore, Schema
 from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.manifest import MANIFEST_NAME, read_manifest
 from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.workspace import Workspace
 
 FEATURES = "features.zarr"
 TARGETS = "targets.zarr"
 SCENES = "scenes.parquet"
-__all__ = ["FEATURES", "SCENES", "SCHEMA", "TARGETS", "VALID", "CacheStore", "scene_index"]
+__all__ = ["FEATURES", "SCENES", "SCHEMA", "TARGETS", "VALID", "CacheStore", "require_cache",
+           "scene_index"]
 
 SCHEMA: Schema = {
     FEATURES: {
@@ -75,3 +78,13 @@ class CacheStore(RowStore):
 
     def tokens(self) -> list[str]:
         return self.scenes().column("token").to_pylist()
+
+
+def require_cache(workspace: Workspace, split: str) -> str:
+    """The fingerprint of the complete cache of `split` (DataError naming the fix if none)."""
+    folder = workspace.cache_dir(split)
+    manifest = read_manifest(folder)
+    if manifest is None:
+        raise DataError(folder / MANIFEST_NAME, f"cache of split {split} is missing or "
+                        f"incomplete: run `flowdrive cache --split {split}` first")
+    return manifest.fingerprint

@@ -11,7 +11,8 @@ import numpy as np
 from tqdm import tqdm
 
 from flowdrive_pipeline.cache.store import SCHEMA, CacheStore
-from flowdrive_pipeline.manifest import MANIFEST_NAME
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.manifest import MANIFEST_NAME, read_manifest
 from flowdrive_pipeline.workspace import Workspace
 
 # What zarr / numcodecs raise for unreadable or corrupt chunks (checksum, zstd frame, short read).
@@ -35,12 +36,17 @@ def verify_cache(workspace: Workspace, split: str, progress: bool = True) -> dic
     tokens = store.tokens()
     valid = store.valid()
     arrays = store.arrays()
+    manifest = read_manifest(store.folder)
+    with_metric = manifest is None or bool(manifest.params.get("metric_cache", True))
+    metric_tokens = _metric_tokens(workspace, split) if with_metric else set()
     corrupt: dict[str, str] = {}
     for row in tqdm(np.flatnonzero(valid), desc=f"verify {split}", disable=not progress):
         try:
             problem = _row_problem(store.read_row(int(row), arrays))
         except DECODE_ERRORS as exc:
             problem = f"unreadable ({type(exc).__name__}: {exc})"
+        if problem is None and with_metric and tokens[row] not in metric_tokens:
+            problem = "no metric cache entry"
         if problem is not None:
             corrupt[tokens[row]] = problem
             valid[row] = False
@@ -48,3 +54,12 @@ def verify_cache(workspace: Workspace, split: str, progress: bool = True) -> dic
         store.write_valid(valid)
         (store.folder / MANIFEST_NAME).unlink(missing_ok=True)
     return corrupt
+
+
+def _metric_tokens(workspace: Workspace, split: str) -> set[str]:
+    from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
+
+    try:
+        return MetricCacheStore(workspace.metric_cache_dir(split)).tokens()
+    except DataError:  # an unreadable shard: every row relying on it is reported below
+        return set()

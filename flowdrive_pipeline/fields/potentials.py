@@ -50,14 +50,10 @@ def risk_potential_field(points: np.ndarray, agents_xy: np.ndarray, sigma: float
 
 @dataclass(frozen=True)
 class RouteCenterlines:
-    """Route centerlines in the ego frame, each with the route length still ahead of its end."""
+    """Route centerlines in the ego frame and the route path that measures progress."""
 
-    lines: np.ndarray  # (M,) shapely LineStrings, ego frame
-    downstream: np.ndarray  # (M,) metres of route after each line's end (0 for the last)
-
-    @property
-    def lengths(self) -> np.ndarray:
-        return shapely.length(self.lines)
+    lines: np.ndarray  # (M,) LineStrings: baselines of every route lane and connector
+    reference: shapely.LineString  # the route path from the ego's lane (a chain of baselines)
 
 
 def _segments(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -129,16 +125,16 @@ def lane_attraction_field(points: np.ndarray, route: RouteCenterlines, k_lat: fl
                           k_lon: float) -> np.ndarray:
     """FlowDrive eq. 3: U_lane(p) = 1/2 k_lat d(p)^2 + k_lon (L - s(p)).
 
-    d: distance from p to the nearest route centerline; s: arc length of p's projection on that
-    centerline from its start; L: the centerline's arc length. The route is a chain of lanes and
-    connectors, so L - s is measured to the end of the chain (`route.downstream` is added to L);
-    on a single lane this is eq. 3 exactly, and the field has no jumps at lane boundaries.
+    d: distance from p to the nearest route lane centerline; s: arc length of p's projection on
+    the route path (the chain of centerlines from the ego's lane), L: that path's length. On a
+    single-lane route this is eq. 3 exactly; measuring s on one path keeps L - s continuous
+    across lane ends and consistent between parallel lanes.
     points (..., 2) in metres -> (...) field.
     """
     flat = points.reshape(-1, 2)  # (P, 2)
-    line_of, d, s = project_on_lines(flat, route.lines)  # (P,) each
-    L = route.lengths[line_of] + route.downstream[line_of]  # (P,)
-    field = 0.5 * k_lat * d**2 + k_lon * (L - s)
+    _, d, _ = project_on_lines(flat, route.lines)  # (P,)
+    _, _, s = project_on_lines(flat, np.array([route.reference], dtype=object))  # (P,)
+    field = 0.5 * k_lat * d**2 + k_lon * (route.reference.length - s)
     return field.reshape(points.shape[:-1])
 
 

@@ -4,9 +4,11 @@ Choices (recorded in every fields manifest):
 - U_risk agents: every annotated object of the current frame except the ego (vehicles,
   pedestrians, bicycles and static objects: cones, barriers, construction signs, generic
   objects), at its box centre in the ego frame. All of them contribute, none is cut off.
-- U_lane centerlines: baseline paths of the route lanes and lane connectors (navsim's on-route
-  lanes: interior lanes of the route roadblocks + connectors of the route roadblock connectors),
-  chained along the lane graph so that L - s is the route length still ahead.
+- U_lane: d is the distance to the nearest baseline path of the route lanes and lane connectors
+  (navsim's on-route lanes: lanes of the route roadblocks + connectors of the route roadblock
+  connectors); s and L are measured on the route path, the chain of baselines from the ego's
+  starting lane along on-route successors (as PDM-Closed's centerline, metrics/route.py), so
+  L - s is the route length still ahead, continuous across lane ends and parallel lanes.
 - Stored targets are bounded to [0, 1]:
     u_risk = min(U_risk / risk_scale, 1)
     u_lane = min((U_lane - min over the grid of U_lane) / lane_scale, 1)
@@ -31,8 +33,9 @@ from flowdrive_pipeline.fields.potentials import (
     risk_potential_field,
 )
 from flowdrive_pipeline.geometry import global_to_local
+from flowdrive_pipeline.metrics.route import route_centerline
 from flowdrive_pipeline.navsim.map_api import MapAPI
-from flowdrive_pipeline.navsim.route import baseline_paths, lane_successors, route_lane_ids
+from flowdrive_pipeline.navsim.route import baseline_paths, route_lane_ids
 from flowdrive_pipeline.navsim.scene import Annotations, Scene
 
 
@@ -60,42 +63,21 @@ def risk_agents(annotations: Annotations) -> np.ndarray:
     return annotations.boxes[keep, :2]
 
 
-def _downstream(graph: dict[int, list[int]], lengths: dict[int, float]) -> dict[int, float]:
-    """Route length after each element's end: max over successors of (length + downstream)."""
-    memo: dict[int, float] = {}
-    visiting: set[int] = set()
-
-    def ahead(node: int) -> float:
-        if node in memo:
-            return memo[node]
-        if node in visiting:  # a cycle in the route graph: stop counting there
-            return 0.0
-        visiting.add(node)
-        nexts = [n for n in graph.get(node, []) if n in lengths]
-        memo[node] = max((lengths[n] + ahead(n) for n in nexts), default=0.0)
-        visiting.discard(node)
-        return memo[node]
-
-    return {node: ahead(node) for node in lengths}
-
-
 def route_centerlines(scene: Scene, map_api: MapAPI) -> RouteCenterlines:
-    """The route's centerlines in the current ego frame, with the route length ahead of each."""
-    ids = [int(i) for i in route_lane_ids(map_api, scene.current.roadblock_ids)]
-    if not ids:
+    """The route lanes' centerlines and the route path, in the current ego frame."""
+    ids = route_lane_ids(map_api, scene.current.roadblock_ids)
+    if len(ids) == 0:
         raise DataError(scene.token, "no route lanes on the map: U_lane is undefined")
     try:
         lines = baseline_paths(map_api, ids)  # (M,) global frame
     except KeyError as exc:
         raise DataError(scene.token, str(exc)) from None
-    lengths = dict(zip(ids, shapely.length(lines).tolist(), strict=True))
-    on_route = set(ids)
-    successors = lane_successors(map_api)
-    graph = {i: [n for n in successors.get(i, ()) if n in on_route] for i in ids}
-    ahead = _downstream(graph, lengths)
     pose = scene.current.ego.pose
-    local = shapely.transform(lines, lambda xy: global_to_local(xy, pose))
-    return RouteCenterlines(local, np.array([ahead[i] for i in ids]))
+    # the chain PDM-Closed follows: from the ego's starting lane along on-route successors
+    path = route_centerline(map_api, np.asarray(ids, np.int64), pose)  # (P, 2) global
+    to_ego = lambda xy: global_to_local(xy, pose)  # noqa: E731
+    return RouteCenterlines(shapely.transform(lines, to_ego),
+                            shapely.LineString(to_ego(path)))
 
 
 def scene_fields(scene: Scene, map_api: MapAPI, params: FieldParams) -> dict[str, np.ndarray]:

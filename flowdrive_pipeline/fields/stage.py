@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.cache.builder import load_map_cached
 from flowdrive_pipeline.cache.rows import PROGRESS, RowStore, Schema, fill_rows, resume_or_reset
+from flowdrive_pipeline.cache.store import require_cache
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.fields.potentials import FieldGrid
@@ -23,7 +24,6 @@ from flowdrive_pipeline.manifest import (
     MANIFEST_NAME,
     Manifest,
     is_up_to_date,
-    manifest_fingerprint,
     stable_hash,
 )
 from flowdrive_pipeline.navsim.scene import Scene
@@ -126,7 +126,7 @@ def cached_scenes(workspace: Workspace, split: str) -> list[Scene]:
 
 def run_fields(config: FieldsConfig, workspace: Workspace, *, scenes: list[Scene] | None = None,
                progress: bool = True) -> FieldsResult:
-    cache_fp = manifest_fingerprint(workspace.cache_dir(config.split))
+    cache_fp = require_cache(workspace, config.split)
     param_id = fields_param_id(config)
     folder = workspace.fields_dir(param_id)
     expected = Manifest(stage="fields", params=config.work_params(), inputs={"cache": cache_fp},

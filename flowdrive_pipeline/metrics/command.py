@@ -19,6 +19,7 @@ from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.metrics.agents import AGENTS, write_agent_predictions
 from flowdrive_pipeline.metrics.evaluate import EvaluateConfig, evaluate_predictions
 from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
+from flowdrive_pipeline.metrics.split_cache import build_split_metric_cache
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
 from flowdrive_pipeline.workspace import Workspace
 
@@ -54,6 +55,13 @@ def evaluate(
     backend: Annotated[str | None, typer.Option(help="process, serial or ray.")] = None,
     workers: WorkersOption = None,
     address: RayAddressOption = None,
+    build_metric_cache: Annotated[
+        bool,
+        typer.Option(
+            "--build-metric-cache",
+            help="If the split has no metric cache yet, build it from raw/ first (no features).",
+        ),
+    ] = False,
     no_human_filter: Annotated[
         bool,
         typer.Option("--no-human-filter", help="Disable navsim's human false-positive filter."),
@@ -71,6 +79,9 @@ def evaluate(
             "human_filter": False if no_human_filter else None,
         },
     )
+    if build_metric_cache and not MetricCacheStore(ws.metric_cache_dir(split)).tokens():
+        count = build_split_metric_cache(ws, split, config.backend, config.workers or None)
+        typer.echo(f"metric cache {split}: {count} scenes -> {ws.metric_cache_dir(split)}")
     path = resolve_predictions(ws, split, predictions, run, agent)
     eval_dir = path.parent.parent / "eval"
     summary = evaluate_predictions(ws.metric_cache_dir(split), path, eval_dir, split, config)

@@ -38,18 +38,39 @@ def agent_corners(boxes: np.ndarray) -> np.ndarray:
 
 def _axes(corners: np.ndarray) -> np.ndarray:
     """(K, 4, 2) box corners -> (K, 2, 2) unit edge directions (the box's two face normals)."""
-    e1 = corners[:, 0] - corners[:, 1]
-    e2 = corners[:, 0] - corners[:, 3]
-    axes = np.stack([e1, e2], 1)
-    return axes / np.maximum(np.linalg.norm(axes, axis=-1, keepdims=True), 1e-12)
+    axes = np.stack([corners[:, 0] - corners[:, 1], corners[:, 0] - corners[:, 3]], 1)
+    norm = np.sqrt(axes[..., 0] ** 2 + axes[..., 1] ** 2)[..., None]
+    return axes / np.maximum(norm, 1e-12)
+
+
+def _extent(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """min, max over the small last axis of (..., P) with elementwise ops (numpy reductions
+    over a length-4 axis are several times slower)."""
+    lo, hi = p[..., 0], p[..., 0]
+    for i in range(1, p.shape[-1]):
+        lo, hi = np.minimum(lo, p[..., i]), np.maximum(hi, p[..., i])
+    return lo, hi
 
 
 def _separated(a: np.ndarray, b: np.ndarray, axes: np.ndarray) -> np.ndarray:
     """Any axis (K, A, 2) separating point sets a (K, Pa, 2) and b (K, Pb, 2) -> (K,)."""
     ax, ay = axes[:, :, None, 0], axes[:, :, None, 1]  # (K, A, 1)
-    pa = a[:, None, :, 0] * ax + a[:, None, :, 1] * ay  # (K, A, Pa)
-    pb = b[:, None, :, 0] * ax + b[:, None, :, 1] * ay
-    return ((pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))).any(-1)
+    lo_a, hi_a = _extent(a[:, None, :, 0] * ax + a[:, None, :, 1] * ay)  # (K, A)
+    lo_b, hi_b = _extent(b[:, None, :, 0] * ax + b[:, None, :, 1] * ay)
+    apart = (hi_a < lo_b) | (hi_b < lo_a)  # (K, A)
+    out = apart[:, 0]
+    for i in range(1, apart.shape[1]):
+        out = out | apart[:, i]
+    return out
+
+
+def aabb_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Axis-aligned bounds of (K, P, 2) point sets overlap -> (K,): a necessary condition."""
+    lo_ax, hi_ax = _extent(a[..., 0])
+    lo_ay, hi_ay = _extent(a[..., 1])
+    lo_bx, hi_bx = _extent(b[..., 0])
+    lo_by, hi_by = _extent(b[..., 1])
+    return (lo_ax <= hi_bx) & (lo_bx <= hi_ax) & (lo_ay <= hi_by) & (lo_by <= hi_ay)
 
 
 def boxes_intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -115,11 +136,11 @@ class Polyline:
         # points on the line every <= 0.1 m: their nearest distance brackets the line distance
         # within 0.05 m, so few points need an exact segment test
         steps = np.maximum(np.ceil(seg / 0.1).astype(int), 1)
-        dense = [self.points[:1]] + [
-            self.points[i] + (self.points[i + 1] - self.points[i]) * (np.arange(1, n + 1) / n)[:, None]
-            for i, n in enumerate(steps)
-        ]
-        self.dense = np.concatenate(dense)
+        owner = np.repeat(np.arange(len(seg)), steps)  # segment of every dense point
+        first = np.repeat(np.cumsum(steps) - steps, steps)
+        frac = (np.arange(len(owner)) - first + 1) / steps[owner]
+        between = self.points[owner] + (self.points[owner + 1] - self.points[owner]) * frac[:, None]
+        self.dense = np.concatenate([self.points[:1], between])
         self.dense_step = float((seg / steps).max()) if len(seg) else 0.0
         self.dense_tree = cKDTree(self.dense)
         self.line = shapely.LineString(self.points)

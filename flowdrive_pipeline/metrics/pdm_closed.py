@@ -16,6 +16,7 @@ import numpy as np
 import shapely
 
 from flowdrive_pipeline.geometry import PACIFICA
+from flowdrive_pipeline.metrics.geometry_ops import Polyline
 from flowdrive_pipeline.metrics.metric_cache import MetricCache
 from flowdrive_pipeline.metrics.scorer import ScenePrep, score_states
 from flowdrive_pipeline.metrics.simulation import (
@@ -51,9 +52,10 @@ def _path_poses(path: np.ndarray, progress: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.arctan2(d[..., 1], d[..., 0])], -1)
 
 
-def _lead_progress(line: shapely.LineString, prep: ScenePrep, cache: MetricCache) -> np.ndarray:
+def _lead_progress(path: Polyline, prep: ScenePrep) -> np.ndarray:
     """(T, O) along-path start of every obstacle within the ego half-width of the path at each
     step (agents and red lights), +inf where absent or off the path."""
+    line = path.line
     num_t, num_n = prep.present.shape
     lead = np.full((num_t, num_n + len(prep.red_polygons)), np.inf)
     t, n = np.nonzero(prep.present)
@@ -61,13 +63,11 @@ def _lead_progress(line: shapely.LineString, prep: ScenePrep, cache: MetricCache
         ring = np.concatenate([prep.corners[t, n], prep.corners[t, n, :1]], 1)
         polys = shapely.polygons(ring)
         near = shapely.distance(polys, line) < PACIFICA.width / 2.0
-        proj = shapely.line_locate_point(line, shapely.points(prep.corners[t, n].reshape(-1, 2)))
+        proj = path.project(prep.corners[t, n].reshape(-1, 2))
         lead[t[near], n[near]] = proj.reshape(-1, 4).min(1)[near]
     for k, (polygon, red) in enumerate(prep.red_polygons):
         if shapely.distance(polygon, line) < PACIFICA.width / 2.0:
-            start = shapely.line_locate_point(
-                line, shapely.points(shapely.get_coordinates(polygon))
-            ).min()
+            start = path.project(shapely.get_coordinates(polygon)).min()
             lead[red[:num_t], num_n + k] = start
     return lead
 
@@ -113,10 +113,10 @@ def pdm_closed_reference(
     proposals = []
     for offset in LATERAL_OFFSETS:
         path = offset_path(cache.centerline, offset) if offset else cache.centerline
-        line = shapely.LineString(path)
-        s0 = float(shapely.line_locate_point(line, shapely.Point(ego[:2])))
+        polyline = Polyline(path)
+        s0 = float(polyline.project(ego[None, :2])[0])
         progress = idm_progress(
-            s0, float(np.hypot(ego[3], ego[4])), targets, _lead_progress(line, prep, cache)
+            s0, float(np.hypot(ego[3], ego[4])), targets, _lead_progress(polyline, prep)
         )
         proposals.append(_path_poses(path, progress))  # (F, 41, 3)
     poses = np.concatenate(proposals)  # (15, 41, 3)

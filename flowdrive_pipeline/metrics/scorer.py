@@ -145,12 +145,42 @@ def _candidate_pairs(
     centers: np.ndarray, radius: float, prep: ScenePrep, time_idx: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(B, S, 2) ego centres at observation steps time_idx (S,) -> (b, s, n) index triples of
-    ego/track pairs whose bounding circles overlap."""
+    ego/track pairs whose bounding circles overlap. Tracks outside the envelope of all
+    proposals at a step are dropped first."""
     agent_c = prep.centers[time_idx]  # (S, N, 2)
     reach = radius + prep.radius  # (N,)
-    d2 = ((centers[:, :, None] - agent_c[None]) ** 2).sum(-1)  # (B, S, N)
-    close = (d2 <= reach**2) & prep.present[time_idx][None]
-    return np.nonzero(close)
+    lo, hi = centers.min(0), centers.max(0)  # (S, 2)
+    near = prep.present[time_idx] & (
+        (agent_c >= lo[:, None] - reach[None, :, None])
+        & (agent_c <= hi[:, None] + reach[None, :, None])
+    ).all(-1)  # (S, N)
+    s_idx, n_idx = np.nonzero(near)
+    if len(s_idx) == 0:
+        empty = np.zeros(0, np.int64)
+        return empty, empty, empty
+    d = centers[:, s_idx] - agent_c[s_idx, n_idx]  # (B, Q, 2)
+    b, q = np.nonzero(d[..., 0] ** 2 + d[..., 1] ** 2 <= reach[n_idx] ** 2)
+    return b, s_idx[q], n_idx[q]
+
+
+def _overlapping_boxes(
+    ego: np.ndarray, b: np.ndarray, s: np.ndarray, n: np.ndarray, t: np.ndarray, prep: ScenePrep
+) -> np.ndarray:
+    """Exact overlap of ego boxes ego (K, 4, 2) with tracks n at steps t: axis-aligned bounds
+    first (a cheap necessary condition), then separating axes on the survivors."""
+    track = prep.corners[t, n]  # (K, 4, 2)
+    keep = np.flatnonzero(G.aabb_overlap(ego, track))
+    hit = np.zeros(len(b), bool)
+    hit[keep] = G.boxes_intersect(ego[keep], track[keep])
+    return hit
+
+
+def collisions(coords: np.ndarray, prep: ScenePrep) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(b, t, n) of every ego-box / track-box overlap at the same step."""
+    radius = G.bounding_radius(PACIFICA.length, PACIFICA.width)
+    b, t, n = _candidate_pairs(coords[:, :, 4], radius, prep, np.arange(coords.shape[1]))
+    hit = _overlapping_boxes(coords[b, t, :4], b, t, n, t, prep)
+    return b[hit], t[hit], n[hit]
 
 
 def _first_per_track(
@@ -165,14 +195,15 @@ def _first_per_track(
 
 
 def no_at_fault_collision(
-    states: np.ndarray, coords: np.ndarray, areas: EgoAreas, prep: ScenePrep
+    states: np.ndarray,
+    coords: np.ndarray,
+    areas: EgoAreas,
+    prep: ScenePrep,
+    hits: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> np.ndarray:
     """_calculate_no_at_fault_collision + get_collision_type -> (B,) in {0, 0.5, 1}."""
-    num_b, num_t = states.shape[:2]
-    radius = G.bounding_radius(PACIFICA.length, PACIFICA.width)
-    b, t, n = _candidate_pairs(coords[:, :, 4], radius, prep, np.arange(num_t))
-    hit = G.boxes_intersect(coords[b, t, :4], prep.corners[t, n])
-    b, t, n = b[hit], t[hit], n[hit]
+    num_b = states.shape[0]
+    b, t, n = hits
     score = np.ones(num_b)
     if len(b) == 0:
         return score
@@ -248,7 +279,11 @@ def raw_progress(coords: np.ndarray, centerline: G.Polyline) -> np.ndarray:
 
 
 def time_to_collision(
-    states: np.ndarray, coords: np.ndarray, areas: EgoAreas, prep: ScenePrep
+    states: np.ndarray,
+    coords: np.ndarray,
+    areas: EgoAreas,
+    prep: ScenePrep,
+    hits: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> np.ndarray:
     """_calculate_ttc: the ego box shifted along its heading at its speed by 0/0.3/0.6/0.9 s,
     at steps 0..31, against tracks at the shifted step -> (B,) in {0, 1}."""
@@ -260,14 +295,18 @@ def time_to_collision(
         * speed[..., None]
     )
     radius = G.bounding_radius(PACIFICA.length, PACIFICA.width)
-    events = []
+    b0, t0, n0 = hits  # offset 0 is the unshifted box: NC's overlaps at steps 0..31
+    keep = (t0 <= steps[-1]) & (speed[b0, t0] >= TTC_STOPPED_SPEED)
+    events = [(b0[keep], t0[keep], n0[keep], np.zeros(keep.sum(), np.int64))]
     for k, offset in enumerate(TTC_OFFSETS):
+        if offset == 0:
+            continue
         shift = direction[:, steps] * (offset * 0.1)  # (B, S, 2)
         b, s, n = _candidate_pairs(coords[:, steps, 4] + shift, radius, prep, steps + offset)
         keep = speed[b, s] >= TTC_STOPPED_SPEED
         b, s, n = b[keep], s[keep], n[keep]
         boxes = coords[b, s, :4] + shift[b, s][:, None]
-        hit = G.boxes_intersect(boxes, prep.corners[s + offset, n])
+        hit = _overlapping_boxes(boxes, b, s, n, s + offset, prep)
         events.append((b[hit], s[hit], n[hit], np.full(hit.sum(), k)))
     b, s, n, k = (np.concatenate(x) for x in zip(*events, strict=True))
     score = np.ones(num_b)
@@ -325,13 +364,14 @@ def score_states(
     coords = G.ego_coords(states)  # (B, T, 5, 2)
     areas = ego_areas(coords, states[..., :2], prep)
     centerline = prep.centerline
+    hits = collisions(coords, prep)
     return SubScores(
-        nc=no_at_fault_collision(states, coords, areas, prep),
+        nc=no_at_fault_collision(states, coords, areas, prep, hits),
         dac=np.where(areas.non_drivable.any(-1), 0.0, 1.0),
         ddc=driving_direction_compliance(coords, areas),
         tlc=traffic_light_compliance(coords, prep),
         progress=raw_progress(coords, centerline),
-        ttc=time_to_collision(states, coords, areas, prep),
+        ttc=time_to_collision(states, coords, areas, prep, hits),
         lk=lane_keeping(coords, areas, centerline),
         hc=history_comfort(states, past),
     )

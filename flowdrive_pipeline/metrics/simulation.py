@@ -100,16 +100,39 @@ def fit_velocity_curvature(poses: np.ndarray, dt: float = DT) -> tuple[np.ndarra
     velocity = sol[:, :1] + np.pad(np.cumsum(sol[:, 1:] * dt, axis=1), ((0, 0), (1, 0)))  # (B, M)
 
     dheading = normalize_angle(diffs[..., 2])  # (B, M)
-    suffix = np.cumsum((velocity**2)[:, ::-1], axis=1)[:, ::-1]  # (B, M): sum_{i>=k} v_i^2
-    idx = np.maximum.outer(np.arange(m), np.arange(m))
-    scale = np.outer(w[-1], w[-1])  # W[i,j] W[i,k] for rows i that reach both columns
-    Q = CURVATURE_RATE_PENALTY * np.eye(m)
-    Q[0, 0] = INITIAL_CURVATURE_PENALTY
-    lhs_c = suffix[:, idx] * scale + Q  # (B, M, M)
-    rhs = (velocity * dheading) @ w  # (B, M)
-    sol = np.linalg.solve(lhs_c, rhs[..., None])[..., 0]
-    curvature = sol[:, :1] + np.pad(np.cumsum(sol[:, 1:] * dt, axis=1), ((0, 0), (1, 0)))
+    curvature = _fit_curvature(velocity, dheading, dt)
     return velocity, curvature
+
+
+def _fit_curvature(velocity: np.ndarray, dheading: np.ndarray, dt: float) -> np.ndarray:
+    """The curvature least squares of batch_lqr_utils.py in the curvature variables.
+
+    navsim solves for x = (kappa_0, curvature rates) with A = diag(v dt) W; substituting
+    kappa_i = kappa_0 + dt * sum_{j<=i} rate_j gives the same minimiser of
+        sum_i (v_i dt kappa_i - dheading_i)^2 + p0 kappa_0^2
+        + (p / dt^2) sum_i (kappa_i - kappa_{i-1})^2,
+    whose normal matrix is tridiagonal: a batched Thomas sweep, O(M) per proposal.
+    """
+    m = velocity.shape[1]
+    smooth = CURVATURE_RATE_PENALTY / dt**2
+    diag = (velocity * dt) ** 2 + smooth * 2.0  # (B, M)
+    diag[:, 0] += INITIAL_CURVATURE_PENALTY - smooth
+    diag[:, -1] -= smooth
+    rhs = velocity * dt * dheading
+    off = -smooth
+    c_prime = np.empty_like(diag)
+    d_prime = np.empty_like(diag)
+    c_prime[:, 0] = off / diag[:, 0]
+    d_prime[:, 0] = rhs[:, 0] / diag[:, 0]
+    for i in range(1, m):
+        denom = diag[:, i] - off * c_prime[:, i - 1]
+        c_prime[:, i] = off / denom
+        d_prime[:, i] = (rhs[:, i] - off * d_prime[:, i - 1]) / denom
+    kappa = np.empty_like(diag)
+    kappa[:, -1] = d_prime[:, -1]
+    for i in range(m - 2, -1, -1):
+        kappa[:, i] = d_prime[:, i] - c_prime[:, i] * kappa[:, i + 1]
+    return kappa
 
 
 def _lateral_lqr(

@@ -63,15 +63,14 @@ class PlannerConfig:
 
     num_anchors: int = 20  # K-Means anchors (FlowDrive Sec. 4.2: 20)
     adaptive_anchors: bool = True  # ablation switch: off = fixed K-Means anchors
-    motion_decoupling: bool = (
-        True  # ablation switch: off = shared head feature (DiffusionDrive)
-    )
+    motion_decoupling: bool = True  # ablation switch: off = shared head feature (DiffusionDrive)
     decoder_layers: int = 2  # cascaded decoder layers (DiffusionDrive / FlowDrive: 2)
     refine_layers: int = 1  # E_ego transformer encoder layers (FlowDrive Sec. 4.2: 1)
     num_train_timesteps: int = 1000  # DDPM schedule length (DiffusionDrive)
     train_t_max: int = 50  # truncated diffusion: t ~ U[0, 50) during training
     infer_t_start: int = 20  # inference: noise the anchors to t=20, then DDIM 20 -> 10 -> 0
     infer_steps: int = 2
+    residual_base: str = "anchor"  # first layer x0 = anchor + offset ("noisy": DiffusionDrive)
     focal_gamma: float = 2.0  # sigmoid focal loss on the mode scores (DiffusionDrive)
     focal_alpha: float = 0.25
 
@@ -112,6 +111,8 @@ class ModelConfig:
             raise ConfigError("planner.infer_t_start must be in (0, T) and infer_steps >= 1")
         if pl.infer_t_start % pl.infer_steps:
             raise ConfigError("planner.infer_t_start must divide by infer_steps (DDIM stride)")
+        if pl.residual_base not in ("anchor", "noisy"):
+            raise ConfigError("planner.residual_base must be 'anchor' or 'noisy'")
         if not 0 < pl.train_t_max <= pl.num_train_timesteps:
             raise ConfigError("planner.train_t_max must be in (0, num_train_timesteps]")
 

@@ -85,13 +85,17 @@ class FlowDriveModel(nn.Module):
             scene["refined_anchors"] = self.refiner(self.anchors, batch["status"], scene_tokens)
         return scene
 
+    def _base(self, scene: dict[str, Any]) -> Tensor | None:
+        """The first decoder layer's residual base: the refined anchors, or None (noisy points)."""
+        return scene["refined_anchors"] if self.cfg.planner.residual_base == "anchor" else None
+
     def forward(self, batch: dict[str, Tensor]) -> dict[str, Any]:
         scene = self.encode(batch)
         a0 = normalise_xy(scene["refined_anchors"])  # (B, K, 8, 2) in [-1, 1]
         B = a0.shape[0]
         t = torch.randint(0, self.cfg.planner.train_t_max, (B,), device=a0.device)  # truncated
         noisy = self.schedule.add_noise(a0, torch.randn_like(a0), t).clamp(-1.0, 1.0)  # eq. 6
-        scene["layers"] = self.planner(denormalise_xy(noisy), t, scene)
+        scene["layers"] = self.planner(denormalise_xy(noisy), t, scene, self._base(scene))
         return scene
 
     def compute_loss(self, out: dict[str, Any], batch: dict[str, Tensor]) -> dict[str, Tensor]:
@@ -133,7 +137,7 @@ class FlowDriveModel(nn.Module):
         ).clamp(-1.0, 1.0)
         for t, t_prev in inference_timesteps(pl.infer_t_start, pl.infer_steps):
             t_batch = torch.full((B,), t, device=z.device)
-            scores, poses = self.planner(denormalise_xy(x_t), t_batch, scene)[-1]
+            scores, poses = self.planner(denormalise_xy(x_t), t_batch, scene, self._base(scene))[-1]
             x0 = normalise_xy(poses[..., :2]).clamp(-1.0, 1.0)
             x_t = self.schedule.ddim_step(x_t, x0, t, t_prev)  # eq. 7
         result = {"poses": poses, "scores": scores.sigmoid(), "anchors": scene["refined_anchors"]}

@@ -10,6 +10,12 @@ the diffusion timestep (FiLM) and go to 2-layer MLP heads (mode score, trajector
 decoupling both heads read the same h3, as in DiffusionDrive. Layers cascade as in DiffusionDrive:
 each layer predicts offsets to the points it was given, the next layer starts from those (detached).
 
+Residual base of the first layer (`planner.residual_base`): "noisy" adds the predicted offsets to
+the noisy input points (DiffusionDrive); "anchor" adds them to the (refined) anchor of the mode,
+so the x0 prediction is anchor + offset and the query noise does not leak into the output until
+the network has learnt to cancel it (our choice for the CPU-budget presets; the noisy points still
+form the query and the BEV sampling locations, and DDIM runs unchanged).
+
 BEV attention samples F_BEV at each waypoint with `grid_sample` (DiffusionDrive
 GridSampleCrossBEVAttention), but with `padding_mode="border"`: waypoints beyond the +-32 m BEV
 extent read the nearest border cell instead of zeros (DiffusionDrive's far-waypoint blind spot).
@@ -108,8 +114,11 @@ class PlannerLayer(nn.Module):
         self.mode_head = mlp(d_model, d_model, 1)
         self.traj_head = mlp(d_model, d_model, NUM_POSES * 3)
 
-    def forward(self, query: Tensor, xy: Tensor, scene: dict[str, Tensor], time_emb: Tensor):
-        """query (B, K, D), xy (B, K, 8, 2) m -> scores (B, K), poses (B, K, 8, 3)."""
+    def forward(
+        self, query: Tensor, xy: Tensor, base: Tensor, scene: dict[str, Tensor], time_emb: Tensor
+    ):
+        """query (B, K, D), points xy and residual base (B, K, 8, 2) m -> scores (B, K),
+        poses (B, K, 8, 3)."""
         h1 = self.ln1(query + self.bev_attn(query, xy, scene["bev_features"]))
         context = torch.cat([scene["agent_queries"], scene["ego_query"]], dim=1)  # (B, A+1, D)
         h2 = self.ln2(h1 + self.agent_attn(h1, context, context, need_weights=False)[0])
@@ -121,7 +130,7 @@ class PlannerLayer(nn.Module):
             mode_feat = traj_feat = self.traj_modulation(h3, time_emb)
         scores = self.mode_head(mode_feat).squeeze(-1)  # (B, K) logits
         out = self.traj_head(traj_feat).view(*xy.shape[:2], NUM_POSES, 3)
-        poses_xy = xy + out[..., :2]  # offsets to the noisy input points (DiffusionDrive)
+        poses_xy = base + out[..., :2]  # x0 = base + predicted offsets
         heading = out[..., 2:].tanh() * math.pi
         return scores, torch.cat([poses_xy, heading], dim=-1)
 
@@ -149,13 +158,18 @@ class DiffusionPlanner(nn.Module):
         emb = sine_embedding(z, self.d_model // 4)  # (B, K, 8, 2, D/4)
         return self.anchor_encoder(emb.flatten(2))
 
-    def forward(self, noisy_xy: Tensor, t: Tensor, scene: dict[str, Tensor]):
+    def forward(
+        self, noisy_xy: Tensor, t: Tensor, scene: dict[str, Tensor], anchor_xy: Tensor | None = None
+    ):
+        """Per layer (scores, poses). The first layer's offsets are added to `anchor_xy` when
+        given (residual base "anchor"), else to the noisy points (DiffusionDrive)."""
         query = self.embed_points(noisy_xy)  # (B, K, D)
         time_emb = self.time_mlp(sine_embedding(t, self.d_model))  # (B, D)
         outputs = []
         xy = noisy_xy
+        base = noisy_xy if anchor_xy is None else anchor_xy
         for layer in self.layers:
-            scores, poses = layer(query, xy, scene, time_emb)
+            scores, poses = layer(query, xy, base, scene, time_emb)
             outputs.append((scores, poses))
-            xy = poses[..., :2].detach()  # DiffusionDrive cascade: pass the points only
+            xy = base = poses[..., :2].detach()  # DiffusionDrive cascade: pass the points only
         return outputs

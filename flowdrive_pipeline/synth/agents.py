@@ -50,25 +50,45 @@ class Pedestrians:
         return np.stack([v * np.cos(heading), v * np.sin(heading)], -1)
 
 
-def spawn_pedestrians(network: RoadNetwork, n_walkers: int, n_crossers: int,
-                      rng: np.random.Generator) -> Pedestrians:
-    walk_lines = [network.sidewalks[i] for i in rng.integers(len(network.sidewalks), size=n_walkers)]
+def spawn_pedestrians(
+    network: RoadNetwork, n_walkers: int, n_crossers: int, rng: np.random.Generator
+) -> Pedestrians:
+    walk_lines = [
+        network.sidewalks[i] for i in rng.integers(len(network.sidewalks), size=n_walkers)
+    ]
     cross_idx = rng.integers(len(network.crosswalk_lines), size=n_crossers)
     cross_lines = [network.crosswalk_lines[i][2] for i in cross_idx]
     lines = walk_lines + cross_lines
     n = len(lines)
-    s = np.array([rng.uniform(0, ln.length) for ln in walk_lines]
-                 + [ln.length * float(rng.integers(2)) for ln in cross_lines])
+    s = np.array(
+        [rng.uniform(0, ln.length) for ln in walk_lines]
+        + [ln.length * float(rng.integers(2)) for ln in cross_lines]
+    )
     direction = np.where(rng.random(n) < 0.5, 1.0, -1.0)
     direction[n_walkers:] = np.where(s[n_walkers:] > 0, -1.0, 1.0)
-    junction = np.concatenate([np.full(n_walkers, -1), [network.crosswalk_lines[i][0] for i in cross_idx]])
+    junction = np.concatenate(
+        [np.full(n_walkers, -1), [network.crosswalk_lines[i][0] for i in cross_idx]]
+    )
     walking = np.arange(n) < n_walkers
-    return Pedestrians(lines, junction.astype(np.int64), s, direction, rng.uniform(1.6, 2.0, n),
-                       walking, rng.uniform(0.0, 20.0, n))
+    return Pedestrians(
+        lines,
+        junction.astype(np.int64),
+        s,
+        direction,
+        rng.uniform(1.6, 2.0, n),
+        walking,
+        rng.uniform(0.0, 20.0, n),
+    )
 
 
-def step_pedestrians(peds: Pedestrians, plans: list[SignalPlan], t: float, dt: float,
-                     vehicle_xy: np.ndarray, rng: np.random.Generator) -> None:
+def step_pedestrians(
+    peds: Pedestrians,
+    plans: list[SignalPlan],
+    t: float,
+    dt: float,
+    vehicle_xy: np.ndarray,
+    rng: np.random.Generator,
+) -> None:
     """Walk; walkers turn at sidewalk ends, crossers start only in a safe walk phase."""
     peds.s = peds.s + peds.direction * peds.speed * dt * peds.walking
     for k in range(len(peds)):
@@ -88,7 +108,11 @@ def step_pedestrians(peds: Pedestrians, plans: list[SignalPlan], t: float, dt: f
             peds.wait[k] -= dt
             remaining = plans[peds.crosswalk[k]].walk_remaining(t)
             needed = length / peds.speed[k] + 1.0
-            if peds.wait[k] <= 0.0 and remaining >= needed and not _vehicle_on(peds.lines[k], vehicle_xy):
+            if (
+                peds.wait[k] <= 0.0
+                and remaining >= needed
+                and not _vehicle_on(peds.lines[k], vehicle_xy)
+            ):
                 peds.walking[k] = True
 
 
@@ -104,11 +128,14 @@ class StaticObjects:
     names: tuple[str, ...]
 
 
-def place_static_objects(network: RoadNetwork, n_parked: int, n_objects: int,
-                         rng: np.random.Generator) -> StaticObjects:
+def place_static_objects(
+    network: RoadNetwork, n_parked: int, n_objects: int, rng: np.random.Generator
+) -> StaticObjects:
     """Parked cars, cones and barriers along parking strips, 25 m clear of junctions."""
     boxes, names, taken = [], [], []
-    kinds = ["vehicle"] * n_parked + [str(rng.choice(["traffic_cone", "barrier"])) for _ in range(n_objects)]
+    kinds = ["vehicle"] * n_parked + [
+        str(rng.choice(["traffic_cone", "barrier"])) for _ in range(n_objects)
+    ]
     for kind in kinds:
         for _ in range(20):  # a few tries to find a free spot
             k = int(rng.integers(len(network.parking_lines)))

@@ -1,8 +1,8 @@
 """`flowdrive synth` and `flowdrive show`: write the synthetic NAVSIM world, preview a scene.
 
-    flowdrive synth --logs 8 --seed 0                 # maps, logs, 3 cameras + LiDAR, splits
-    flowdrive synth --logs 200 --no-cameras --no-lidar   # metric-only world (fast)
-    flowdrive show <token> --split navtest --out scene.png
+flowdrive synth --logs 8 --seed 0                 # maps, logs, 3 cameras + LiDAR, splits
+flowdrive synth --logs 200 --no-cameras --no-lidar   # metric-only world (fast)
+flowdrive show <token> --split navtest --out scene.png
 """
 
 from __future__ import annotations
@@ -24,12 +24,18 @@ def synth(
     logs: Annotated[int | None, typer.Option(help="Number of logs.")] = None,
     seed: Annotated[int | None, typer.Option(help="World seed (same seed, same world).")] = None,
     frames_per_log: Annotated[int | None, typer.Option(help="2 Hz frames per log (>= 14).")] = None,
-    test_fraction: Annotated[float | None, typer.Option(help="Share of logs in the test split.")] = None,
+    test_fraction: Annotated[
+        float | None, typer.Option(help="Share of logs in the test split.")
+    ] = None,
     width: Annotated[int | None, typer.Option(help="Camera image width (px).")] = None,
     height: Annotated[int | None, typer.Option(help="Camera image height (px).")] = None,
     cameras: Annotated[str | None, typer.Option(help="Comma-separated cameras to render.")] = None,
-    no_cameras: Annotated[bool, typer.Option("--no-cameras", help="Render no camera images.")] = False,
-    no_lidar: Annotated[bool, typer.Option("--no-lidar", help="Write no LiDAR point clouds.")] = False,
+    no_cameras: Annotated[
+        bool, typer.Option("--no-cameras", help="Render no camera images.")
+    ] = False,
+    no_lidar: Annotated[
+        bool, typer.Option("--no-lidar", help="Write no LiDAR point clouds.")
+    ] = False,
     preview: Annotated[int | None, typer.Option(help="Write this many scene previews.")] = None,
     workers: Annotated[int | None, typer.Option(help="Worker processes (0: all cores).")] = None,
 ) -> None:
@@ -37,16 +43,26 @@ def synth(
     from flowdrive_pipeline.synth.generate import generate_world
     from flowdrive_pipeline.synth.previews import write_previews
 
-    overrides = {"logs": logs, "seed": seed, "frames_per_log": frames_per_log,
-                 "test_fraction": test_fraction, "width": width, "height": height,
-                 "cameras": "" if no_cameras else cameras, "lidar": False if no_lidar else None,
-                 "preview": preview, "workers": workers}
+    overrides = {
+        "logs": logs,
+        "seed": seed,
+        "frames_per_log": frames_per_log,
+        "test_fraction": test_fraction,
+        "width": width,
+        "height": height,
+        "cameras": "" if no_cameras else cameras,
+        "lidar": False if no_lidar else None,
+        "preview": preview,
+        "workers": workers,
+    }
     config = load_stage_config(SynthConfig, "synth", overrides)
     ws = Workspace.at(workspace)
     manifest = generate_world(ws, config)
     counts = manifest.counts
-    typer.echo(f"synth: {counts.get('logs', 0)} logs, {counts.get('navtrain', 0)} navtrain + "
-               f"{counts.get('navtest', 0)} navtest scenes in {ws.raw}")
+    typer.echo(
+        f"synth: {counts.get('logs', 0)} logs, {counts.get('navtrain', 0)} navtrain + "
+        f"{counts.get('navtest', 0)} navtest scenes in {ws.raw}"
+    )
     if config.preview:
         for path in write_previews(ws, config.preview):
             typer.echo(f"preview: {path}")

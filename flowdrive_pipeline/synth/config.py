@@ -32,14 +32,20 @@ class SynthConfig:
         if self.logs < 1:
             raise ConfigError(f"--logs must be >= 1, got {self.logs}")
         if self.frames_per_log < MIN_FRAMES:
-            raise ConfigError(f"--frames-per-log must be >= {MIN_FRAMES} (one scene), got {self.frames_per_log}")
+            raise ConfigError(
+                f"--frames-per-log must be >= {MIN_FRAMES} (one scene), got {self.frames_per_log}"
+            )
         if not 0.0 <= self.test_fraction < 1.0:
             raise ConfigError(f"--test-fraction must be in [0, 1), got {self.test_fraction}")
         if self.width < 16 or self.height < 16:
-            raise ConfigError(f"camera resolution {self.width}x{self.height} is too small (min 16x16)")
+            raise ConfigError(
+                f"camera resolution {self.width}x{self.height} is too small (min 16x16)"
+            )
         unknown = [c for c in self.camera_list if c not in CAMERA_NAMES]
         if unknown:
-            raise ConfigError(f"--cameras: unknown camera(s) {unknown}; choose from {', '.join(CAMERA_NAMES)}")
+            raise ConfigError(
+                f"--cameras: unknown camera(s) {unknown}; choose from {', '.join(CAMERA_NAMES)}"
+            )
         if self.preview < 0 or self.workers < 0:
             raise ConfigError("--preview and --workers must be >= 0")
         if not 0.0 <= self.max_failure_rate <= 1.0:

@@ -18,8 +18,16 @@ from flowdrive_pipeline.geometry import PACIFICA
 from flowdrive_pipeline.synth.roads import LANE_WIDTH, STOP_SETBACK, RoadNetwork
 from flowdrive_pipeline.synth.traffic import LOOKAHEAD, DriverParams, Fleet
 
-EGO_DRIVER = DriverParams(a_max=1.2, b_comf=2.0, b_max=3.5, headway=1.5, min_gap=2.5, a_lat=2.0,
-                          b_preview=0.8, clear_margin=1.5)
+EGO_DRIVER = DriverParams(
+    a_max=1.2,
+    b_comf=2.0,
+    b_max=3.5,
+    headway=1.5,
+    min_gap=2.5,
+    a_lat=2.0,
+    b_preview=0.8,
+    clear_margin=0.5,
+)
 JERK_UP = 1.5  # m/s^3 (HC bound: |lon jerk| < 4.13)
 JERK_DOWN = 3.0
 EGO_FRONT = PACIFICA.front_length  # rear axle -> front bumper
@@ -54,7 +62,9 @@ class Expert:
         return self.lc_offset * (1.0 - q), -self.lc_offset * dq
 
 
-def choose_connector(network: RoadNetwork, lane_fid: int, rng: np.random.Generator) -> tuple[int, int]:
+def choose_connector(
+    network: RoadNetwork, lane_fid: int, rng: np.random.Generator
+) -> tuple[int, int]:
     """(connector, lane it starts from) among all connectors of the lane's roadblock."""
     lane = network.segments[lane_fid]
     lanes = network.roadblock_lanes[lane.group]
@@ -101,12 +111,18 @@ def _lane_change_safe(fleet: Fleet, network: RoadNetwork, target: int, s_target:
         into_target = target in network.segments[int(fleet.seg[j])].successors
         if not (on_target or into_target):
             continue
-        sj = fleet.s[j] if on_target else fleet.s[j] - network.segments[int(fleet.seg[j])].line.length
+        sj = (
+            fleet.s[j]
+            if on_target
+            else fleet.s[j] - network.segments[int(fleet.seg[j])].line.length
+        )
         ahead = sj - fleet.rear[j] - (s_target + EGO_FRONT)
         behind = (s_target - EGO_REAR) - (sj + fleet.front[j])
         if sj >= s_target and ahead < max(8.0, 1.0 * v + 3.0):
             return False
-        if sj < s_target and behind < max(10.0, 1.5 * fleet.v[j] + 3.0 + 2.0 * max(fleet.v[j] - v, 0.0)):
+        if sj < s_target and behind < max(
+            10.0, 1.5 * fleet.v[j] + 3.0 + 2.0 * max(fleet.v[j] - v, 0.0)
+        ):
             return False
     return True
 

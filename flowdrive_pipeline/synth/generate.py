@@ -61,8 +61,18 @@ def log_jobs(workspace: Workspace, config: SynthConfig) -> list[LogJob]:
         split = "test" if k >= config.logs - n_test else "trainval"
         location = MAP_LOCATIONS[k % len(MAP_LOCATIONS)]
         ident = LogIdentity(f"synth-s{config.seed}-{k:04d}", location, config.seed, k)
-        jobs.append(LogJob(str(workspace.root), split, ident, config.frames_per_log, config.width,
-                           config.height, config.camera_list, config.lidar))
+        jobs.append(
+            LogJob(
+                str(workspace.root),
+                split,
+                ident,
+                config.frames_per_log,
+                config.width,
+                config.height,
+                config.camera_list,
+                config.lidar,
+            )
+        )
     return jobs
 
 
@@ -108,17 +118,27 @@ def generate_log(job: LogJob) -> dict[str, Any]:
     path = workspace.logs_dir(job.data_split) / f"{job.ident.log_name}.pkl"
     if path.exists():  # finished by an interrupted run with the same parameters
         done = read_log(path)
-        return {"log": job.ident.log_name, "split": job.data_split,
-                "tokens": [f.token for f in done], "lane_changes": 0,
-                "moving": float(np.mean([np.hypot(*f.ego.velocity) > 0.5 for f in done]))}
+        return {
+            "log": job.ident.log_name,
+            "split": job.data_split,
+            "tokens": [f.token for f in done],
+            "lane_changes": 0,
+            "moving": float(np.mean([np.hypot(*f.ego.velocity) > 0.5 for f in done])),
+        }
     record = simulate_job(job)
     network = build_network(job.ident.map_location)
-    frames = log_frames(record, network, job.ident, default_camera_rigs(job.width, job.height), job.lidar)
+    frames = log_frames(
+        record, network, job.ident, default_camera_rigs(job.width, job.height), job.lidar
+    )
     write_sensors(job, record, frames)
     write_log(path, frames)
-    return {"log": job.ident.log_name, "split": job.data_split,
-            "tokens": [f["token"] for f in frames], "lane_changes": record.lane_changes,
-            "moving": float(np.mean(record.ego_speed > 0.5))}
+    return {
+        "log": job.ident.log_name,
+        "split": job.data_split,
+        "tokens": [f["token"] for f in frames],
+        "lane_changes": record.lane_changes,
+        "moving": float(np.mean(record.ego_speed > 0.5)),
+    }
 
 
 def write_maps(workspace: Workspace) -> None:
@@ -140,8 +160,13 @@ def write_splits(workspace: Workspace, summaries: list[dict[str, Any]]) -> dict[
     for name, data_split in (("navtrain", "trainval"), ("navtest", "test")):
         chosen = sorted((s for s in summaries if s["split"] == data_split), key=lambda s: s["log"])
         tokens = [t for s in chosen for t in scene_tokens(s["tokens"])]
-        spec = SplitSpec(name, data_split, tuple(s["log"] for s in chosen), tuple(tokens),
-                         description=f"synthetic {name}-like split ({len(tokens)} scenes)")
+        spec = SplitSpec(
+            name,
+            data_split,
+            tuple(s["log"] for s in chosen),
+            tuple(tokens),
+            description=f"synthetic {name}-like split ({len(tokens)} scenes)",
+        )
         write_split(workspace_split_path(workspace, name), spec)
         counts[name] = len(tokens)
     return counts
@@ -182,11 +207,18 @@ def generate_world(workspace: Workspace, config: SynthConfig) -> Manifest:
             failures[outcome.item.ident.log_name] = outcome.error
     check_failure_rate(STAGE, failures, len(jobs), config.max_failure_rate)
     counts = write_splits(workspace, summaries)
-    expected.counts = {"logs": len(summaries), "frames": sum(len(s["tokens"]) for s in summaries),
-                       "lane_changes": sum(s["lane_changes"] for s in summaries), **counts}
+    expected.counts = {
+        "logs": len(summaries),
+        "frames": sum(len(s["tokens"]) for s in summaries),
+        "lane_changes": sum(s["lane_changes"] for s in summaries),
+        **counts,
+    }
     expected.failures = failures
-    expected.extra = {"map_version": MAP_VERSION, "locations": list(MAP_LOCATIONS),
-                      "moving_fraction": float(np.mean([s["moving"] for s in summaries] or [0.0]))}
+    expected.extra = {
+        "map_version": MAP_VERSION,
+        "locations": list(MAP_LOCATIONS),
+        "moving_fraction": float(np.mean([s["moving"] for s in summaries] or [0.0])),
+    }
     expected.write(workspace.raw)
     (workspace.raw / PENDING).unlink(missing_ok=True)
     return expected

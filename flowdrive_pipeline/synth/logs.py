@@ -16,8 +16,8 @@ import numpy as np
 
 from flowdrive_pipeline.geometry import global_to_local, rotation, yaw_quaternion
 from flowdrive_pipeline.navsim.scene import CAMERA_NAMES
-from flowdrive_pipeline.synth.roads import RoadNetwork
 from flowdrive_pipeline.synth.rigs import LIDAR2EGO, CameraRig
+from flowdrive_pipeline.synth.roads import RoadNetwork
 from flowdrive_pipeline.synth.traffic import sample_chain
 from flowdrive_pipeline.synth.world import STEPS_PER_FRAME, SimRecord
 
@@ -41,7 +41,9 @@ class LogIdentity:
     index: int  # log number within the world
 
 
-def driving_command(chain: list[tuple[int, float]], network: RoadNetwork, pose: np.ndarray) -> list[int]:
+def driving_command(
+    chain: list[tuple[int, float]], network: RoadNetwork, pose: np.ndarray
+) -> list[int]:
     """One-hot (left, forward, right, unknown) from the route point 20 m ahead (OpenScene)."""
     target, _, _ = sample_chain(chain, network, np.array([COMMAND_DISTANCE]))
     lateral = float(global_to_local(target[0, :2], pose)[1])
@@ -110,8 +112,13 @@ def ego_dynamics(record: SimRecord, step: int) -> tuple[list[float], float]:
     return [v, 0.0, float(record.ego_accel[step]), v * yaw_rate], yaw_rate
 
 
-def log_frames(record: SimRecord, network: RoadNetwork, ident: LogIdentity,
-               rigs: dict[str, CameraRig], lidar: bool) -> list[dict[str, Any]]:
+def log_frames(
+    record: SimRecord,
+    network: RoadNetwork,
+    ident: LogIdentity,
+    rigs: dict[str, CameraRig],
+    lidar: bool,
+) -> list[dict[str, Any]]:
     """The OpenScene frame dicts of a log (sensor files are written separately)."""
     n = len(record.snapshots)
     tokens = [token(ident.seed, ident.log_name, f) for f in range(n)]
@@ -124,33 +131,56 @@ def log_frames(record: SimRecord, network: RoadNetwork, ident: LogIdentity,
         ego2global = _se3(pose[0], pose[1], pose[2])
         lidar2global = ego2global @ LIDAR2EGO
         snap = record.snapshots[f]
-        frames.append({
-            "token": tokens[f], "frame_idx": f,
-            "timestamp": START_TIMESTAMP_US + ident.index * 10**9 + f * FRAME_INTERVAL_US,
-            "log_name": ident.log_name, "log_token": log_token,
-            "scene_name": f"{ident.log_name}-scene", "scene_token": scene_token,
-            "map_location": ident.map_location, "vehicle_name": "synthetic-pacifica",
-            "sample_prev": tokens[f - 1] if f > 0 else None,
-            "sample_next": tokens[f + 1] if f + 1 < n else None,
-            "roadblock_ids": route_roadblocks(record, step, f),
-            "traffic_lights": [(int(c), bool(red)) for c, red in snap.lights],
-            "ego2global_translation": ego2global[:3, 3].copy(),
-            "ego2global_rotation": yaw_quaternion(float(pose[2])),
-            "ego2global": ego2global,
-            "lidar2ego_translation": LIDAR2EGO[:3, 3].copy(),
-            "lidar2ego_rotation": _quaternion_of(LIDAR2EGO),
-            "lidar2ego": LIDAR2EGO.copy(),
-            "lidar2global_translation": lidar2global[:3, 3].copy(),
-            "lidar2global_rotation": _quaternion_of(lidar2global),
-            "lidar2global": lidar2global,
-            "ego_dynamic_state": dynamic,
-            "driving_command": driving_command(record.ego_chain[f], network, pose),
-            # nuScenes-style CAN bus: position, rotation, acceleration, yaw rate, velocity
-            "can_bus": [*pose[:2], 0.0, *yaw_quaternion(float(pose[2])), dynamic[2], dynamic[3], 0.0,
-                        0.0, 0.0, yaw_rate, dynamic[0], 0.0, 0.0, 0.0, 0.0],
-            "lidar_path": f"{ident.log_name}/MergedPointCloud/{tokens[f]}.pcd" if lidar else None,
-            "cams": camera_entries(ident.log_name, tokens[f], rigs),
-            "anns": annotations(snap, pose, tokens[f], ident.log_name),
-            "occ_gt_final_path": None, "flow_gt_final_path": None,
-        })
+        frames.append(
+            {
+                "token": tokens[f],
+                "frame_idx": f,
+                "timestamp": START_TIMESTAMP_US + ident.index * 10**9 + f * FRAME_INTERVAL_US,
+                "log_name": ident.log_name,
+                "log_token": log_token,
+                "scene_name": f"{ident.log_name}-scene",
+                "scene_token": scene_token,
+                "map_location": ident.map_location,
+                "vehicle_name": "synthetic-pacifica",
+                "sample_prev": tokens[f - 1] if f > 0 else None,
+                "sample_next": tokens[f + 1] if f + 1 < n else None,
+                "roadblock_ids": route_roadblocks(record, step, f),
+                "traffic_lights": [(int(c), bool(red)) for c, red in snap.lights],
+                "ego2global_translation": ego2global[:3, 3].copy(),
+                "ego2global_rotation": yaw_quaternion(float(pose[2])),
+                "ego2global": ego2global,
+                "lidar2ego_translation": LIDAR2EGO[:3, 3].copy(),
+                "lidar2ego_rotation": _quaternion_of(LIDAR2EGO),
+                "lidar2ego": LIDAR2EGO.copy(),
+                "lidar2global_translation": lidar2global[:3, 3].copy(),
+                "lidar2global_rotation": _quaternion_of(lidar2global),
+                "lidar2global": lidar2global,
+                "ego_dynamic_state": dynamic,
+                "driving_command": driving_command(record.ego_chain[f], network, pose),
+                # nuScenes-style CAN bus: position, rotation, acceleration, yaw rate, velocity
+                "can_bus": [
+                    *pose[:2],
+                    0.0,
+                    *yaw_quaternion(float(pose[2])),
+                    dynamic[2],
+                    dynamic[3],
+                    0.0,
+                    0.0,
+                    0.0,
+                    yaw_rate,
+                    dynamic[0],
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                ],
+                "lidar_path": f"{ident.log_name}/MergedPointCloud/{tokens[f]}.pcd"
+                if lidar
+                else None,
+                "cams": camera_entries(ident.log_name, tokens[f], rigs),
+                "anns": annotations(snap, pose, tokens[f], ident.log_name),
+                "occ_gt_final_path": None,
+                "flow_gt_final_path": None,
+            }
+        )
     return frames

@@ -72,13 +72,19 @@ def junction_polygon(junction: Junction, half: float, kerb: float) -> shapely.Ge
     parts = [shapely.box(cx - kerb, cy - kerb, cx + kerb, cy + kerb)]
     reach = half + 0.5
     for arm in junction.arms:
-        x0, x1, y0, y1 = {0: (0, reach, -kerb, kerb), 1: (-kerb, kerb, 0, reach),
-                          2: (-reach, 0, -kerb, kerb), 3: (-kerb, kerb, -reach, 0)}[arm]
+        x0, x1, y0, y1 = {
+            0: (0, reach, -kerb, kerb),
+            1: (-kerb, kerb, 0, reach),
+            2: (-reach, 0, -kerb, kerb),
+            3: (-kerb, kerb, -reach, 0),
+        }[arm]
         parts.append(shapely.box(cx + x0, cy + y0, cx + x1, cy + y1))
     return shapely.union_all(parts).normalize()
 
 
-def build_layers(network: RoadNetwork, groups: dict[tuple[int, int], list[int]], ids: _Ids) -> MapAPI:
+def build_layers(
+    network: RoadNetwork, groups: dict[tuple[int, int], list[int]], ids: _Ids
+) -> MapAPI:
     from flowdrive_pipeline.synth import roads as R
 
     b = {name: _LayerBuilder(name) for name in layers.MAP_LAYERS}
@@ -86,16 +92,23 @@ def build_layers(network: RoadNetwork, groups: dict[tuple[int, int], list[int]],
     # intersections
     for junction in network.junctions:
         junction.fid = ids()
-        b[layers.INTERSECTIONS].add(junction.fid, junction_polygon(junction, R.JUNCTION_HALF, R.KERB_HALF))
+        b[layers.INTERSECTIONS].add(
+            junction.fid, junction_polygon(junction, R.JUNCTION_HALF, R.KERB_HALF)
+        )
         c = junction.centre
         lo, hi = R.KERB_HALF, R.JUNCTION_HALF + 0.5
         for sx in (-1, 1):  # sidewalk corner plazas between the arms
             for sy in (-1, 1):
-                xs, ys = sorted([c[0] + sx * lo, c[0] + sx * hi]), sorted([c[1] + sy * lo, c[1] + sy * hi])
+                xs, ys = (
+                    sorted([c[0] + sx * lo, c[0] + sx * hi]),
+                    sorted([c[1] + sy * lo, c[1] + sy * hi]),
+                )
                 b[layers.WALKWAYS].add(ids(), shapely.box(xs[0], ys[0], xs[1], ys[1]))
         for arm in junction.arms:  # crosswalk across the whole arm, just outside the box
-            b[layers.CROSSWALKS].add(ids(), arm_box(c, arm, R.JUNCTION_HALF,
-                                                    R.JUNCTION_HALF + R.CROSSWALK_DEPTH, R.KERB_HALF))
+            b[layers.CROSSWALKS].add(
+                ids(),
+                arm_box(c, arm, R.JUNCTION_HALF, R.JUNCTION_HALF + R.CROSSWALK_DEPTH, R.KERB_HALF),
+            )
             u = R.ARM_VECTORS[arm]
             mid, across = c + u * (R.JUNCTION_HALF + R.CROSSWALK_DEPTH / 2), np.array([-u[1], u[0]])
             reach = R.KERB_HALF + 0.5  # from just inside one sidewalk to the other
@@ -111,39 +124,64 @@ def build_layers(network: RoadNetwork, groups: dict[tuple[int, int], list[int]],
         for k in range(len(lane_fids) + 1):
             fid = ids()
             boundary_ids.append(fid)
-            b[layers.BOUNDARIES].add(fid, shapely.LineString(offset(path, -k * R.LANE_WIDTH)),
-                                     boundary_type_fid=0 if k in (0, len(lane_fids)) else 1)
+            b[layers.BOUNDARIES].add(
+                fid,
+                shapely.LineString(offset(path, -k * R.LANE_WIDTH)),
+                boundary_type_fid=0 if k in (0, len(lane_fids)) else 1,
+            )
         for k, fid in enumerate(lane_fids):
             lane = network.segments[fid]
             lane.polygon = strip_polygon(path, -k * R.LANE_WIDTH, -(k + 1) * R.LANE_WIDTH)
-            b[layers.LANES].add(fid, lane.polygon, lane_fid=fid, lane_group_fid=group, lane_index=k,
-                                speed_limit_mps=lane.speed_limit, left_boundary_fid=boundary_ids[k],
-                                right_boundary_fid=boundary_ids[k + 1])
-            b[layers.BASELINE_PATHS].add(ids(), shapely.LineString(lane.line.points), lane_fid=fid,
-                                         lane_connector_fid=None)
+            b[layers.LANES].add(
+                fid,
+                lane.polygon,
+                lane_fid=fid,
+                lane_group_fid=group,
+                lane_index=k,
+                speed_limit_mps=lane.speed_limit,
+                left_boundary_fid=boundary_ids[k],
+                right_boundary_fid=boundary_ids[k + 1],
+            )
+            b[layers.BASELINE_PATHS].add(
+                ids(), shapely.LineString(lane.line.points), lane_fid=fid, lane_connector_fid=None
+            )
             stop = lane.line.pose_at([lane.stop_s, lane.stop_s + 1.0])[:, :2]
             stop_fid[fid] = ids()
-            b[layers.STOP_POLYGONS].add(stop_fid[fid], shapely.buffer(shapely.LineString(stop), R.LANE_WIDTH / 2,
-                                                                      cap_style="flat"),
-                                        stop_polygon_type_fid=STOP_LINE_TRAFFIC_LIGHT)
+            b[layers.STOP_POLYGONS].add(
+                stop_fid[fid],
+                shapely.buffer(shapely.LineString(stop), R.LANE_WIDTH / 2, cap_style="flat"),
+                stop_polygon_type_fid=STOP_LINE_TRAFFIC_LIGHT,
+            )
         b[layers.CARPARK_AREAS].add(ids(), strip_polygon(path, -R.ROAD_HALF, -R.KERB_HALF))
-        b[layers.WALKWAYS].add(ids(), strip_polygon(path, -R.KERB_HALF, -R.KERB_HALF - R.SIDEWALK_WIDTH))
+        b[layers.WALKWAYS].add(
+            ids(), strip_polygon(path, -R.KERB_HALF, -R.KERB_HALF - R.SIDEWALK_WIDTH)
+        )
     _add_connector_layers(network, groups, b, stop_fid, ids)
-    return MapAPI(network.location, {name: lb.build() for name, lb in b.items()},
-                  {"synthetic": "true"})
+    return MapAPI(
+        network.location, {name: lb.build() for name, lb in b.items()}, {"synthetic": "true"}
+    )
 
 
-def arm_box(centre: np.ndarray, arm: int, near: float, far: float, half_width: float) -> shapely.Polygon:
+def arm_box(
+    centre: np.ndarray, arm: int, near: float, far: float, half_width: float
+) -> shapely.Polygon:
     """Axis-aligned box along a junction arm between distances `near` and `far` from the centre."""
     u = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])[arm]
     n = np.array([-u[1], u[0]])
-    corners = [centre + u * d + n * w for d, w in ((near, -half_width), (far, -half_width),
-                                                   (far, half_width), (near, half_width))]
+    corners = [
+        centre + u * d + n * w
+        for d, w in ((near, -half_width), (far, -half_width), (far, half_width), (near, half_width))
+    ]
     return shapely.Polygon(corners).normalize()
 
 
-def _add_connector_layers(network: RoadNetwork, groups: dict[tuple[int, int], list[int]],
-                          b: dict[str, _LayerBuilder], stop_fid: dict[int, int], ids: _Ids) -> None:
+def _add_connector_layers(
+    network: RoadNetwork,
+    groups: dict[tuple[int, int], list[int]],
+    b: dict[str, _LayerBuilder],
+    stop_fid: dict[int, int],
+    ids: _Ids,
+) -> None:
     from flowdrive_pipeline.synth import roads as R
 
     for (from_group, to_group), conn_fids in groups.items():
@@ -154,23 +192,39 @@ def _add_connector_layers(network: RoadNetwork, groups: dict[tuple[int, int], li
             junction = conn.junction
             pts = conn.line.points
             left, right = ids(), ids()
-            b[layers.BOUNDARIES].add(left, shapely.LineString(offset(pts, R.LANE_WIDTH / 2)),
-                                     boundary_type_fid=2)
-            b[layers.BOUNDARIES].add(right, shapely.LineString(offset(pts, -R.LANE_WIDTH / 2)),
-                                     boundary_type_fid=2)
+            b[layers.BOUNDARIES].add(
+                left, shapely.LineString(offset(pts, R.LANE_WIDTH / 2)), boundary_type_fid=2
+            )
+            b[layers.BOUNDARIES].add(
+                right, shapely.LineString(offset(pts, -R.LANE_WIDTH / 2)), boundary_type_fid=2
+            )
             conn.polygon = strip_polygon(pts, R.LANE_WIDTH / 2, -R.LANE_WIDTH / 2)
             polygons.append(conn.polygon)
             src = conn.predecessors[0]
-            b[layers.LANE_CONNECTORS].add(fid, shapely.LineString(pts), exit_lane_fid=src,
-                                          entry_lane_fid=conn.successors[0],
-                                          lane_group_connector_fid=conn.group,
-                                          speed_limit_mps=conn.speed_limit,
-                                          traffic_light_stop_line_fids=str(stop_fid[src]))
-            b[layers.LANE_CONNECTOR_POLYGONS].add(ids(), conn.polygon, lane_connector_fid=fid,
-                                                  left_boundary_fid=left, right_boundary_fid=right)
-            b[layers.BASELINE_PATHS].add(ids(), shapely.LineString(pts), lane_fid=None,
-                                         lane_connector_fid=fid)
+            b[layers.LANE_CONNECTORS].add(
+                fid,
+                shapely.LineString(pts),
+                exit_lane_fid=src,
+                entry_lane_fid=conn.successors[0],
+                lane_group_connector_fid=conn.group,
+                speed_limit_mps=conn.speed_limit,
+                traffic_light_stop_line_fids=str(stop_fid[src]),
+            )
+            b[layers.LANE_CONNECTOR_POLYGONS].add(
+                ids(),
+                conn.polygon,
+                lane_connector_fid=fid,
+                left_boundary_fid=left,
+                right_boundary_fid=right,
+            )
+            b[layers.BASELINE_PATHS].add(
+                ids(), shapely.LineString(pts), lane_fid=None, lane_connector_fid=fid
+            )
         group = network.segments[conn_fids[0]].group
-        b[layers.LANE_GROUP_CONNECTORS].add(group, shapely.union_all(polygons),
-                                            from_lane_group_fid=from_group, to_lane_group_fid=to_group,
-                                            intersection_fid=network.junctions[junction].fid)
+        b[layers.LANE_GROUP_CONNECTORS].add(
+            group,
+            shapely.union_all(polygons),
+            from_lane_group_fid=from_group,
+            to_lane_group_fid=to_group,
+            intersection_fid=network.junctions[junction].fid,
+        )

@@ -21,7 +21,9 @@ def resample(points: np.ndarray, spacing: float = VERTEX_SPACING) -> np.ndarray:
     points, s = points[keep], np.concatenate([[0.0], np.cumsum(seg[seg > 1e-9])])
     n = max(2, int(np.ceil(s[-1] / spacing)) + 1)
     stations = np.linspace(0.0, s[-1], n)
-    return np.stack([np.interp(stations, s, points[:, 0]), np.interp(stations, s, points[:, 1])], -1)
+    return np.stack(
+        [np.interp(stations, s, points[:, 0]), np.interp(stations, s, points[:, 1])], -1
+    )
 
 
 def tangents(points: np.ndarray) -> np.ndarray:

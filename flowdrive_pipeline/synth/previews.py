@@ -27,14 +27,18 @@ def scene_images(workspace: Workspace, scene: Scene) -> dict[str, np.ndarray]:
 def render_preview(workspace: Workspace, scene: Scene, path: Path) -> Path:
     from flowdrive_pipeline.synth.preview import write_scene_preview
 
-    write_scene_preview(path, scene, load_map(workspace, scene.map_name), scene_images(workspace, scene))
+    write_scene_preview(
+        path, scene, load_map(workspace, scene.map_name), scene_images(workspace, scene)
+    )
     return path
 
 
 def preview_scene(workspace: Workspace, split: str, token: str, path: Path) -> Path:
     scenes = scene_index(load_scenes(workspace, split, progress=False))
     if token not in scenes:
-        raise DataError(workspace.raw / "splits" / f"{split}.toml", f"no scene with token {token!r}")
+        raise DataError(
+            workspace.raw / "splits" / f"{split}.toml", f"no scene with token {token!r}"
+        )
     return render_preview(workspace, scenes[token], path)
 
 
@@ -45,7 +49,9 @@ def write_previews(workspace: Workspace, count: int) -> list[Path]:
         scenes = load_scenes(workspace, split, progress=False)
         step = max(1, len(scenes) // max(count - len(out), 1))
         for scene in scenes[::step][: count - len(out)]:
-            out.append(render_preview(workspace, scene, workspace.raw / "previews" / f"{scene.token}.png"))
+            out.append(
+                render_preview(workspace, scene, workspace.raw / "previews" / f"{scene.token}.png")
+            )
         if len(out) >= count:
             break
     return out

@@ -117,22 +117,26 @@ def grid_layout(nx: int, ny: int, spacing: float) -> tuple[list[Junction], list[
     corners = {(0, 0), (nx - 1, 0), (0, ny - 1), (nx - 1, ny - 1)}
     cells = [(i, j) for j in range(ny) for i in range(nx) if (i, j) not in corners]
     index = {c: k for k, c in enumerate(cells)}
-    junctions = [Junction(k, np.array([i * spacing, j * spacing]), []) for k, (i, j) in enumerate(cells)]
+    junctions = [
+        Junction(k, np.array([i * spacing, j * spacing]), []) for k, (i, j) in enumerate(cells)
+    ]
     roads: list[Road] = []
 
     def connect(c0: tuple[int, int], arm0: int, c1: tuple[int, int], arm1: int) -> None:
         j0, j1 = junctions[index[c0]], junctions[index[c1]]
         j0.arms.append(arm0)
         j1.arms.append(arm1)
-        roads.append(Road(j0.index, arm0, j1.index, arm1, road_centre(j0.centre, arm0, j1.centre, arm1)))
+        roads.append(
+            Road(j0.index, arm0, j1.index, arm1, road_centre(j0.centre, arm0, j1.centre, arm1))
+        )
 
-    for (i, j) in cells:
+    for i, j in cells:
         if (i + 1, j) in index:
             connect((i, j), 0, (i + 1, j), 2)
         if (i, j + 1) in index:
             connect((i, j), 1, (i, j + 1), 3)
     # each removed corner: join its horizontal neighbour (arm towards the corner) and vertical one
-    for (ci, cj) in sorted(corners):
+    for ci, cj in sorted(corners):
         hx = (1 if ci == 0 else nx - 2, cj)
         vy = (ci, 1 if cj == 0 else ny - 2)
         connect(hx, 2 if ci == 0 else 0, vy, 3 if cj == 0 else 1)
@@ -179,8 +183,17 @@ def add_lanes(network: RoadNetwork, ids: _Ids) -> None:
             network.roadblock_lanes[group] = fids
             for k, fid in enumerate(fids):
                 line = Polyline(offset(path, -(k + 0.5) * LANE_WIDTH))
-                lane = Segment(fid, False, line, group, SPEED_LIMIT, k, junction=end, arm=arm_end,
-                               stop_s=line.length - STOP_SETBACK)
+                lane = Segment(
+                    fid,
+                    False,
+                    line,
+                    group,
+                    SPEED_LIMIT,
+                    k,
+                    junction=end,
+                    arm=arm_end,
+                    stop_s=line.length - STOP_SETBACK,
+                )
                 lane.left = fids[k - 1] if k > 0 else None
                 lane.right = fids[k + 1] if k + 1 < len(fids) else None
                 network.segments[fid] = lane
@@ -207,7 +220,9 @@ def add_connectors(network: RoadNetwork, ids: _Ids) -> dict[tuple[int, int], lis
                 turn = turn_of(arm_in, arm_out)
                 if turn == "uturn":
                     continue
-                ks = {"straight": range(len(in_lanes)), "left": [0], "right": [len(in_lanes) - 1]}[turn]
+                ks = {"straight": range(len(in_lanes)), "left": [0], "right": [len(in_lanes) - 1]}[
+                    turn
+                ]
                 key = (network.segments[in_lanes[0]].group, network.segments[out_lanes[0]].group)
                 for k in ks:
                     src, dst = network.segments[in_lanes[k]], network.segments[out_lanes[k]]
@@ -217,8 +232,17 @@ def add_connectors(network: RoadNetwork, ids: _Ids) -> dict[tuple[int, int], lis
                     else:
                         points = resample(quintic_curve(p0[:2], p0[2], p1[:2], p1[2]))
                     limit = SPEED_LIMIT if turn == "straight" else TURN_SPEED_LIMIT
-                    conn = Segment(ids(), True, Polyline(points), -1, limit, k, junction=junction.index,
-                                   arm=arm_in, turn=turn)
+                    conn = Segment(
+                        ids(),
+                        True,
+                        Polyline(points),
+                        -1,
+                        limit,
+                        k,
+                        junction=junction.index,
+                        arm=arm_in,
+                        turn=turn,
+                    )
                     conn.successors, conn.predecessors = [dst.fid], [src.fid]
                     src.successors.append(conn.fid)
                     dst.predecessors.append(conn.fid)

@@ -59,7 +59,11 @@ def signal_plans(arms_per_junction: list[list[int]], rng: np.random.Generator) -
     """One plan per junction: east-west and north-south phases, random order and offset."""
     plans = []
     for arms in arms_per_junction:
-        phases = [p for p in (tuple(a for a in arms if a % 2 == 0), tuple(a for a in arms if a % 2 == 1)) if p]
+        phases = [
+            p
+            for p in (tuple(a for a in arms if a % 2 == 0), tuple(a for a in arms if a % 2 == 1))
+            if p
+        ]
         if rng.random() < 0.5:
             phases.reverse()
         plan = SignalPlan(tuple(phases), 0.0)

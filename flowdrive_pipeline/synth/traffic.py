@@ -35,7 +35,7 @@ class DriverParams:
     min_gap: float = 2.0  # m, standstill gap
     a_lat: float = 2.5  # m/s^2, lateral acceleration allowed in curves
     b_preview: float = 1.0  # m/s^2, deceleration planned ahead of curves
-    clear_margin: float = 1.5  # s, light must stay non-red this much longer than needed
+    clear_margin: float = 0.5  # s, light must stay non-red this much longer than needed
 
 
 TRAFFIC_DRIVER = DriverParams()
@@ -94,8 +94,11 @@ class SegmentTable:
         length = np.array([self.length[int(f)] for f in fids])
         g = base + np.clip(s, 0.0, length)
         k = np.clip(np.searchsorted(self.stations, g, side="right") - 1, 0, len(self.stations) - 2)
-        w = np.clip((g - self.stations[k]) / np.maximum(self.stations[k + 1] - self.stations[k], 1e-12),
-                    0.0, 1.0)[:, None]
+        w = np.clip(
+            (g - self.stations[k]) / np.maximum(self.stations[k + 1] - self.stations[k], 1e-12),
+            0.0,
+            1.0,
+        )[:, None]
         return self.values[k] * (1.0 - w) + self.values[k + 1] * w
 
 
@@ -121,7 +124,9 @@ def extend_plan(fleet: Fleet, i: int, network: RoadNetwork, rng: np.random.Gener
         ahead += network.segments[last].line.length
 
 
-def sample_chain(chain: list[tuple[int, float]], network: RoadNetwork, along: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sample_chain(
+    chain: list[tuple[int, float]], network: RoadNetwork, along: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Poses (K, 3), curvature (K,) and speed limits (K,) at along-distances (K,) ahead."""
     poses = np.zeros((len(along), 3))
     kappa = np.zeros(len(along))
@@ -158,8 +163,9 @@ def _curve_speeds(network: RoadNetwork, fid: int, a_lat: float) -> tuple[np.ndar
 _CURVE_CACHE: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
 
 
-def desired_speed(chain: list[tuple[int, float]], network: RoadNetwork, p: DriverParams,
-                  horizon: float = 60.0) -> float:
+def desired_speed(
+    chain: list[tuple[int, float]], network: RoadNetwork, p: DriverParams, horizon: float = 60.0
+) -> float:
     """Lowest speed limit / curve speed ahead, reachable with `b_preview` braking (m/s)."""
     best = np.inf
     for fid, start in chain:
@@ -192,8 +198,9 @@ def travel_time(distance: float, v0: float, a: float, v_max: float) -> float:
     return (v_max - v0) / a + (distance - d_acc) / v_max
 
 
-def leader_gaps(fleet: Fleet, chains: list[list[tuple[int, float]]],
-                only: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def leader_gaps(
+    fleet: Fleet, chains: list[list[tuple[int, float]]], only: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(N,) bumper-to-bumper gap to the nearest vehicle ahead on each chain, and its speed
     (just for vehicle `only` when given)."""
     gap = np.full(len(fleet), FAR)
@@ -231,8 +238,9 @@ class JunctionView:
     connector: int
 
 
-def next_junction(fleet: Fleet, i: int, chain: list[tuple[int, float]], network: RoadNetwork,
-                  p: DriverParams) -> JunctionView | None:
+def next_junction(
+    fleet: Fleet, i: int, chain: list[tuple[int, float]], network: RoadNetwork, p: DriverParams
+) -> JunctionView | None:
     for fid, start in chain:
         seg = network.segments[fid]
         if not seg.is_connector:
@@ -240,8 +248,14 @@ def next_junction(fleet: Fleet, i: int, chain: list[tuple[int, float]], network:
         if start < -seg.line.length:
             continue
         v_turn = float(np.min(_curve_speeds(network, fid, p.a_lat)[1]))
-        return JunctionView(seg.junction, seg.arm, start - STOP_SETBACK - fleet.front[i],
-                            start + seg.line.length + fleet.rear[i] + 0.5, v_turn, fid)
+        return JunctionView(
+            seg.junction,
+            seg.arm,
+            start - STOP_SETBACK - fleet.front[i],
+            start + seg.line.length + fleet.rear[i] + 0.5,
+            v_turn,
+            fid,
+        )
     return None
 
 
@@ -258,36 +272,65 @@ def occupied_connectors(fleet: Fleet, network: RoadNetwork, junction: int, skip:
     return out
 
 
-def oncoming_traffic(fleet: Fleet, network: RoadNetwork, i: int, view: JunctionView,
-                     plans: list[SignalPlan], t: float) -> bool:
+def oncoming_traffic(
+    fleet: Fleet,
+    network: RoadNetwork,
+    i: int,
+    view: JunctionView,
+    plans: list[SignalPlan],
+    t: float,
+) -> bool:
     """A yielding (left) turn: any vehicle within 70 m heading for a crossing connector on green."""
     crossing = network.conflicts[view.connector]
     for j, f in enumerate(fleet.seg.tolist()):
         seg = network.segments[f]
         if j == i or seg.is_connector or seg.junction != view.junction or not fleet.plan[j]:
             continue
-        if fleet.plan[j][0] in crossing and seg.line.length - fleet.s[j] < 70.0 \
-                and not plans[view.junction].is_red(seg.arm, t):
+        if (
+            fleet.plan[j][0] in crossing
+            and seg.line.length - fleet.s[j] < 70.0
+            and not plans[view.junction].is_red(seg.arm, t)
+        ):
             return True
     return False
 
 
-def may_enter(fleet: Fleet, i: int, view: JunctionView, gap_after: float, plans: list[SignalPlan],
-              t: float, p: DriverParams, network: RoadNetwork) -> bool:
+def may_enter(
+    fleet: Fleet,
+    i: int,
+    view: JunctionView,
+    gap_after: float,
+    plans: list[SignalPlan],
+    t: float,
+    p: DriverParams,
+    network: RoadNetwork,
+) -> bool:
     """Light long enough non-red to clear the connector, no crossing vehicle in the junction
     (nor oncoming, for a left turn), and room after the junction."""
-    time_needed = travel_time(max(view.clear_distance, 0.0), float(fleet.v[i]), p.a_max, view.connector_speed)
+    time_needed = travel_time(
+        max(view.clear_distance, 0.0), float(fleet.v[i]), p.a_max, view.connector_speed
+    )
     if plans[view.junction].time_to_red(view.arm, t) < time_needed + p.clear_margin:
         return False
     if occupied_connectors(fleet, network, view.junction, i) & network.conflicts[view.connector]:
         return False
-    if network.segments[view.connector].turn == "left" and oncoming_traffic(fleet, network, i, view, plans, t):
+    if network.segments[view.connector].turn == "left" and oncoming_traffic(
+        fleet, network, i, view, plans, t
+    ):
         return False
     return gap_after > view.clear_distance - fleet.front[i] + fleet.length[i] + 2.0
 
 
-def signal_gap(fleet: Fleet, i: int, view: JunctionView | None, gap_after: float,
-               plans: list[SignalPlan], t: float, p: DriverParams, network: RoadNetwork) -> float:
+def signal_gap(
+    fleet: Fleet,
+    i: int,
+    view: JunctionView | None,
+    gap_after: float,
+    plans: list[SignalPlan],
+    t: float,
+    p: DriverParams,
+    network: RoadNetwork,
+) -> float:
     """Gap to the stop line when vehicle i must stop there, else FAR; updates commitment."""
     if view is None or view.stop_gap < -0.5 or fleet.committed[i] == view.junction:
         return FAR
@@ -306,14 +349,23 @@ def release_commitments(fleet: Fleet, network: RoadNetwork) -> None:
     """A vehicle stops blocking its junction once its rear is off the connector."""
     for i in np.flatnonzero(fleet.committed >= 0):
         seg = network.segments[int(fleet.seg[i])]
-        if not seg.is_connector and seg.junction != fleet.committed[i] and fleet.s[i] - fleet.rear[i] > 0.5:
+        if (
+            not seg.is_connector
+            and seg.junction != fleet.committed[i]
+            and fleet.s[i] - fleet.rear[i] > 0.5
+        ):
             fleet.committed[i] = -1
             fleet.commit_arm[i] = -1
             fleet.commit_conn[i] = -1
 
 
-def pedestrian_gap(chain: list[tuple[int, float]], network: RoadNetwork, peds_xy: np.ndarray,
-                   half_width: float, front: float) -> float:
+def pedestrian_gap(
+    chain: list[tuple[int, float]],
+    network: RoadNetwork,
+    peds_xy: np.ndarray,
+    half_width: float,
+    front: float,
+) -> float:
     """Gap from the front bumper to the first pedestrian within reach of the path ahead."""
     if len(peds_xy) == 0:
         return FAR

@@ -31,8 +31,8 @@ CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
 
 @dataclass(frozen=True)
 class WorldParams:
-    warmup_s: float = 8.0
-    tail_s: float = 12.0  # simulated after the last frame, for routes and commands
+    warmup_s: float = 6.0
+    tail_s: float = 6.0  # simulated after the last frame, for the route
     vehicles_per_lane_km: float = 7.0
     walkers: int = 14
     crossers: int = 10
@@ -88,8 +88,18 @@ def spawn_fleet(network: RoadNetwork, params: WorldParams, rng: np.random.Genera
     front, rear = dims[:, 0] / 2.0, dims[:, 0] / 2.0
     front[0], rear[0] = ex.EGO_FRONT, ex.EGO_REAR
     v = rng.uniform(3.0, 8.0, m)
-    return tr.Fleet(np.array(seg), np.array(s), v, np.zeros(m), dims[:, 0], dims[:, 1], dims[:, 2],
-                    front, rear, [[] for _ in range(m)])
+    return tr.Fleet(
+        np.array(seg),
+        np.array(s),
+        v,
+        np.zeros(m),
+        dims[:, 0],
+        dims[:, 1],
+        dims[:, 2],
+        front,
+        rear,
+        [[] for _ in range(m)],
+    )
 
 
 def fleet_poses(fleet: tr.Fleet, table: tr.SegmentTable, expert: ex.Expert) -> np.ndarray:
@@ -103,9 +113,17 @@ def fleet_poses(fleet: tr.Fleet, table: tr.SegmentTable, expert: ex.Expert) -> n
     return poses
 
 
-def accelerations(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert, plans: list[SignalPlan],
-                  peds_xy: np.ndarray, t: float, v0_cache: np.ndarray, step: int,
-                  poses: np.ndarray) -> np.ndarray:
+def accelerations(
+    fleet: tr.Fleet,
+    network: RoadNetwork,
+    expert: ex.Expert,
+    plans: list[SignalPlan],
+    peds_xy: np.ndarray,
+    t: float,
+    v0_cache: np.ndarray,
+    step: int,
+    poses: np.ndarray,
+) -> np.ndarray:
     """IDM accelerations of every vehicle; traffic refreshes its desired speed every 5th step."""
     chains = [tr.path_chain(fleet, i, network) for i in range(len(fleet))]
     gaps, lead_v = tr.leader_gaps(fleet, chains)
@@ -121,7 +139,9 @@ def accelerations(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert, plan
         v = float(fleet.v[i])
         view = tr.next_junction(fleet, i, chain, network, p)
         stop = tr.signal_gap(fleet, i, view, gaps[i] + fleet.front[i], plans, t, p, network)
-        ped = tr.pedestrian_gap(chain, network, peds_xy[near_peds[i]], fleet.width[i] / 2, fleet.front[i])
+        ped = tr.pedestrian_gap(
+            chain, network, peds_xy[near_peds[i]], fleet.width[i] / 2, fleet.front[i]
+        )
         if i == 0 or (step + i) % 5 == 0 or np.isnan(v0_cache[i]):
             v0_cache[i] = tr.desired_speed(chain, network, p)
         v0 = v0_cache[i]
@@ -131,24 +151,51 @@ def accelerations(fleet: tr.Fleet, network: RoadNetwork, expert: ex.Expert, plan
     return acc
 
 
-def snapshot(fleet: tr.Fleet, poses: np.ndarray, peds: Pedestrians, statics: StaticObjects,
-             network: RoadNetwork, plans: list[SignalPlan], t: float) -> Snapshot:
+def snapshot(
+    fleet: tr.Fleet,
+    poses: np.ndarray,
+    peds: Pedestrians,
+    statics: StaticObjects,
+    network: RoadNetwork,
+    plans: list[SignalPlan],
+    t: float,
+) -> Snapshot:
     n_veh = len(fleet) - 1
-    veh = np.column_stack([poses[1:, :2], fleet.height[1:] / 2, fleet.length[1:], fleet.width[1:],
-                           fleet.height[1:], poses[1:, 2]])
+    veh = np.column_stack(
+        [
+            poses[1:, :2],
+            fleet.height[1:] / 2,
+            fleet.length[1:],
+            fleet.width[1:],
+            fleet.height[1:],
+            poses[1:, 2],
+        ]
+    )
     veh_vel = fleet.v[1:, None] * np.stack([np.cos(poses[1:, 2]), np.sin(poses[1:, 2])], -1)
     pp = peds.poses()
-    ped = np.column_stack([pp[:, :2], np.full(len(pp), PEDESTRIAN_SIZE[2] / 2),
-                           np.tile(PEDESTRIAN_SIZE, (len(pp), 1)), pp[:, 2]])
+    ped = np.column_stack(
+        [
+            pp[:, :2],
+            np.full(len(pp), PEDESTRIAN_SIZE[2] / 2),
+            np.tile(PEDESTRIAN_SIZE, (len(pp), 1)),
+            pp[:, 2],
+        ]
+    )
     boxes = np.concatenate([veh, ped.reshape(-1, 7), statics.boxes])
-    velocities = np.concatenate([veh_vel, peds.velocities().reshape(-1, 2), np.zeros((len(statics.boxes), 2))])
+    velocities = np.concatenate(
+        [veh_vel, peds.velocities().reshape(-1, 2), np.zeros((len(statics.boxes), 2))]
+    )
     names = ["vehicle"] * n_veh + ["pedestrian"] * len(pp) + list(statics.names)
     lights = [(c.fid, plans[c.junction].is_red(c.arm, t)) for c in network.connectors]
     return Snapshot(boxes, names, velocities, list(range(1, len(boxes) + 1)), lights)
 
 
-def simulate_log(network: RoadNetwork, rng: np.random.Generator, num_frames: int,
-                 params: WorldParams = WorldParams()) -> SimRecord:
+def simulate_log(
+    network: RoadNetwork,
+    rng: np.random.Generator,
+    num_frames: int,
+    params: WorldParams = WorldParams(),
+) -> SimRecord:
     plans = signal_plans([j.arms for j in network.junctions], rng)
     fleet = spawn_fleet(network, params, rng)
     peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
@@ -159,8 +206,14 @@ def simulate_log(network: RoadNetwork, rng: np.random.Generator, num_frames: int
     warm = int(round(params.warmup_s / tr.DT))
     logged = (num_frames - 1) * STEPS_PER_FRAME + 1
     total = warm + logged + int(round(params.tail_s / tr.DT))
-    rec = SimRecord(np.zeros((total - warm, 3)), np.zeros(total - warm), np.zeros(total - warm),
-                    np.zeros(total - warm, dtype=np.int64), [], [])
+    rec = SimRecord(
+        np.zeros((total - warm, 3)),
+        np.zeros(total - warm),
+        np.zeros(total - warm),
+        np.zeros(total - warm, dtype=np.int64),
+        [],
+        [],
+    )
     for k in range(total):
         t = k * tr.DT
         ex.on_new_lane(expert, fleet, network)

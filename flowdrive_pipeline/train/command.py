@@ -8,6 +8,7 @@ flowdrive predict --run NAME --split navtest [--figures 4] [--submission]
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -97,12 +98,18 @@ def train(
     epochs: Annotated[int | None, typer.Option("--epochs")] = None,
     batch_size: Annotated[int | None, typer.Option("--batch-size")] = None,
     max_train_samples: Annotated[int | None, typer.Option("--max-train-samples")] = None,
+    anchors_k: Annotated[int | None, typer.Option("--anchors-k")] = None,
     workspace: Workspace_ = Path("data"),
 ) -> None:
     """Train FlowDrive (or a baseline); checkpoints and metrics under data/runs/<run>/."""
-    from flowdrive_pipeline.train.loop import run_training, setup_distributed
+    from flowdrive_pipeline.train.loop import run_training
 
-    overrides = {"epochs": epochs, "batch_size": batch_size, "max_train_samples": max_train_samples}
+    overrides = {
+        "epochs": epochs,
+        "batch_size": batch_size,
+        "anchors_k": anchors_k,
+        "max_train_samples": max_train_samples,
+    }
     experiment = load_experiment(config, overrides)
     if dry_run:
         _dry_run(experiment)
@@ -115,9 +122,13 @@ def train(
     anchors = None
     if needs_anchors(experiment.model):
         anchors = load_anchors(ws, experiment.train.anchors_k)
+        planner = experiment.model.planner  # the number of modes is the number of anchors
+        experiment.model.planner = dataclasses.replace(planner, num_anchors=anchors.shape[0])
         inputs["anchors"] = manifest_fingerprint(ws.anchors_dir(experiment.train.anchors_k))
     summary = run_training(experiment, run_dir, train_set, val_set, anchors, resume=resume)
-    if setup_distributed().is_main:
+    if torch.distributed.is_initialized():
+        torch.distributed.destroy_process_group()
+    if int(os.environ.get("RANK", "0")) == 0:
         manifest = Manifest(
             stage="train",
             params=experiment.to_dict(),
@@ -151,7 +162,6 @@ def _field_extent(ws: Workspace, run_dir: Path) -> tuple[float, float, float, fl
     except DataError:
         grid = {}
     keys = ("x_min", "x_max", "y_min", "y_max")
-    grid = grid.get("grid", grid)
     return tuple(float(grid[k]) for k in keys) if all(k in grid for k in keys) else BEV_EXTENT
 
 

@@ -253,9 +253,25 @@ def run_training(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Train `config` on `train_set`; per-epoch validation on `val_set`; returns a summary."""
+    threads = torch.get_num_threads()
+    if config.train.threads:
+        torch.set_num_threads(config.train.threads)
+    try:
+        return _train(config, run_dir, train_set, val_set, anchors, resume, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(
+    config: ExperimentConfig,
+    run_dir: Path,
+    train_set: Dataset,
+    val_set: Dataset,
+    anchors: torch.Tensor | None,
+    resume: bool,
+    progress: bool,
+) -> dict[str, Any]:
     cfg = config.train
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     sampler = EpochSampler(len(train_set), cfg.batch_size, cfg.seed, rank, world)

@@ -12,7 +12,7 @@ from flowdrive_pipeline.cache.dataset import CacheDataset
 from flowdrive_pipeline.cache.stage import CacheConfig, run_cache
 from flowdrive_pipeline.cache.store import CacheStore
 from flowdrive_pipeline.cache.verify import verify_cache
-from flowdrive_pipeline.errors import StageFailed
+from flowdrive_pipeline.errors import DataError, StageFailed
 from flowdrive_pipeline.navsim.scene import EgoStatus, Scene
 from flowdrive_pipeline.workspace import Workspace
 
@@ -62,7 +62,7 @@ def test_interrupted_run_resumes_to_the_same_arrays(workspace: Workspace,
     with pytest.raises(SimulatedKillError):
         run_cache(CONFIG, workspace, scenes=scenes, on_flush=crash, progress=False)
     assert CacheStore(workspace.cache_dir("navtrain")).valid().sum() == 2
-    with pytest.raises(Exception, match="cache incomplete"):
+    with pytest.raises(DataError, match="missing or incomplete"):
         CacheDataset(workspace, "navtrain")
     resumed = run_cache(CONFIG, workspace, scenes=scenes, progress=False)
     assert resumed.computed == 3  # only what was missing
@@ -149,3 +149,18 @@ def test_ray_backend_matches_serial(workspace: Workspace, tiny_world: World) -> 
     scenes = tiny_world(3)
     run_cache(dataclasses.replace(CONFIG, backend="ray"), workspace, scenes=scenes, progress=False)
     assert CacheStore(workspace.cache_dir("navtrain")).valid().all()
+
+
+def test_dataset_in_dataloader_workers(workspace: Workspace, tiny_world: World) -> None:
+    from torch.utils.data import DataLoader
+
+    scenes = tiny_world(3)
+    run_cache(CONFIG, workspace, scenes=scenes, progress=False)
+    dataset = CacheDataset(workspace, "navtrain")
+    first = dataset[0]["camera"]  # opened in the parent before the workers fork
+    loader = DataLoader(dataset, batch_size=2, num_workers=2)
+    batches = list(loader)
+    tokens = [t for b in batches for t in b["token"]]
+    assert tokens == [s.token for s in scenes]
+    assert tuple(batches[0]["camera"].shape) == (2, 3, 256, 1024)
+    assert (batches[0]["camera"][0] == first).all()

@@ -46,7 +46,8 @@ def test_risk_field_without_agents_is_zero() -> None:
 
 def test_lane_field_matches_eq3_on_a_straight_lane() -> None:
     # one centerline y = 2 from x = -40 to x = 60: L = 100, s = x + 40, d = |y - 2|
-    route = RouteCenterlines(np.array([shapely.LineString([(-40, 2), (60, 2)])]), np.zeros(1))
+    line = shapely.LineString([(-40, 2), (60, 2)])
+    route = RouteCenterlines(np.array([line]), line)
     points = np.array([[0.0, 0.0], [10.0, 5.0], [-30.0, -1.0], [59.0, 2.0]])
     got = lane_attraction_field(points, route, k_lat=1.0, k_lon=10.0)
     for (x, y), value in zip(points, got, strict=True):
@@ -54,18 +55,17 @@ def test_lane_field_matches_eq3_on_a_straight_lane() -> None:
         assert math.isclose(value, direct, rel_tol=1e-9)
 
 
-def test_lane_field_uses_the_nearest_centerline_and_the_route_ahead() -> None:
-    # two route lanes in a chain: A (x -50..0, y 0) then B (x 0..50, y 0, curving is not needed);
-    # a parallel non-chained lane C at y = 10 with nothing after it.
+def test_lane_field_nearest_centerline_and_progress_on_the_route_path() -> None:
+    # route path A (x -50..0, y 0) then B (x 0..50); C: a parallel route lane at y = 10
     lines = np.array([shapely.LineString([(-50, 0), (0, 0)]), shapely.LineString([(0, 0), (50, 0)]),
                       shapely.LineString([(-50, 10), (50, 10)])])
-    route = RouteCenterlines(lines, np.array([50.0, 0.0, 0.0]))
+    route = RouteCenterlines(lines, shapely.LineString([(-50, 0), (0, 0), (50, 0)]))
     points = np.array([[-20.0, 1.0], [20.0, -2.0], [0.0, 8.0]])
     got = lane_attraction_field(points, route, k_lat=2.0, k_lon=1.0)
     expected = [
-        0.5 * 2 * 1.0**2 + (50 + 50 - 30),  # on A: L = 50 + 50 downstream, s = 30
-        0.5 * 2 * 2.0**2 + (50 - 20),  # on B: L = 50, s = 20
-        0.5 * 2 * 2.0**2 + (100 - 50),  # nearest is C: d = 2, L = 100, s = 50
+        0.5 * 2 * 1.0**2 + (100 - 30),  # d 1 to A, s = 30 on the path, L = 100
+        0.5 * 2 * 2.0**2 + (100 - 70),  # d 2 to B, s = 70
+        0.5 * 2 * 2.0**2 + (100 - 50),  # nearest is C (d 2); progress s = 50 from the path
     ]
     np.testing.assert_allclose(got, expected)
     # continuous across the A -> B boundary (no sawtooth at lane ends)

@@ -36,9 +36,10 @@ def test_u_risk_matches_eq2(route: tuple[Scene, MapAPI], x: float, y: float) -> 
     assert math.isclose(out["u_risk_raw"][_cell(PARAMS.grid, x, y)], direct, rel_tol=1e-5)
 
 
-# (ego x, ego y) -> expected U_lane; global = ego + (50, 2) since the ego heading is 0
+# (ego x, ego y) -> expected U_lane; global = ego + (50, 2) since the ego heading is 0.
+# The route path from the ego's lane is lane 1 -> connector 100 -> lane 2, L = 100 + connector.
 LANE_CASES = [
-    # global (75.5, 3.5): nearest lane 2 (d 0.5), s = 15.5, L = 50
+    # global (75.5, 3.5): nearest lane 2 (d 0.5), s = 50 + connector + 15.5
     (25.5, 1.5, 0.5 * 0.5**2 + 10 * (50 - 15.5)),
     # global (29.5, 0.5): nearest lane 1 (d 0.5), s = 29.5, L = 50 + connector + lane 2
     (-20.5, -1.5, 0.5 * 0.5**2 + 10 * (50 + CONNECTOR_LENGTH + 50 - 29.5)),

@@ -17,7 +17,9 @@ def test_offset_of_a_straight_line_is_parallel() -> None:
 
 
 def test_quintic_matches_end_poses_with_zero_end_curvature() -> None:
-    line = Polyline(resample(quintic_curve(np.array([0.0, 0.0]), 0.0, np.array([20.0, 20.0]), np.pi / 2)))
+    line = Polyline(
+        resample(quintic_curve(np.array([0.0, 0.0]), 0.0, np.array([20.0, 20.0]), np.pi / 2))
+    )
     assert np.allclose(line.pose_at(0.0), [0, 0, 0], atol=0.01)
     end = line.pose_at(line.length)
     assert np.allclose(end[:2], [20, 20]) and np.isclose(end[2], np.pi / 2, atol=0.02)

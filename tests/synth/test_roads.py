@@ -35,7 +35,9 @@ def test_topology_columns_point_at_existing_objects(location: str) -> None:
     lgc = api.layer(m.LANE_GROUP_CONNECTORS)
     assert set(lgc.column("from_lane_group_fid").tolist()) <= groups
     assert set(lgc.column("to_lane_group_fid").tolist()) <= groups
-    assert set(lgc.column("intersection_fid").tolist()) <= set(api.layer(m.INTERSECTIONS).fid.tolist())
+    assert set(lgc.column("intersection_fid").tolist()) <= set(
+        api.layer(m.INTERSECTIONS).fid.tolist()
+    )
     assert set(conns.column("lane_group_connector_fid").tolist()) == set(lgc.fid.tolist())
     stops = set(api.layer(m.STOP_POLYGONS).fid.tolist())
     assert all(int(s) in stops for s in conns.column("traffic_light_stop_line_fids"))
@@ -52,11 +54,18 @@ def test_one_dense_baseline_path_per_lane_and_connector(location: str) -> None:
     lane_ids = paths.column("lane_fid")
     conn_ids = paths.column("lane_connector_fid")
     assert np.all(np.isnan(lane_ids) != np.isnan(conn_ids))  # exactly one of the two per row
-    assert sorted(lane_ids[~np.isnan(lane_ids)].astype(int).tolist()) == sorted(api.layer(m.LANES).fid.tolist())
+    assert sorted(lane_ids[~np.isnan(lane_ids)].astype(int).tolist()) == sorted(
+        api.layer(m.LANES).fid.tolist()
+    )
     assert sorted(conn_ids[~np.isnan(conn_ids)].astype(int).tolist()) == sorted(
-        api.layer(m.LANE_CONNECTORS).fid.tolist())
-    spacing = np.concatenate([np.linalg.norm(np.diff(shapely.get_coordinates(g), axis=0), axis=1)
-                              for g in paths.geometry])
+        api.layer(m.LANE_CONNECTORS).fid.tolist()
+    )
+    spacing = np.concatenate(
+        [
+            np.linalg.norm(np.diff(shapely.get_coordinates(g), axis=0), axis=1)
+            for g in paths.geometry
+        ]
+    )
     assert spacing.max() <= 0.5 + 1e-6
 
 
@@ -65,8 +74,10 @@ def test_intersections_cover_connector_polygons_and_lanes_hold_their_paths(locat
     network = build_network(location)
     junctions = shapely.union_all(network.map_api.layer(m.INTERSECTIONS).geometry)
     assert all(junctions.contains(c.polygon) for c in network.connectors)
-    assert all(lane.polygon.buffer(1e-6).contains(shapely.LineString(lane.line.points))
-               for lane in network.lanes)
+    assert all(
+        lane.polygon.buffer(1e-6).contains(shapely.LineString(lane.line.points))
+        for lane in network.lanes
+    )
     # every lane can be left (no dead ends), and every junction is a 4-way or a T
     assert all(lane.successors for lane in network.lanes)
     assert {len(j.arms) for j in network.junctions} <= {3, 4}
@@ -80,12 +91,18 @@ def test_towns_have_curved_roads_and_all_turn_kinds() -> None:
     assert all(str(v) for v in lights)
 
 
-@pytest.mark.parametrize(("arm_in", "arm_out", "turn"), [
-    (0, 2, "straight"),  # from the east arm out of the west arm
-    (0, 3, "left"),  # westbound turning south
-    (0, 1, "right"),  # westbound turning north
-    (3, 1, "straight"), (3, 0, "right"), (3, 2, "left"), (1, 1, "uturn"),
-])
+@pytest.mark.parametrize(
+    ("arm_in", "arm_out", "turn"),
+    [
+        (0, 2, "straight"),  # from the east arm out of the west arm
+        (0, 3, "left"),  # westbound turning south
+        (0, 1, "right"),  # westbound turning north
+        (3, 1, "straight"),
+        (3, 0, "right"),
+        (3, 2, "left"),
+        (1, 1, "uturn"),
+    ],
+)
 def test_turn_of(arm_in: int, arm_out: int, turn: str) -> None:
     assert turn_of(arm_in, arm_out) == turn
 

@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 
 from flowdrive_pipeline.synth.signals import (
-    APPROACH_S, GREEN_S, WALK_S, YELLOW_S, SignalPlan, signal_plans,
+    APPROACH_S,
+    GREEN_S,
+    WALK_S,
+    YELLOW_S,
+    SignalPlan,
+    signal_plans,
 )
 
 

@@ -16,7 +16,9 @@ from tests.model.fakes import FakeCache, fake_anchors, micro_config
 
 
 def micro_experiment(**train) -> ExperimentConfig:
-    defaults = dict(epochs=2, batch_size=2, warmup_steps=2, log_every=1, max_val_samples=2)
+    defaults = dict(
+        epochs=2, batch_size=2, warmup_steps=2, log_every=1, max_val_samples=2, threads=1
+    )
     return ExperimentConfig(
         name="micro", model=micro_config(), train=TrainConfig(**{**defaults, **train})
     )

@@ -23,7 +23,7 @@ def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     config = ExperimentConfig(
         name="micro",
         model=micro_config(),
-        train=TrainConfig(epochs=1, batch_size=2, max_val_samples=2),
+        train=TrainConfig(epochs=1, batch_size=2, max_val_samples=2, threads=1),
     )
     run_training(config, run_dir, FakeCache(4), FakeCache(2), fake_anchors(), progress=False)
     return run_dir

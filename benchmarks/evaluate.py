@@ -1,0 +1,211 @@
+"""EPDMS scoring throughput: our vectorised scorer vs a per-step, per-agent shapely loop.
+
+    .venv/bin/python benchmarks/evaluate.py [--scenes 40] [--baseline-scenes 6] [--vocab 8192]
+
+The baseline iterates like navsim's `pdm_scorer.py` (for each proposal and time step: build the
+ego polygon, test every track, map polygon and the centreline with shapely) on the same
+simulated states, so only the scoring differs, and checks both give the same NC/DAC/DDC/LK. It
+skips TTC, TLC and HC, so its cost is a lower bound of such a loop.
+Scenes are hand-built (metrics/synthetic.py): a straight road, 12 moving vehicles, a cone.
+Timings are wall-clock on one process (numpy/BLAS threads pinned to 1 = "per core").
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+import shapely  # noqa: E402
+
+from flowdrive_pipeline.metrics import geometry_ops as G  # noqa: E402
+from flowdrive_pipeline.metrics.cache_builder import build_metric_cache  # noqa: E402
+from flowdrive_pipeline.metrics.epdms import score_scenes, score_trajectories  # noqa: E402
+from flowdrive_pipeline.metrics.metric_cache import MetricCache  # noqa: E402
+from flowdrive_pipeline.metrics.scorer import ScenePrep, SubScores  # noqa: E402
+from flowdrive_pipeline.metrics.simulation import simulate_trajectories  # noqa: E402
+from flowdrive_pipeline.metrics.synthetic import (  # noqa: E402
+    SceneSpec,
+    Track,
+    constant_velocity_poses,
+    make_scene,
+    straight_road_map,
+)
+
+
+def make_caches(n: int, seed: int = 0) -> list[MetricCache]:
+    rng = np.random.default_rng(seed)
+    road = straight_road_map()
+    caches = []
+    for i in range(n):
+        tracks = [
+            Track(
+                f"car{j}",
+                "vehicle",
+                float(rng.uniform(-30, 90)),
+                float(rng.choice([0.0, 3.5, 7.0])),
+                speed=float(rng.uniform(0, 12)),
+            )
+            for j in range(12)
+        ]
+        tracks.append(Track("cone", "traffic_cone", 60.0, -1.0, length=0.5, width=0.5))
+        spec = SceneSpec(
+            x=float(rng.uniform(-50, 0)),
+            speed=float(rng.uniform(3, 12)),
+            tracks=tracks,
+            token=f"s{i}",
+        )
+        caches.append(build_metric_cache(make_scene(spec), road))
+    return caches
+
+
+def vocabulary(k: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(1, 9) * 0.5
+    speed = rng.uniform(0, 15, (k, 1))
+    lateral = rng.normal(0, 1.5, (k, 1)) * (t / 4) ** 2
+    return np.stack([speed * t, lateral, np.arctan2(np.gradient(lateral, axis=1), 1.0)], -1)
+
+
+def baseline_scores(states: np.ndarray, cache: MetricCache) -> SubScores:
+    """navsim-style loops: per proposal, per step, per track / polygon, shapely predicates."""
+    num_b, num_t = states.shape[:2]
+    coords = G.ego_coords(states)
+    prep = ScenePrep.from_cache(cache)
+    line = shapely.LineString(cache.centerline)
+    tracks = prep.corners.shape[1]
+    out = {k: np.ones(num_b) for k in ("nc", "dac", "ddc", "ttc", "lk")}
+    progress = np.zeros(num_b)
+    for b in range(num_b):
+        collided: set[int] = set()
+        oncoming = np.zeros(num_t)
+        run = 0
+        for t in range(num_t):
+            ego = shapely.Polygon(coords[b, t, :4])
+            center = shapely.Point(coords[b, t, 4])
+            corners = [shapely.Point(p) for p in coords[b, t, :4]]
+            covered = [any(poly.contains(c) for poly in prep.drivable) for c in corners]
+            non_drivable = not all(covered)
+            if non_drivable:
+                out["dac"][b] = 0.0
+            touched = [sum(lane.contains(c) for c in corners) for lane in prep.lane_polygons]
+            multiple_lanes = sum(x > 0 for x in touched) > 1 and all(x != 4 for x in touched)
+            in_isec = any(p.contains(center) for p in prep.intersections)
+            on_route = any(p.contains(center) for p in prep.route_lanes)
+            if t > 0 and not on_route and not in_isec:
+                oncoming[t] = np.linalg.norm(coords[b, t, 4] - coords[b, t - 1, 4])
+            if not in_isec:
+                run = run + 1 if center.distance(line) > 0.5 else 0
+                if run >= 20:
+                    out["lk"][b] = 0.0
+            for n in range(tracks):
+                if not prep.present[t, n] or n in collided:
+                    continue
+                if ego.intersects(shapely.Polygon(prep.corners[t, n])):
+                    stopped = np.hypot(states[b, t, 3], states[b, t, 4]) <= 0.05
+                    if stopped:
+                        collided.add(n)
+                        continue
+                    track = shapely.Polygon(prep.corners[t, n])
+                    rel = track.centroid.coords[0] - states[b, t, :2]
+                    cos = (
+                        rel @ [np.cos(states[b, t, 2]), np.sin(states[b, t, 2])]
+                    ) / np.linalg.norm(rel)
+                    behind = np.arccos(np.clip(cos, -1, 1)) > np.deg2rad(150)
+                    front = shapely.LineString(coords[b, t, [0, 3]]).intersects(track)
+                    if prep.stopped[n] or (
+                        not behind and (front or multiple_lanes or non_drivable)
+                    ):
+                        out["nc"][b] = min(out["nc"][b], 0.0 if prep.is_agent[n] else 0.5)
+                    else:
+                        collided.add(n)
+        window = [oncoming[max(0, t - 10) : t + 1].sum() for t in range(num_t)]
+        worst = max(window)
+        out["ddc"][b] = 1.0 if worst < 2.0 else (0.5 if worst < 6.0 else 0.0)
+        progress[b] = max(
+            0.0,
+            line.project(shapely.Point(coords[b, -1, 4]))
+            - line.project(shapely.Point(coords[b, 0, 4])),
+        )
+    return SubScores(
+        out["nc"],
+        out["dac"],
+        out["ddc"],
+        np.ones(num_b),
+        progress,
+        out["ttc"],
+        out["lk"],
+        np.ones(num_b),
+    )
+
+
+def timed(fn, *args) -> tuple[float, object]:
+    start = time.perf_counter()
+    value = fn(*args)
+    return time.perf_counter() - start, value
+
+
+def bench_scenes(caches: list[MetricCache], baseline_n: int) -> None:
+    preps = [ScenePrep.from_cache(c) for c in caches]
+    poses = [constant_velocity_poses(float(np.hypot(*c.ego_state[3:5])))[None] for c in caches]
+    ours, _ = timed(score_scenes, caches, preps, poses)
+
+    def base() -> None:
+        for c, p in zip(caches[:baseline_n], poses[:baseline_n], strict=True):
+            baseline_scores(
+                simulate_trajectories(np.concatenate([p, c.human_trajectory[None]]), c.ego_state), c
+            )
+
+    theirs, _ = timed(base)
+    rate, base_rate = len(caches) / ours, baseline_n / theirs
+    print(
+        f"scenes/s per core (1 trajectory + PDM ref + human): ours {rate:8.1f}   "
+        f"baseline {base_rate:8.1f}   ratio {rate / base_rate:6.1f}x"
+    )
+
+
+def bench_vocab(cache: MetricCache, k: int, baseline_k: int) -> None:
+    prep = ScenePrep.from_cache(cache)
+    vocab = vocabulary(k)
+    ours, result = timed(score_trajectories, cache, prep, vocab)
+    sub = vocab[:baseline_k]
+    theirs, base = timed(
+        lambda: baseline_scores(simulate_trajectories(sub, cache.ego_state), cache)
+    )
+    agree = all(
+        np.array_equal(result.metrics[m][:baseline_k], getattr(base, m))
+        for m in ("nc", "dac", "ddc", "lk")
+    )
+    rate, base_rate = k / ours, baseline_k / theirs
+    print(
+        f"vocab K={k:5d}: {ours:6.2f} s/scene  proposals/s ours {rate:9.0f}   "
+        f"baseline {base_rate:7.0f}   "
+        f"ratio {rate / base_rate:6.1f}x   (NC/DAC/DDC/LK agree on {baseline_k}: {agree})"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", type=int, default=40)
+    parser.add_argument("--baseline-scenes", type=int, default=6)
+    parser.add_argument("--vocab", type=int, default=8192)
+    args = parser.parse_args()
+    caches = make_caches(args.scenes)
+    score_scenes(
+        caches[:2],
+        [ScenePrep.from_cache(c) for c in caches[:2]],
+        [constant_velocity_poses(5.0)[None]] * 2,
+    )  # warm caches (savgol operators)
+    bench_scenes(caches, args.baseline_scenes)
+    bench_vocab(caches[0], 20, 20)
+    bench_vocab(caches[0], args.vocab, 64)
+
+
+if __name__ == "__main__":
+    main()

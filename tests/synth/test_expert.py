@@ -1,0 +1,95 @@
+"""Expert quality on >= 200 scenes of the metric-only world, checked on the GPKG read back:
+no collision, inside the drivable area, never in a red on-route connector, comfortable."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+from flowdrive_pipeline.geometry import box_corners, ego_corners, local_to_global
+from flowdrive_pipeline.navsim import map_api as m
+from flowdrive_pipeline.navsim.gpkg import map_gpkg_path, read_gpkg
+from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.navsim.splits import load_scenes
+from flowdrive_pipeline.workspace import Workspace
+
+# navsim_v2_metrics.md §1.3.8 history-comfort bounds
+LON_ACCEL = (-4.05, 2.40)
+LAT_ACCEL = 4.89
+YAW_RATE = 0.95
+
+
+@pytest.fixture(scope="module")
+def scenes(metric_world: Workspace) -> list[Scene]:
+    out = load_scenes(metric_world, "navtrain", progress=False)
+    out += load_scenes(metric_world, "navtest", progress=False)
+    assert len(out) >= 200
+    return out
+
+
+class _MapView:
+    def __init__(self, workspace: Workspace, location: str) -> None:
+        api = read_gpkg(map_gpkg_path(workspace.raw_maps, location))
+        parts = [api.layer(n).geometry for n in (m.LANE_GROUPS, m.INTERSECTIONS, m.CARPARK_AREAS)]
+        self.drivable = shapely.union_all(np.concatenate(parts))
+        shapely.prepare(self.drivable)
+        polys = api.layer(m.LANE_CONNECTOR_POLYGONS)
+        self.connector_polygon = dict(
+            zip(polys.column("lane_connector_fid").tolist(), polys.geometry, strict=True)
+        )
+        conns = api.layer(m.LANE_CONNECTORS)
+        self.connector_group = dict(
+            zip(conns.fid.tolist(), conns.column("lane_group_connector_fid").tolist(), strict=True)
+        )
+
+
+def test_expert_never_collides_leaves_the_road_or_runs_a_red(
+    metric_world: Workspace, scenes: list[Scene]
+) -> None:
+    # every frame a scene scores (current + future), each checked once: scenes overlap
+    frames = {f.token: f for s in scenes for f in s.frames[s.num_history - 1 :]}
+    assert len(frames) >= 200
+    views = {loc: _MapView(metric_world, loc) for loc in {s.map_name for s in scenes}}
+    by_map: dict[str, list] = {}
+    for frame in frames.values():
+        by_map.setdefault(frame.map_name, []).append(frame)
+    for location, group in by_map.items():
+        view = views[location]
+        poses = np.stack([f.ego.pose for f in group])  # (F, 3)
+        egos = shapely.polygons(ego_corners(poses))  # (F,)
+        inside = view.drivable.contains(egos)
+        assert inside.all(), f"off the drivable area in {group[int(np.argmin(inside))].token}"
+        for frame, ego in zip(group, egos, strict=True):
+            boxes = frame.annotations.boxes
+            if len(boxes):
+                glob = local_to_global(boxes[:, [0, 1, 6]], frame.ego.pose)
+                agents = shapely.polygons(box_corners(glob, boxes[:, 3], boxes[:, 4]))
+                assert not shapely.intersects(agents, ego).any(), f"collision in {frame.token}"
+            route = set(frame.roadblock_ids)
+            red = [
+                c
+                for c, is_red in frame.traffic_lights
+                if is_red and view.connector_group[c] in route
+            ]
+            polygons = np.array([view.connector_polygon[c] for c in red], dtype=object)
+            assert not shapely.intersects(polygons, ego).any(), f"red light run at {frame.token}"
+
+
+def test_expert_motion_is_comfortable(scenes: list[Scene]) -> None:
+    for scene in scenes:
+        poses = np.stack([f.ego.pose for f in scene.frames])  # (T, 3) 2 Hz
+        accel = np.stack([f.ego.acceleration for f in scene.frames])  # (T, 2) ego frame
+        assert np.all((accel[:, 0] > LON_ACCEL[0]) & (accel[:, 0] < LON_ACCEL[1]))
+        assert np.all(np.abs(accel[:, 1]) < LAT_ACCEL)
+        yaw_rate = np.diff(np.unwrap(poses[:, 2])) / 0.5
+        assert np.all(np.abs(yaw_rate) < YAW_RATE)
+        speed = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) / 0.5
+        assert speed.max() < 15.0  # never faster than the 13.4 m/s limit by much
+
+
+def test_world_has_motion_turns_and_commands(scenes: list[Scene]) -> None:
+    speeds = np.array([s.current.ego.velocity[0] for s in scenes])
+    assert np.mean(speeds > 1.0) > 0.3  # the ego drives in a good share of scenes
+    commands = np.stack([s.current.ego.driving_command for s in scenes]).sum(0)
+    assert commands[1] > 0 and commands[0] + commands[2] > 0 and commands[3] == 0
