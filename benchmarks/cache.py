@@ -8,7 +8,7 @@ round-tripped and run through our camera feature builder; sparse LiDAR counts;
 piecewise-constant BEV semantics); we measure write throughput, random whole-sample
 read throughput and disk size.
 
-    .venv/bin/python benchmarks/cache.py [--samples 48] [--reads 48]
+    .venv/bin/python benchmarks/cache.py [--samples 48] [--reads 48] [--workspace data]
 """
 
 from __future__ import annotations
@@ -134,14 +134,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=48)
     parser.add_argument("--reads", type=int, default=48)
+    parser.add_argument("--workspace", type=Path, default=None,
+                        help="take the samples from this workspace's cache instead")
+    parser.add_argument("--split", default="navtrain")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
-    samples = [synthetic_sample(rng) for _ in range(args.samples)]
+    if args.workspace is None:
+        samples = [synthetic_sample(rng) for _ in range(args.samples)]
+        source = "synthetic JPEG-like frames"
+    else:
+        store = CacheStore(args.workspace / "cache" / args.split)
+        rows = np.flatnonzero(store.valid())[: args.samples]
+        samples = [store.read_row(int(r)) for r in rows]
+        source = f"{args.workspace} cache {args.split}"
+    args.samples = len(samples)
     reads = rng.integers(0, args.samples, args.reads)
     with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
         ours = bench_ours(Path(tmp), samples, reads)
         navsim = bench_navsim(Path(tmp), samples, reads)
-    print(f"{args.samples} samples, {args.reads} random whole-sample reads")
+    print(f"{args.samples} samples ({source}), {args.reads} random whole-sample reads")
     print(f"{'':22s}{'ours (zarr)':>14s}{'navsim (gz pkl)':>17s}{'ratio':>9s}")
     rows = [("write samples/s", "write", ours["write"] / navsim["write"]),
             ("random read samples/s", "read", ours["read"] / navsim["read"]),

@@ -7,7 +7,7 @@ ego polygon, test every track, map polygon and the centreline with shapely) on t
 simulated states, so only the scoring differs, and checks both give the same NC/DAC/DDC/LK. It
 skips TTC, TLC and HC, so its cost is a lower bound of such a loop.
 Scenes are hand-built (metrics/synthetic.py): a straight road, 12 moving vehicles, a cone.
-Timings are wall-clock on one process (numpy/BLAS threads pinned to 1 = "per core").
+Timings are CPU seconds of one process with numpy/BLAS threads pinned to 1 ("per core").
 """
 
 from __future__ import annotations
@@ -146,15 +146,20 @@ def baseline_scores(states: np.ndarray, cache: MetricCache) -> SubScores:
 
 
 def timed(fn, *args) -> tuple[float, object]:
-    start = time.perf_counter()
+    """CPU seconds of this process (threads pinned to 1): per-core cost, robust to a shared
+    machine where wall-clock time includes waiting for a core."""
+    start = time.process_time()
     value = fn(*args)
-    return time.perf_counter() - start, value
+    return time.process_time() - start, value
 
 
 def bench_scenes(caches: list[MetricCache], baseline_n: int) -> None:
-    preps = [ScenePrep.from_cache(c) for c in caches]
     poses = [constant_velocity_poses(float(np.hypot(*c.ego_state[3:5])))[None] for c in caches]
-    ours, _ = timed(score_scenes, caches, preps, poses)
+
+    def ours_all() -> None:  # per-scene preparation (prepared polygons, KD-trees) included
+        score_scenes(caches, [ScenePrep.from_cache(c) for c in caches], poses)
+
+    ours, _ = timed(ours_all)
 
     def base() -> None:
         for c, p in zip(caches[:baseline_n], poses[:baseline_n], strict=True):
@@ -171,9 +176,8 @@ def bench_scenes(caches: list[MetricCache], baseline_n: int) -> None:
 
 
 def bench_vocab(cache: MetricCache, k: int, baseline_k: int) -> None:
-    prep = ScenePrep.from_cache(cache)
     vocab = vocabulary(k)
-    ours, result = timed(score_trajectories, cache, prep, vocab)
+    ours, result = timed(lambda: score_trajectories(cache, ScenePrep.from_cache(cache), vocab))
     sub = vocab[:baseline_k]
     theirs, base = timed(
         lambda: baseline_scores(simulate_trajectories(sub, cache.ego_state), cache)

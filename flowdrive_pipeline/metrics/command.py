@@ -85,6 +85,9 @@ def evaluate(
     path = resolve_predictions(ws, split, predictions, run, agent)
     eval_dir = path.parent.parent / "eval"
     summary = evaluate_predictions(ws.metric_cache_dir(split), path, eval_dir, split, config)
+    if summary.get("skipped"):
+        typer.echo(f"evaluate {split}: up to date ({eval_dir}), EPDMS {summary['epdms']:.4f}")
+        return
     means = summary["means"]
     typer.echo(
         f"evaluate {split}: EPDMS {summary['epdms']:.4f} over {summary['num_valid']} valid -> "

@@ -18,7 +18,7 @@ import pyarrow as pa
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
-from flowdrive_pipeline.manifest import file_hash, read_manifest, stable_hash
+from flowdrive_pipeline.manifest import Manifest, file_hash, read_manifest, stable_hash
 from flowdrive_pipeline.metrics.epdms import (
     METRICS,
     NAVSIM_COLUMNS,
@@ -189,19 +189,66 @@ def write_outputs(rows: list[dict], summary: dict, eval_dir: Path, split: str) -
     )
 
 
+SCORER_VERSION = "1"  # bump when a metric definition or the simulation changes
+
+
+def _cache_fingerprint(cache_dir: Path) -> str:
+    """The cache stage's manifest fingerprint, else a stamp of the shard files."""
+    manifest = (
+        read_manifest(cache_dir.parent) if (cache_dir.parent / "manifest.json").exists() else None
+    )
+    if manifest is not None:
+        return manifest.fingerprint
+    shards = sorted(cache_dir.glob("shard-*.npz")) if cache_dir.exists() else []
+    return stable_hash([(p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in shards])
+
+
 def evaluate_predictions(
     cache_dir: Path, predictions: Path, eval_dir: Path, split: str, config: EvaluateConfig
 ) -> dict:
-    """Score `predictions` against the cache and write the three outputs; returns the summary."""
+    """Score `predictions` against the cache and write the three outputs; returns the summary.
+
+    Skipped (the existing summary returned, with "skipped": true) when the outputs were made
+    from the same predictions, metric cache, parameters and scorer version.
+    """
+    if not Path(predictions).exists():
+        raise DataError(predictions, "predictions file not found")
+    inputs = {"predictions": file_hash(predictions), "metric_cache": _cache_fingerprint(cache_dir)}
+    params = {k: v for k, v in as_params(config).items() if k == "human_filter"}
+    fingerprint = stable_hash({"inputs": inputs, "params": params, "scorer": SCORER_VERSION})
+    summary_path = eval_dir / f"{split}_summary.json"
+    if summary_path.exists() and (eval_dir / f"{split}.parquet").exists():
+        previous = json.loads(summary_path.read_text())
+        if previous.get("fingerprint") == fingerprint:
+            return {**previous, "skipped": True}
     rows, failures = score_predictions(cache_dir, predictions, config)
     summary = summarise(rows)
-    cache_manifest = read_manifest(cache_dir.parent)
-    summary["inputs"] = {
-        "predictions": file_hash(predictions),
-        "metric_cache": cache_manifest.fingerprint if cache_manifest else "",
-    }
-    summary["params"] = as_params(config)
-    summary["fingerprint"] = stable_hash({"inputs": summary["inputs"], "params": summary["params"]})
-    summary["failures"] = failures
+    summary.update(
+        inputs=inputs,
+        params=as_params(config),
+        scorer_version=SCORER_VERSION,
+        fingerprint=fingerprint,
+        failures=failures,
+    )
     write_outputs(rows, summary, eval_dir, split)
+    _write_manifest(eval_dir, split, summary)
     return summary
+
+
+def _write_manifest(eval_dir: Path, split: str, summary: dict) -> None:
+    """eval/manifest.json: one entry per scored split (DESIGN.md: every artifact folder has one)."""
+    existing = read_manifest(eval_dir)
+    splits = dict(existing.extra.get("splits", {})) if existing else {}
+    splits[split] = {
+        k: summary[k] for k in ("fingerprint", "inputs", "epdms", "num_valid", "num_invalid")
+    }
+    manifest = Manifest(
+        stage="evaluate",
+        params=summary["params"],
+        builder_version=SCORER_VERSION,
+        inputs={f"{s}/{k}": v for s, e in splits.items() for k, v in e["inputs"].items()},
+        counts={f"{s}/valid": e["num_valid"] for s, e in splits.items()},
+        failures=summary["failures"],
+        extra={"splits": splits},
+    )
+    manifest.write(eval_dir)

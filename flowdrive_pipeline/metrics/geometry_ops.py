@@ -8,10 +8,13 @@ among their 4 edge normals.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 import shapely
+from scipy.spatial import cKDTree
 
-from flowdrive_pipeline.geometry import PACIFICA, VehicleParameters, box_corners
+from flowdrive_pipeline.geometry import PACIFICA, VehicleParameters
 
 # navsim BBCoordsIndex: FRONT_LEFT, REAR_LEFT, REAR_RIGHT, FRONT_RIGHT, CENTER
 FRONT_LEFT, REAR_LEFT, REAR_RIGHT, FRONT_RIGHT, CENTER = range(5)
@@ -32,8 +35,14 @@ def ego_coords(states: np.ndarray, vehicle: VehicleParameters = PACIFICA) -> np.
 
 
 def agent_corners(boxes: np.ndarray) -> np.ndarray:
-    """(..., 5) centre x, y, heading, length, width -> (..., 4, 2) corners."""
-    return box_corners(boxes[..., :3], boxes[..., 3], boxes[..., 4])
+    """(..., 5) centre x, y, heading, length, width -> (..., 4, 2) corners FL, RL, RR, FR
+    (geometry.box_corners with elementwise ops)."""
+    cos, sin = np.cos(boxes[..., 2:3]), np.sin(boxes[..., 2:3])
+    lon = boxes[..., 3:4] / 2.0 * np.array([1.0, -1.0, -1.0, 1.0])
+    lat = boxes[..., 4:5] / 2.0 * np.array([1.0, 1.0, -1.0, -1.0])
+    x = boxes[..., 0:1] + lon * cos - lat * sin
+    y = boxes[..., 1:2] + lon * sin + lat * cos
+    return np.stack([x, y], -1)
 
 
 def _axes(corners: np.ndarray) -> np.ndarray:
@@ -108,17 +117,12 @@ def points_in_polygon(polygon: shapely.Geometry, xy: np.ndarray) -> np.ndarray:
     return out
 
 
-def points_in_any(polygons: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """(P, 2) points inside at least one of `polygons` -> (P,)."""
-    out = np.zeros(len(xy), bool)
-    for polygon in polygons:
-        out |= points_in_polygon(polygon, xy)
-    return out
-
-
 def prepare_all(polygons: np.ndarray) -> None:
     for polygon in polygons:
         shapely.prepare(polygon)
+
+
+DENSE_QUERY_POINTS = 20_000  # queries larger than this use the resampled tree
 
 
 class Polyline:
@@ -126,24 +130,25 @@ class Polyline:
     and projections, computing exact segment geometry only where vertex bounds are ambiguous."""
 
     def __init__(self, points: np.ndarray) -> None:
-        from scipy.spatial import cKDTree
-
         self.points = np.asarray(points, np.float64)
         seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
         self.arc = np.concatenate([[0.0], np.cumsum(seg)])
         self.max_segment = float(seg.max()) if len(seg) else 0.0
         self.tree = cKDTree(self.points)
-        # points on the line every <= 0.1 m: their nearest distance brackets the line distance
-        # within 0.05 m, so few points need an exact segment test
+        self.line = shapely.LineString(self.points)
+
+    @cached_property
+    def _dense(self) -> tuple[cKDTree, float]:
+        """Points on the line every <= 0.1 m (built on first use by a large query): their
+        nearest distance brackets the line distance within 0.05 m."""
+        seg = np.diff(self.arc)
         steps = np.maximum(np.ceil(seg / 0.1).astype(int), 1)
         owner = np.repeat(np.arange(len(seg)), steps)  # segment of every dense point
         first = np.repeat(np.cumsum(steps) - steps, steps)
         frac = (np.arange(len(owner)) - first + 1) / steps[owner]
         between = self.points[owner] + (self.points[owner + 1] - self.points[owner]) * frac[:, None]
-        self.dense = np.concatenate([self.points[:1], between])
-        self.dense_step = float((seg / steps).max()) if len(seg) else 0.0
-        self.dense_tree = cKDTree(self.dense)
-        self.line = shapely.LineString(self.points)
+        dense = np.concatenate([self.points[:1], between])
+        return cKDTree(dense), float((seg / steps).max()) if len(seg) else 0.0
 
     def _nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Exact nearest line point over the segments next to the 16 nearest vertices:
@@ -171,8 +176,9 @@ class Polyline:
         within max_segment / 2 of a vertex, so the nearest-vertex distance d bounds the line
         distance to [d - max_segment / 2, d] (here on the 0.1 m resampled points); only points
         in between are computed exactly."""
-        d, _ = self.dense_tree.query(xy)
-        out = d - self.dense_step / 2.0 > limit
+        tree, step = self._dense if len(xy) > DENSE_QUERY_POINTS else (self.tree, self.max_segment)
+        d, _ = tree.query(xy)
+        out = d - step / 2.0 > limit
         unsure = np.flatnonzero((d > limit) & ~out)
         if len(unsure):
             dist, _, complete = self._nearest(xy[unsure])

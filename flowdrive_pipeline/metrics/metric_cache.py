@@ -78,14 +78,6 @@ class MetricCache:
     pdm_trajectory: np.ndarray  # (41, 3) PDM-Closed reference rear-axle poses, 0..4 s
     pdm_progress: float  # PDM-Closed raw progress x multiplier product (EP normaliser)
 
-    @cached_property
-    def centerline_line(self) -> shapely.LineString:
-        return shapely.LineString(self.centerline)
-
-    @property
-    def intersection_polygons(self) -> np.ndarray:
-        return self.drivable_polygons[self.drivable_kinds == INTERSECTION]
-
     @property
     def on_route_lane_polygons(self) -> np.ndarray:
         return self.lane_polygons[np.isin(self.lane_ids, self.route_lane_ids)]

@@ -38,7 +38,8 @@ class ScenePrep:
     corners: np.ndarray  # (T, N, 4, 2) agent corners, NaN where absent
     centers: np.ndarray  # (T, N, 2)
     present: np.ndarray  # (T, N) bool (and not removed by the log-replay t = 0 rule)
-    radius: np.ndarray  # (N,)
+    radius: np.ndarray  # (N,) half diagonal
+    inner_radius: np.ndarray  # (N,) half of the shorter side
     is_agent: np.ndarray  # (N,) bool: VEHICLE, PEDESTRIAN, BICYCLE, EGO
     stopped: np.ndarray  # (N,) bool: nuplan is_track_stopped on the first frame
     intersections: np.ndarray  # (I,) polygons
@@ -69,9 +70,11 @@ class ScenePrep:
             corners=corners,
             centers=boxes[..., :2],
             present=present,
-            radius=G.bounding_radius(
-                boxes[0, :, 3] if len(boxes) else 0.0, boxes[0, :, 4] if len(boxes) else 0.0
-            )
+            # sizes from any step: a track need not exist at t = 0
+            radius=G.bounding_radius(np.nanmax(boxes[:, :, 3], 0), np.nanmax(boxes[:, :, 4], 0))
+            if boxes.shape[1]
+            else np.zeros(0),
+            inner_radius=np.nanmin(boxes[:, :, 3:5], axis=(0, 2)) / 2.0
             if boxes.shape[1]
             else np.zeros(0),
             is_agent=cache.agent_types < NUM_AGENT_TYPES,
@@ -110,34 +113,55 @@ class EgoAreas:
     rear_axle_in_intersection: np.ndarray  # (B, T)
 
 
+def _overlapping(polygons: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Indices of polygons whose bounds meet the bounds of all points (the rest hold none)."""
+    if len(polygons) == 0:
+        return np.zeros(0, np.int64)
+    bounds = shapely.bounds(polygons)  # (G, 4)
+    lo, hi = points.min(0), points.max(0)
+    return np.flatnonzero(
+        (bounds[:, 0] <= hi[0])
+        & (bounds[:, 2] >= lo[0])
+        & (bounds[:, 1] <= hi[1])
+        & (bounds[:, 3] >= lo[1])
+    )
+
+
 def ego_areas(coords: np.ndarray, rear_axle: np.ndarray, prep: ScenePrep) -> EgoAreas:
     """pdm_scorer.py::_calculate_ego_area on (B, T, 5, 2) coordinates (+ the rear axle, for
-    TTC's intersection test). Each polygon is tested once on all points it is needed for."""
+    TTC's intersection test). Each polygon is tested once on all points it is needed for;
+    per-corner flags are combined column by column (reductions over a length-4 axis are slow)."""
     shape = coords.shape[:2]
     points = np.concatenate([coords, rear_axle[:, :, None]], 2).reshape(-1, 2)  # (B*T*6, 2)
-    covered = np.zeros(shape + (4,), bool)
-    in_intersection = np.zeros(shape + (2,), bool)  # centre, rear axle
-    for polygon, kind in zip(prep.drivable, prep.drivable_kinds, strict=True):
-        inside = G.points_in_polygon(polygon, points).reshape(*shape, 6)
-        covered |= inside[..., :4]
-        if kind == INTERSECTION:
-            in_intersection |= inside[..., 4:]
-    lanes_touched = np.zeros(shape, np.int32)
-    single_lane = np.zeros(shape, bool)
-    center_on_route = np.zeros(shape, bool)
+    covered = np.zeros((points.shape[0] // 6, 4), bool)  # per corner
+    in_intersection = np.zeros((points.shape[0] // 6, 2), bool)  # centre, rear axle
+    corners = coords[:, :, :4].reshape(-1, 2)
+    for i in _overlapping(prep.drivable, points):
+        if prep.drivable_kinds[i] == INTERSECTION:  # corners, centre and rear axle
+            inside = G.points_in_polygon(prep.drivable[i], points).reshape(-1, 6)
+            covered |= inside[:, :4]
+            in_intersection |= inside[:, 4:]
+        else:  # corners only
+            covered |= G.points_in_polygon(prep.drivable[i], corners).reshape(-1, 4)
+    count = covered.shape[0]
+    lanes_touched = np.zeros(count, np.int32)
+    single_lane = np.zeros(count, bool)
+    center_on_route = np.zeros(count, bool)
     lane_points = coords.reshape(-1, 2)  # corners + centre
-    for polygon, on_route in zip(prep.lane_polygons, prep.lane_on_route, strict=True):
-        inside = G.points_in_polygon(polygon, lane_points).reshape(*shape, 5)
-        lanes_touched += inside[..., :4].any(-1)
-        single_lane |= inside[..., :4].all(-1)
-        if on_route:
-            center_on_route |= inside[..., 4]
+    for i in _overlapping(prep.lane_polygons, lane_points):
+        inside = G.points_in_polygon(prep.lane_polygons[i], lane_points).reshape(-1, 5)
+        c0, c1, c2, c3 = inside[:, 0], inside[:, 1], inside[:, 2], inside[:, 3]
+        lanes_touched += c0 | c1 | c2 | c3
+        single_lane |= c0 & c1 & c2 & c3
+        if prep.lane_on_route[i]:
+            center_on_route |= inside[:, 4]
+    all_covered = covered[:, 0] & covered[:, 1] & covered[:, 2] & covered[:, 3]
     return EgoAreas(
-        multiple_lanes=(lanes_touched > 1) & ~single_lane,
-        non_drivable=covered.sum(-1) < 4,
-        oncoming=~center_on_route,
-        center_in_intersection=in_intersection[..., 0],
-        rear_axle_in_intersection=in_intersection[..., 1],
+        multiple_lanes=((lanes_touched > 1) & ~single_lane).reshape(shape),
+        non_drivable=~all_covered.reshape(shape),
+        oncoming=~center_on_route.reshape(shape),
+        center_in_intersection=in_intersection[:, 0].reshape(shape),
+        rear_axle_in_intersection=in_intersection[:, 1].reshape(shape),
     )
 
 
@@ -169,8 +193,11 @@ def _overlapping_boxes(
     """Exact overlap of ego boxes ego (K, 4, 2) with tracks n at steps t: axis-aligned bounds
     first (a cheap necessary condition), then separating axes on the survivors."""
     track = prep.corners[t, n]  # (K, 4, 2)
-    keep = np.flatnonzero(G.aabb_overlap(ego, track))
-    hit = np.zeros(len(b), bool)
+    # inscribed circles overlapping is sufficient, bounding boxes overlapping is necessary
+    gap = (ego[:, 0] + ego[:, 2]) / 2.0 - prep.centers[t, n]
+    inner = gap[:, 0] ** 2 + gap[:, 1] ** 2 <= (PACIFICA.width / 2.0 + prep.inner_radius[n]) ** 2
+    hit = inner.copy()
+    keep = np.flatnonzero(~inner & G.aabb_overlap(ego, track))
     hit[keep] = G.boxes_intersect(ego[keep], track[keep])
     return hit
 
@@ -273,8 +300,9 @@ def traffic_light_compliance(coords: np.ndarray, prep: ScenePrep) -> np.ndarray:
 
 def raw_progress(coords: np.ndarray, centerline: G.Polyline) -> np.ndarray:
     """_calculate_progress: centreline projection of the last minus the first centre, >= 0."""
-    start = centerline.project(coords[:, 0, 4])
-    end = centerline.project(coords[:, -1, 4])
+    start, end = np.split(
+        centerline.project(np.concatenate([coords[:, 0, 4], coords[:, -1, 4]])), 2
+    )
     return np.maximum(end - start, 0.0)
 
 
@@ -298,16 +326,22 @@ def time_to_collision(
     b0, t0, n0 = hits  # offset 0 is the unshifted box: NC's overlaps at steps 0..31
     keep = (t0 <= steps[-1]) & (speed[b0, t0] >= TTC_STOPPED_SPEED)
     events = [(b0[keep], t0[keep], n0[keep], np.zeros(keep.sum(), np.int64))]
+    num_n = max(prep.corners.shape[1], 1)
+    # earliest event step per (proposal, track) so far: later candidates cannot come first
+    earliest = np.full(num_b * num_n, len(steps), np.int64)
+    np.minimum.at(earliest, events[0][0] * num_n + events[0][2], events[0][1])
     for k, offset in enumerate(TTC_OFFSETS):
         if offset == 0:
             continue
         shift = direction[:, steps] * (offset * 0.1)  # (B, S, 2)
         b, s, n = _candidate_pairs(coords[:, steps, 4] + shift, radius, prep, steps + offset)
-        keep = speed[b, s] >= TTC_STOPPED_SPEED
+        keep = (speed[b, s] >= TTC_STOPPED_SPEED) & (s < earliest[b * num_n + n])
         b, s, n = b[keep], s[keep], n[keep]
         boxes = coords[b, s, :4] + shift[b, s][:, None]
         hit = _overlapping_boxes(boxes, b, s, n, s + offset, prep)
-        events.append((b[hit], s[hit], n[hit], np.full(hit.sum(), k)))
+        b, s, n = b[hit], s[hit], n[hit]
+        np.minimum.at(earliest, b * num_n + n, s)
+        events.append((b, s, n, np.full(len(b), k)))
     b, s, n, k = (np.concatenate(x) for x in zip(*events, strict=True))
     score = np.ones(num_b)
     if len(b) == 0:
@@ -330,12 +364,12 @@ def lane_keeping(coords: np.ndarray, areas: EgoAreas, centerline: G.Polyline) ->
     steps -> 0 (intersection steps neither count nor reset)."""
     shape = coords.shape[:2]
     exceed = centerline.distance_exceeds(coords[:, :, 4].reshape(-1, 2), LK_LIMIT).reshape(shape)
-    run = np.zeros(shape[0], np.int32)
-    failed = np.zeros(shape[0], bool)
-    for step in range(shape[1]):
-        counted = ~areas.center_in_intersection[:, step]
-        run = np.where(counted, np.where(exceed[:, step], run + 1, 0), run)
-        failed |= run >= LK_STEPS
+    counted = ~areas.center_in_intersection
+    position = np.cumsum(counted, axis=1)  # index among counted steps
+    # the run at a counted exceeding step = its position - that of the last counted reset
+    resets = np.where(counted & ~exceed, position, 0)
+    run = position - np.maximum.accumulate(resets, axis=1)
+    failed = (counted & exceed & (run >= LK_STEPS)).any(1)
     return np.where(failed, 0.0, 1.0)
 
 

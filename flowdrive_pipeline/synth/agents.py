@@ -147,9 +147,14 @@ def place_static_objects(
                 continue
             x, y, h = line.pose_at(s)
             length, width, height = CAR_SIZE if kind == "vehicle" else STATIC_SIZES[kind]
-            yaw = h if kind != "barrier" else h
-            boxes.append([x, y, height / 2, length, width, height, yaw])
+            boxes.append([x, y, height / 2, length, width, height, h])
             names.append(kind)
             taken.append((k, s))
             break
+    x0, y0, x1, _ = network.parking_lot  # a row of cars in the carpark lot
+    for x in np.arange(x0 + 3.0, x1 - 2.0, 3.0)[
+        rng.random(len(np.arange(x0 + 3.0, x1 - 2.0, 3.0))) < 0.6
+    ]:
+        boxes.append([x, y0 + 4.0, CAR_SIZE[2] / 2, *CAR_SIZE, np.pi / 2])
+        names.append("vehicle")
     return StaticObjects(np.array(boxes, dtype=np.float64).reshape(-1, 7), tuple(names))

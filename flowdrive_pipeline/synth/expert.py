@@ -10,12 +10,12 @@ motion stays well inside NAVSIM's comfort bounds (navsim_v2_metrics.md §1.3.8).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from flowdrive_pipeline.geometry import PACIFICA
-from flowdrive_pipeline.synth.roads import LANE_WIDTH, STOP_SETBACK, RoadNetwork
+from flowdrive_pipeline.synth.roads import LANE_WIDTH, RoadNetwork
 from flowdrive_pipeline.synth.traffic import LOOKAHEAD, DriverParams, Fleet
 
 EGO_DRIVER = DriverParams(
@@ -46,7 +46,6 @@ class Expert:
     a_prev: float = 0.0
     lane_changes: int = 0
     seen_lane: int = -1
-    chosen: dict[int, int] = field(default_factory=dict)
 
     @property
     def changing(self) -> bool:
@@ -165,7 +164,3 @@ def smooth_acceleration(expert: Expert, a_wanted: float, dt: float) -> float:
     a = float(np.clip(a, -EGO_DRIVER.b_max, EGO_DRIVER.a_max))
     expert.a_prev = a
     return a
-
-
-def stop_line_station(network: RoadNetwork, lane_fid: int) -> float:
-    return network.segments[lane_fid].line.length - STOP_SETBACK

@@ -54,9 +54,9 @@ def driving_command(
     return [0, 1, 0, 0]
 
 
-def route_roadblocks(record: SimRecord, step: int, frame: int) -> list[int]:
+def route_roadblocks(record: SimRecord, step: int) -> list[int]:
     """Roadblocks and roadblock connectors the ego drives from `step` on (then as planned)."""
-    groups = [int(g) for g in record.ego_group[step:]] + record.ego_chain_groups[frame]
+    groups = [int(g) for g in record.ego_group[step:]] + record.final_plan_groups
     return list(dict.fromkeys(groups))  # in driving order, each once
 
 
@@ -144,7 +144,7 @@ def log_frames(
                 "vehicle_name": "synthetic-pacifica",
                 "sample_prev": tokens[f - 1] if f > 0 else None,
                 "sample_next": tokens[f + 1] if f + 1 < n else None,
-                "roadblock_ids": route_roadblocks(record, step, f),
+                "roadblock_ids": route_roadblocks(record, step),
                 "traffic_lights": [(int(c), bool(red)) for c, red in snap.lights],
                 "ego2global_translation": ego2global[:3, 3].copy(),
                 "ego2global_rotation": yaw_quaternion(float(pose[2])),

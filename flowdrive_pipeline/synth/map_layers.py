@@ -156,6 +156,7 @@ def build_layers(
         b[layers.WALKWAYS].add(
             ids(), strip_polygon(path, -R.KERB_HALF, -R.KERB_HALF - R.SIDEWALK_WIDTH)
         )
+    b[layers.CARPARK_AREAS].add(ids(), shapely.box(*network.parking_lot))
     _add_connector_layers(network, groups, b, stop_fid, ids)
     return MapAPI(
         network.location, {name: lb.build() for name, lb in b.items()}, {"synthetic": "true"}

@@ -99,6 +99,7 @@ class RoadNetwork:
     sidewalks: list[Polyline] = field(default_factory=list)  # pedestrian walking lines
     crosswalk_lines: list[tuple[int, int, Polyline]] = field(default_factory=list)  # (j, arm, line)
     parking_lines: list[Polyline] = field(default_factory=list)  # parking-strip centres
+    parking_lot: np.ndarray | None = None  # (4,) minx, miny, maxx, maxy of the carpark lot
     map_api: object = None  # MapAPI, filled by map_layers.build_layers
     conflicts: dict[int, set[int]] = field(default_factory=dict)  # connector -> crossing ones
 
@@ -262,8 +263,12 @@ def build_network(location: str) -> RoadNetwork:
 
     if location not in LAYOUTS:
         raise ValueError(f"no synthetic town for map location {location!r}")
-    junctions, roads = grid_layout(*LAYOUTS[location])
+    nx, ny, spacing = LAYOUTS[location]
+    junctions, roads = grid_layout(nx, ny, spacing)
     network = RoadNetwork(location, junctions, roads)
+    # a carpark lot inside the block north-east of the first junction, far from every road
+    cx, cy = 1.5 * spacing, 0.5 * spacing
+    network.parking_lot = np.array([cx - 15.0, cy - 10.0, cx + 15.0, cy + 10.0])
     ids = _Ids()
     add_lanes(network, ids)
     groups = add_connectors(network, ids)

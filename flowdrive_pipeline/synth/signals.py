@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GREEN_S = 12.0
+GREEN_S = 16.0
 YELLOW_S = 3.0
 ALL_RED_S = 1.5
 WALK_S = 12.0

@@ -112,12 +112,18 @@ def path_chain(fleet: Fleet, i: int, network: RoadNetwork) -> list[tuple[int, fl
     return chain
 
 
-def extend_plan(fleet: Fleet, i: int, network: RoadNetwork, rng: np.random.Generator) -> None:
-    """Random successors until the plan reaches LOOKAHEAD m past the current segment."""
+def extend_plan(
+    fleet: Fleet,
+    i: int,
+    network: RoadNetwork,
+    rng: np.random.Generator,
+    lookahead: float = LOOKAHEAD,
+) -> None:
+    """Random successors until the plan reaches `lookahead` m past the current segment."""
     plan = fleet.plan[i]
     last = plan[-1] if plan else int(fleet.seg[i])
     ahead = sum(network.segments[f].line.length for f in plan)
-    while ahead < LOOKAHEAD:
+    while ahead < lookahead:
         options = network.segments[last].successors
         last = options[int(rng.integers(len(options)))]
         plan.append(last)
@@ -149,7 +155,7 @@ def sample_chain(
 
 def _curve_speeds(network: RoadNetwork, fid: int, a_lat: float) -> tuple[np.ndarray, np.ndarray]:
     """(stations, allowed speeds) every 2 m of a segment: limit and sqrt(a_lat / |kappa|)."""
-    key = (fid, a_lat)
+    key = (network.location, fid, a_lat)  # fids repeat across maps
     cached = _CURVE_CACHE.get(key)
     if cached is None:
         seg = network.segments[fid]
@@ -160,7 +166,7 @@ def _curve_speeds(network: RoadNetwork, fid: int, a_lat: float) -> tuple[np.ndar
     return cached
 
 
-_CURVE_CACHE: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+_CURVE_CACHE: dict[tuple[str, int, float], tuple[np.ndarray, np.ndarray]] = {}
 
 
 def desired_speed(

@@ -57,13 +57,13 @@ class SimRecord:
     ego_speed: np.ndarray  # (T,)
     ego_accel: np.ndarray  # (T,) longitudinal
     ego_group: np.ndarray  # (T,) roadblock / roadblock connector the ego is on
-    ego_chain_groups: list[list[int]]  # per frame: groups of the planned chain
     ego_chain: list[list[tuple[int, float]]]  # per frame: planned (segment, start) chain
     snapshots: list[Snapshot] = field(default_factory=list)
     lane_changes: int = 0
+    final_plan_groups: list[int] = field(default_factory=list)  # the ego's plan at the end
 
 
-def spawn_fleet(network: RoadNetwork, params: WorldParams, rng: np.random.Generator) -> Fleet:
+def spawn_fleet(network: RoadNetwork, params: WorldParams, rng: np.random.Generator) -> tr.Fleet:
     lanes = network.lanes
     total_km = sum(l.line.length for l in lanes) / 1000.0
     n = 1 + int(params.vehicles_per_lane_km * total_km)
@@ -233,7 +233,6 @@ def simulate_log(
             if r < logged and r % STEPS_PER_FRAME == 0:
                 chain = tr.path_chain(fleet, 0, network)
                 rec.ego_chain.append(chain)
-                rec.ego_chain_groups.append([network.segments[f].group for f, _ in chain])
                 rec.snapshots.append(snapshot(fleet, poses, peds, statics, network, plans, t))
         fleet.a = acc
         tr.advance(fleet, network)
@@ -243,7 +242,6 @@ def simulate_log(
         tr.release_commitments(fleet, network)
         step_pedestrians(peds, plans, t, tr.DT, poses[:, :2], rng)
     rec.lane_changes = expert.lane_changes
+    tr.extend_plan(fleet, 0, network, rng, lookahead=250.0)  # the route goes on past the log
+    rec.final_plan_groups = [network.segments[f].group for f in [int(fleet.seg[0]), *fleet.plan[0]]]
     return rec
-
-
-Fleet = tr.Fleet

@@ -25,6 +25,7 @@ from flowdrive_pipeline.train.data import (
     field_statistics,
     fields_grid,
     load_anchors,
+    preload,
     resolve_fields,
     split_held_out,
     spread_subset,
@@ -60,7 +61,12 @@ def _datasets(ws: Workspace, config: ExperimentConfig) -> tuple[Any, Any, dict[s
     if val is None:
         train, val = split_held_out(train, cfg.val_fraction, cfg.seed)
     train = spread_subset(train, cfg.max_train_samples)
-    return train, spread_subset(val, cfg.max_val_samples), inputs
+    val = spread_subset(val, cfg.max_val_samples)
+    if cfg.preload:
+        p = config.model.perception
+        train = preload(train, p.camera_hw, p.lidar_hw, cfg.num_workers, "preload train")
+        val = preload(val, p.camera_hw, p.lidar_hw, cfg.num_workers, "preload val")
+    return train, val, inputs
 
 
 def _fit_flow_config(config: ExperimentConfig, train: Any) -> None:
@@ -87,7 +93,9 @@ def _dry_run(config: ExperimentConfig) -> None:
 def train(
     config: ConfigOption,
     run: Annotated[
-        str | None, typer.Option("--run", help="Run name (default: config name).")
+        str | None,
+        # --run-name: torchrun's argparse rejects "--run" as an abbreviation of its --run-path
+        typer.Option("--run", "--run-name", help="Run name (default: config name)."),
     ] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue from the last checkpoint.")

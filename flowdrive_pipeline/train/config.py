@@ -40,6 +40,7 @@ class TrainConfig:
     grad_clip: float = 1.0  # max global grad norm (0 = off)
     seed: int = 0
     num_workers: int = 0  # DataLoader workers
+    preload: bool = False  # read the splits once, downsampled to the model input, into memory
     amp: bool = True  # bf16/fp16 autocast on a GPU (ignored on CPU)
     log_every: int = 10  # steps between metrics.jsonl step rows
     checkpoint_every: int = 0  # steps between mid-epoch checkpoints (0 = per epoch only)

@@ -12,7 +12,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset, Sampler, Subset
+import torch.nn.functional as F
+from torch.utils.data import DataLoader, Dataset, Sampler, Subset
+from tqdm import tqdm
 
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, read_manifest
@@ -130,3 +132,64 @@ def spread_subset(dataset: Dataset, n: int) -> Dataset:
     if n <= 0 or n >= size:
         return dataset
     return Subset(dataset, np.linspace(0, size - 1, n).round().astype(int).tolist())
+
+
+class Downsampled(Dataset):
+    """Items of `base` with the camera and LiDAR already at the model's input resolution.
+
+    The same resize as the model's `prepare_inputs` (antialiased bilinear camera, rounded back to
+    uint8; average-pooled LiDAR), so a preloaded split needs a fraction of the memory.
+    """
+
+    def __init__(self, base: Dataset, camera_hw: tuple[int, int], lidar_hw: tuple[int, int]):
+        self.base, self.camera_hw, self.lidar_hw = base, tuple(camera_hw), tuple(lidar_hw)
+
+    def __len__(self) -> int:
+        return len(self.base)  # type: ignore[arg-type]
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        sample = dict(self.base[index])
+        cam = sample["camera"].float()[None]  # (1, 3, H, W)
+        if cam.shape[-2:] != self.camera_hw:
+            cam = F.interpolate(cam, size=self.camera_hw, mode="bilinear", antialias=True)
+        sample["camera"] = cam[0].round().clamp(0, 255).to(torch.uint8)
+        lidar = sample["lidar_bev"][None]
+        if lidar.shape[-2:] != self.lidar_hw:
+            lidar = F.adaptive_avg_pool2d(lidar, self.lidar_hw)
+        sample["lidar_bev"] = lidar[0]
+        sample["bev_semantic"] = sample["bev_semantic"].to(torch.uint8)  # 7 classes
+        return sample
+
+
+class InMemory(Dataset):
+    """A whole (downsampled) split held as stacked tensors; items as the cache gives them."""
+
+    def __init__(self, batches: list[dict[str, Any]]) -> None:
+        self.tokens = [t for b in batches for t in b["token"]]
+        self.arrays = {k: torch.cat([b[k] for b in batches]) for k in batches[0] if k != "token"}
+
+    def __len__(self) -> int:
+        return len(self.tokens)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        sample: dict[str, Any] = {k: v[index] for k, v in self.arrays.items()}
+        sample["bev_semantic"] = sample["bev_semantic"].long()
+        sample["token"] = self.tokens[index]
+        return sample
+
+
+def preload(
+    dataset: Dataset,
+    camera_hw: tuple[int, int],
+    lidar_hw: tuple[int, int],
+    num_workers: int,
+    desc: str = "preload",
+) -> InMemory:
+    """Read a split once (with `num_workers` loader processes), downsampled, into memory."""
+    loader = DataLoader(
+        Downsampled(dataset, camera_hw, lidar_hw),
+        batch_size=32,
+        collate_fn=collate,
+        num_workers=num_workers,
+    )
+    return InMemory([b for b in tqdm(loader, desc=desc, dynamic_ncols=True)])

@@ -100,7 +100,7 @@ def scene_figure(
     # rows of the rasters are x, columns y: show transposed-and-flipped so x points up, y left
     extent = (-BEV_EXTENT[3], -BEV_EXTENT[2], BEV_EXTENT[0], BEV_EXTENT[1])
     ax = fig.add_subplot(grid[1, 0])
-    ax.imshow(lidar[::-1, ::-1], extent=extent, cmap="gray_r", vmin=0, vmax=1)
+    ax.imshow(lidar[::-1, ::-1], extent=extent, cmap="gray_r", vmin=0, vmax=0.2)
     _draw_plan(ax, poses, scores, selected, gt)
     _bev_axes(ax, "BEV: modes (blue, by score)")
     if fields is not None:

@@ -12,7 +12,6 @@ import json
 import math
 import os
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,33 +37,10 @@ from flowdrive_pipeline.train.config import (
     experiment_from_dict,
     to_toml,
 )
-from flowdrive_pipeline.train.data import EpochSampler, collate, to_device
+from flowdrive_pipeline.train.data import EpochSampler, InMemory, collate, to_device
+from flowdrive_pipeline.train.distributed import Distributed, autocast, setup_distributed
 
 LAST = "last.pt"
-
-
-@dataclass
-class Distributed:
-    rank: int = 0
-    world: int = 1
-    device: torch.device = torch.device("cpu")
-
-    @property
-    def is_main(self) -> bool:
-        return self.rank == 0
-
-
-def setup_distributed() -> Distributed:
-    """Read torchrun's environment; start the process group when there are several ranks."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank, local = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
-    cuda = torch.cuda.is_available()
-    device = torch.device(f"cuda:{local}" if cuda else "cpu")
-    if cuda:
-        torch.cuda.set_device(device)
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if cuda else "gloo")
-    return Distributed(rank, world, device)
 
 
 def lr_factor(step: int, warmup: int, total: int, min_ratio: float) -> float:
@@ -84,11 +60,9 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig, total_steps: int):
     return optimizer, scheduler
 
 
-def autocast(device: torch.device, enabled: bool):
-    if enabled and device.type == "cuda":
-        dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
-        return torch.autocast("cuda", dtype=dtype)
-    return nullcontext()
+def loader_workers(dataset: Dataset, cfg: TrainConfig) -> int:
+    """Loader processes: none for a preloaded (in-memory) split."""
+    return 0 if isinstance(dataset, InMemory) else cfg.num_workers
 
 
 def validation_loss(model: torch.nn.Module, dataset: Dataset, cfg: TrainConfig, dd: Distributed):
@@ -97,7 +71,7 @@ def validation_loss(model: torch.nn.Module, dataset: Dataset, cfg: TrainConfig, 
         dataset,
         batch_size=cfg.batch_size,
         collate_fn=collate,
-        num_workers=cfg.num_workers,
+        num_workers=loader_workers(dataset, cfg),
         generator=torch.Generator().manual_seed(cfg.seed),
     )
     sums: dict[str, float] = {}
@@ -299,7 +273,7 @@ def _train(
             # which would make a resumed run differ from a straight one
             generator=torch.Generator().manual_seed(cfg.seed + epoch),
             collate_fn=collate,
-            num_workers=cfg.num_workers,
+            num_workers=loader_workers(train_set, cfg),
         )
         train_means = tr.train_epoch(loader, bar)
         if tr.step < (epoch + 1) * per_epoch:  # stopped mid-epoch

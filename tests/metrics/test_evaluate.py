@@ -71,6 +71,8 @@ def test_human_agent_end_to_end(cached: Workspace) -> None:
     assert header[:3] == ["token", "valid", "no_at_fault_collisions"] and header[-1] == "score"
     summary = json.loads((eval_dir / "tiny_summary.json").read_text())
     assert summary["num_valid"] == 4 and summary["epdms"] > 0.9 and "EPDMS" in out
+    again = _invoke("evaluate", "--agent", "human", "--split", "tiny", "-w", str(cached.root))
+    assert "up to date" in again and (eval_dir / "manifest.json").exists()
 
 
 def test_invalid_rows_are_reported_not_fatal(cached: Workspace, tmp_path: Path) -> None:

@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from flowdrive_pipeline.metrics.synthetic import SceneSpec, Track, constant_velocity_poses
+from flowdrive_pipeline.metrics.cache_builder import build_metric_cache
+from flowdrive_pipeline.metrics.synthetic import (
+    SceneSpec,
+    Track,
+    constant_velocity_poses,
+    make_scene,
+)
+from flowdrive_pipeline.navsim.scene import Annotations
 
 T = np.arange(1, 9) * 0.5
 
@@ -92,3 +101,15 @@ def test_human_filter_turns_a_shared_zero_into_one(score) -> None:
     assert score(spec, agent, human_filter=True)["dac"] == 1.0
     # a human that stays on the road does not rescue the agent
     assert score(SceneSpec(speed=10.0), agent, human_filter=True)["dac"] == 0.0
+
+
+def test_a_track_appearing_later_still_collides(score, road) -> None:
+    # observed only from t = 1.5 s on (a vehicle emerging ahead), hit by the ego at 10 m/s
+    spec = SceneSpec(speed=10.0, tracks=[Track("late", "vehicle", 30.0, 0.0)])
+    scene = make_scene(spec)
+    frames = list(scene.frames)
+    for i in range(3, 6):  # t = 0, 0.5, 1.0 s
+        frames[i] = replace(frames[i], annotations=Annotations.empty())
+    cache = build_metric_cache(replace(scene, frames=tuple(frames)), road)
+    assert np.isnan(cache.agent_boxes[0, 0, 0]) and not np.isnan(cache.agent_boxes[15, 0, 0])
+    assert score(spec, constant_velocity_poses(10.0), cache=cache)["nc"] == 0.0

@@ -10,10 +10,11 @@ from flowdrive_pipeline.synth.config import SynthConfig
 from flowdrive_pipeline.synth.generate import generate_world
 from flowdrive_pipeline.workspace import Workspace
 
-# 8 logs x 40 frames: 27 scenes per log, 216 scenes in all (>= 200 for the expert checks).
+# 6 logs x 48 frames: 35 scenes per log, 210 scenes in all (>= 200 for the expert checks).
 WORLD = SynthConfig(
-    logs=8, seed=0, frames_per_log=40, test_fraction=0.25, cameras="", lidar=False, workers=2
+    logs=6, seed=0, frames_per_log=48, test_fraction=0.25, cameras="", lidar=False, workers=2
 )
+SCENES_PER_LOG = WORLD.frames_per_log - 13  # 4 history + 10 future frames, interval 1
 
 
 @pytest.fixture(scope="session")

@@ -93,3 +93,19 @@ def test_world_has_motion_turns_and_commands(scenes: list[Scene]) -> None:
     assert np.mean(speeds > 1.0) > 0.3  # the ego drives in a good share of scenes
     commands = np.stack([s.current.ego.driving_command for s in scenes]).sum(0)
     assert commands[1] > 0 and commands[0] + commands[2] > 0 and commands[3] == 0
+
+
+def test_route_starts_where_the_ego_is_and_reaches_beyond_the_log(
+    metric_world: Workspace, scenes: list[Scene]
+) -> None:
+    for location in {s.map_name for s in scenes}:
+        api = read_gpkg(map_gpkg_path(metric_world.raw_maps, location))
+        blocks = {}
+        for name in (m.LANE_GROUPS, m.LANE_GROUP_CONNECTORS):
+            layer = api.layer(name)
+            blocks.update(zip(layer.fid.tolist(), layer.geometry, strict=True))
+        for scene in (s for s in scenes if s.map_name == location):
+            frame = scene.current
+            assert len(frame.roadblock_ids) >= 5  # ~250 m past the end of the simulation
+            first = blocks[frame.roadblock_ids[0]].buffer(0.5)
+            assert first.contains(shapely.Point(frame.ego.pose[:2])), frame.token

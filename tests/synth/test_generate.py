@@ -18,7 +18,7 @@ from flowdrive_pipeline.synth.generate import generate_world, log_jobs, scene_to
 from flowdrive_pipeline.synth.roads import MAP_VERSION, build_network
 from flowdrive_pipeline.workspace import Workspace
 
-from .conftest import WORLD
+from .conftest import SCENES_PER_LOG, WORLD
 
 OPENSCENE_KEYS = {
     "token",
@@ -70,7 +70,10 @@ def test_layout_maps_and_splits(metric_world: Workspace) -> None:
     assert len(logs) == WORLD.logs
     assert len(list(metric_world.logs_dir("test").glob("*.pkl"))) == 2
     manifest = json.loads((metric_world.raw / "manifest.json").read_text())
-    assert manifest["counts"]["navtrain"] + manifest["counts"]["navtest"] == 8 * (40 - 13)
+    assert (
+        manifest["counts"]["navtrain"] + manifest["counts"]["navtest"]
+        == WORLD.logs * SCENES_PER_LOG
+    )
 
 
 def test_every_openscene_key_with_sane_values(metric_world: Workspace) -> None:
@@ -99,7 +102,7 @@ def test_every_openscene_key_with_sane_values(metric_world: Workspace) -> None:
 def test_read_back_round_trips_poses_boxes_lights(metric_world: Workspace) -> None:
     scenes = load_scenes(metric_world, "navtrain", progress=False)
     scenes += load_scenes(metric_world, "navtest", progress=False)
-    assert len(scenes) == 8 * 27
+    assert len(scenes) == WORLD.logs * SCENES_PER_LOG
     raw = {f["token"]: f for frames in _raw_logs(metric_world) for f in frames}
     api = {loc: build_network(loc).map_api for loc in MAP_LOCATIONS}
     for scene in scenes[::9]:
@@ -148,6 +151,20 @@ def test_same_seed_same_world_other_seed_other_world(tmp_path) -> None:
         log_jobs(Workspace.at(tmp_path), SynthConfig(logs=1, seed=4, frames_per_log=14))[0]
     )
     assert not np.array_equal(first.ego_pose, other.ego_pose)
+
+
+def test_a_log_does_not_depend_on_logs_simulated_before_it(tmp_path) -> None:
+    """Workers simulate many logs (of different maps) in one process: no state may leak."""
+    from flowdrive_pipeline.synth import traffic
+
+    jobs = log_jobs(Workspace.at(tmp_path), SynthConfig(logs=2, seed=5, frames_per_log=14))
+    traffic._CURVE_CACHE.clear()
+    fresh = simulate_job(jobs[1])
+    simulate_job(jobs[0])  # another map with overlapping ids
+    assert np.array_equal(simulate_job(jobs[1]).ego_pose, fresh.ego_pose)
+    traffic._CURVE_CACHE.clear()
+    simulate_job(jobs[0])
+    assert np.array_equal(simulate_job(jobs[1]).ego_pose, fresh.ego_pose)
 
 
 def test_synth_is_idempotent_and_reruns_on_new_parameters(tmp_path) -> None:
