@@ -71,21 +71,24 @@ class PlannerConfig:
     infer_t_start: int = 20  # inference: noise the anchors to t=20, then DDIM 20 -> 10 -> 0
     infer_steps: int = 2
     residual_base: str = "anchor"  # first layer x0 = anchor + offset ("noisy": DiffusionDrive)
-    focal_gamma: float = 2.0  # sigmoid focal loss on the mode scores (DiffusionDrive)
+    mode_loss: str = "bce"  # "bce" (FlowDrive eq. 10) or "focal" (DiffusionDrive)
+    focal_gamma: float = 2.0  # sigmoid focal loss parameters (DiffusionDrive)
     focal_alpha: float = 0.25
 
 
 @dataclass
 class LossWeights:
-    """Lambda weights of FlowDrive eq. 9-13 (the paper does not print them; DiffusionDrive's)."""
+    """Lambda weights of FlowDrive eq. 9-13. The paper does not print them; these are
+    DiffusionDrive's effective weights (trajectory_weight 12 x cls 10 / reg 8 per decoder layer,
+    BEV 14, agent cls 10, box 1: planner_designs.md 1.5), anchor and flow ours."""
 
-    traj: float = 8.0  # lambda_traj, L1 on the positive mode (DiffusionDrive reg weight 8)
-    mode: float = 10.0  # lambda_mode, focal/BCE on the mode scores (DiffusionDrive cls weight 10)
-    anchor: float = 1.0  # lambda_anchor, L1 of the positive refined anchor (eq. 11)
-    flow: float = 1.0  # eq. 12 uses lambda_traj; kept separate here so it can be tuned
-    seg: float = 10.0  # lambda_seg, BEV semantic CE (TransFuser 10)
-    det_cls: float = 10.0  # agent BCE (TransFuser 10)
-    det_box: float = 1.0  # agent box L1 (TransFuser 1)
+    traj: float = 96.0  # lambda_traj, L1 on the positive mode
+    mode: float = 120.0  # lambda_mode, focal/BCE on the mode scores
+    anchor: float = 12.0  # lambda_anchor, L1 of the positive refined anchor (eq. 11)
+    flow: float = 10.0  # eq. 12 (lambda_traj in the paper; separate here so it can be tuned)
+    seg: float = 14.0  # lambda_seg, BEV semantic CE
+    det_cls: float = 10.0  # agent BCE
+    det_box: float = 1.0  # agent box L1
 
 
 @dataclass
@@ -111,6 +114,8 @@ class ModelConfig:
             raise ConfigError("planner.infer_t_start must be in (0, T) and infer_steps >= 1")
         if pl.infer_t_start % pl.infer_steps:
             raise ConfigError("planner.infer_t_start must divide by infer_steps (DDIM stride)")
+        if pl.mode_loss not in ("bce", "focal"):
+            raise ConfigError("planner.mode_loss must be 'bce' or 'focal'")
         if pl.residual_base not in ("anchor", "noisy"):
             raise ConfigError("planner.residual_base must be 'anchor' or 'noisy'")
         if not 0 < pl.train_t_max <= pl.num_train_timesteps:

@@ -74,6 +74,7 @@ class FlowDriveModel(nn.Module):
         """Perception, flow fields (eq. 4) and refined anchors (eq. 5)."""
         scene: dict[str, Any] = self.perception(batch)
         scene["bev_features"] = self.bev_proj(scene["bev_map"])  # (B, D, H, W)
+        scene["status"] = batch["status"]  # (B, 8)
         scene_tokens = scene["bev_tokens"]
         if self.flow is not None:
             scene["flow_tokens"], scene["fields"] = self.flow(scene["bev_features"])
@@ -103,9 +104,9 @@ class FlowDriveModel(nn.Module):
         gt = batch["trajectory"]  # (B, 8, 3)
         refined = out["refined_anchors"]
         positive = positive_mode(refined.detach(), gt[..., :2])  # y_k: anchor nearest the GT
+        focal = (pl.focal_gamma, pl.focal_alpha) if pl.mode_loss == "focal" else None
         per_layer = [  # eq. 10 on every decoder layer: (mode, traj)
-            planning_loss(scores, poses, gt, positive, pl.focal_gamma, pl.focal_alpha)
-            for scores, poses in out["layers"]
+            planning_loss(scores, poses, gt, positive, focal) for scores, poses in out["layers"]
         ]
         losses: dict[str, Tensor] = {
             "mode": w.mode * torch.stack([m for m, _ in per_layer]).sum(),

@@ -35,14 +35,22 @@ def sigmoid_focal_loss(logits: Tensor, target: Tensor, gamma: float, alpha: floa
 
 
 def planning_loss(
-    scores: Tensor, poses: Tensor, gt: Tensor, positive: Tensor, gamma: float, alpha: float
+    scores: Tensor,
+    poses: Tensor,
+    gt: Tensor,
+    positive: Tensor,
+    focal: tuple[float, float] | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Eq. 10 per layer: (mode loss, trajectory L1 of the positive mode).
 
-    scores (B, K), poses (B, K, 8, 3), gt (B, 8, 3), positive (B,).
+    scores (B, K) logits, poses (B, K, 8, 3), gt (B, 8, 3), positive (B,). The mode loss is BCE
+    on y_k (eq. 10), or DiffusionDrive's sigmoid focal loss with focal = (gamma, alpha).
     """
     target = F.one_hot(positive, scores.shape[1]).to(scores)  # y_k (B, K)
-    mode = sigmoid_focal_loss(scores, target, gamma, alpha)
+    if focal is None:
+        mode = F.binary_cross_entropy_with_logits(scores, target)
+    else:
+        mode = sigmoid_focal_loss(scores, target, *focal)
     chosen = poses[torch.arange(poses.shape[0]), positive]  # (B, 8, 3)
     return mode, F.l1_loss(chosen, gt)
 

@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from flowdrive_pipeline.model.config import NUM_POSES
+from flowdrive_pipeline.model.config import NUM_POSES, STATUS_DIM
 from flowdrive_pipeline.model.diffusion import normalise_xy
 from flowdrive_pipeline.model.perception import BEV_RANGE_M
 
@@ -148,6 +148,7 @@ class DiffusionPlanner(nn.Module):
         self.time_mlp = nn.Sequential(
             nn.Linear(d_model, 4 * d_model), nn.Mish(), nn.Linear(4 * d_model, d_model)
         )
+        self.status_encoding = nn.Linear(STATUS_DIM, d_model)
         self.layers = nn.ModuleList(
             PlannerLayer(d_model, heads, ffn_dim, num_modes, decouple) for _ in range(layers)
         )
@@ -163,7 +164,10 @@ class DiffusionPlanner(nn.Module):
     ):
         """Per layer (scores, poses). The first layer's offsets are added to `anchor_xy` when
         given (residual base "anchor"), else to the noisy points (DiffusionDrive)."""
-        query = self.embed_points(noisy_xy)  # (B, K, D)
+        # trajectory queries: the noisy points, conditioned on the ego (TransFuser ego query and
+        # the ego status directly, so the mode head sees the speed from the first step)
+        ego = scene["ego_query"] + self.status_encoding(scene["status"]).unsqueeze(1)  # (B, 1, D)
+        query = self.embed_points(noisy_xy) + ego  # (B, K, D)
         time_emb = self.time_mlp(sine_embedding(t, self.d_model))  # (B, D)
         outputs = []
         xy = noisy_xy

@@ -18,6 +18,7 @@ import numpy as np
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.config import as_params
+from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
 from flowdrive_pipeline.navsim.gpkg import write_gpkg, write_map_root
 from flowdrive_pipeline.navsim.logs import read_log, write_log
@@ -183,6 +184,13 @@ def _prepare(workspace: Workspace, expected: Manifest) -> None:
     """Start clean unless an interrupted run with the same parameters can be resumed."""
     pending = workspace.raw / PENDING
     old = read_manifest(workspace.raw)
+    ours = (old is not None and old.stage == STAGE) or pending.exists()
+    if not ours and any((workspace.raw / sub).exists() for sub in ("navsim_logs", "sensor_blobs")):
+        raise DataError(
+            workspace.raw,
+            "holds NAVSIM data not written by `flowdrive synth`; "
+            "refusing to overwrite it (use another --workspace)",
+        )
     resumable = pending.exists() and pending.read_text().strip() == expected.fingerprint
     if old is not None or not resumable:
         for sub in ("navsim_logs", "sensor_blobs", "splits", "previews"):

@@ -103,6 +103,30 @@ def camera_entries(log_name: str, frame_token: str, rigs: dict[str, CameraRig]) 
     }
 
 
+def can_bus(pose: np.ndarray, dynamic: list[float], yaw_rate: float) -> list[float]:
+    """nuScenes-style CAN bus (18 floats): position (3), rotation quaternion (4), acceleration
+    (3), angular rate (3), velocity (3), two zeros."""
+    q = yaw_quaternion(float(pose[2]))
+    values = [
+        pose[0],
+        pose[1],
+        0.0,
+        *q,
+        dynamic[2],
+        dynamic[3],
+        0.0,
+        0.0,
+        0.0,
+        yaw_rate,
+        dynamic[0],
+        dynamic[1],
+        0.0,
+        0.0,
+        0.0,
+    ]
+    return [float(v) for v in values]
+
+
 def ego_dynamics(record: SimRecord, step: int) -> tuple[list[float], float]:
     """[vx, vy, ax, ay] in the ego frame (rear axle: vy = 0, ay = v * yaw rate), yaw rate."""
     yaw = np.unwrap(record.ego_pose[:, 2])
@@ -122,65 +146,67 @@ def log_frames(
     """The OpenScene frame dicts of a log (sensor files are written separately)."""
     n = len(record.snapshots)
     tokens = [token(ident.seed, ident.log_name, f) for f in range(n)]
+    return [
+        {
+            **_frame_ids(ident, tokens, f),
+            **_frame_state(record, network, ident, rigs, lidar, tokens[f], f),
+        }
+        for f in range(n)
+    ]
+
+
+def _frame_ids(ident: LogIdentity, tokens: list[str], f: int) -> dict[str, Any]:
+    """Tokens, links and names of frame f."""
     log_token, scene_token = token(ident.log_name, "log"), token(ident.log_name, "scene")
-    frames = []
-    for f in range(n):
-        step = f * STEPS_PER_FRAME
-        pose = record.ego_pose[step]
-        dynamic, yaw_rate = ego_dynamics(record, step)
-        ego2global = _se3(pose[0], pose[1], pose[2])
-        lidar2global = ego2global @ LIDAR2EGO
-        snap = record.snapshots[f]
-        frames.append(
-            {
-                "token": tokens[f],
-                "frame_idx": f,
-                "timestamp": START_TIMESTAMP_US + ident.index * 10**9 + f * FRAME_INTERVAL_US,
-                "log_name": ident.log_name,
-                "log_token": log_token,
-                "scene_name": f"{ident.log_name}-scene",
-                "scene_token": scene_token,
-                "map_location": ident.map_location,
-                "vehicle_name": "synthetic-pacifica",
-                "sample_prev": tokens[f - 1] if f > 0 else None,
-                "sample_next": tokens[f + 1] if f + 1 < n else None,
-                "roadblock_ids": route_roadblocks(record, step),
-                "traffic_lights": [(int(c), bool(red)) for c, red in snap.lights],
-                "ego2global_translation": ego2global[:3, 3].copy(),
-                "ego2global_rotation": yaw_quaternion(float(pose[2])),
-                "ego2global": ego2global,
-                "lidar2ego_translation": LIDAR2EGO[:3, 3].copy(),
-                "lidar2ego_rotation": _quaternion_of(LIDAR2EGO),
-                "lidar2ego": LIDAR2EGO.copy(),
-                "lidar2global_translation": lidar2global[:3, 3].copy(),
-                "lidar2global_rotation": _quaternion_of(lidar2global),
-                "lidar2global": lidar2global,
-                "ego_dynamic_state": dynamic,
-                "driving_command": driving_command(record.ego_chain[f], network, pose),
-                # nuScenes-style CAN bus: position, rotation, acceleration, yaw rate, velocity
-                "can_bus": [
-                    *pose[:2],
-                    0.0,
-                    *yaw_quaternion(float(pose[2])),
-                    dynamic[2],
-                    dynamic[3],
-                    0.0,
-                    0.0,
-                    0.0,
-                    yaw_rate,
-                    dynamic[0],
-                    0.0,
-                    0.0,
-                    0.0,
-                    0.0,
-                ],
-                "lidar_path": f"{ident.log_name}/MergedPointCloud/{tokens[f]}.pcd"
-                if lidar
-                else None,
-                "cams": camera_entries(ident.log_name, tokens[f], rigs),
-                "anns": annotations(snap, pose, tokens[f], ident.log_name),
-                "occ_gt_final_path": None,
-                "flow_gt_final_path": None,
-            }
-        )
-    return frames
+    return {
+        "token": tokens[f],
+        "frame_idx": f,
+        "timestamp": START_TIMESTAMP_US + ident.index * 10**9 + f * FRAME_INTERVAL_US,
+        "log_name": ident.log_name,
+        "log_token": log_token,
+        "scene_name": f"{ident.log_name}-scene",
+        "scene_token": scene_token,
+        "map_location": ident.map_location,
+        "vehicle_name": "synthetic-pacifica",
+        "sample_prev": tokens[f - 1] if f > 0 else None,
+        "sample_next": tokens[f + 1] if f + 1 < len(tokens) else None,
+    }
+
+
+def _frame_state(
+    record: SimRecord,
+    network: RoadNetwork,
+    ident: LogIdentity,
+    rigs: dict[str, CameraRig],
+    lidar: bool,
+    frame_token: str,
+    f: int,
+) -> dict[str, Any]:
+    """Route, lights, poses, dynamics, sensors and annotations of frame f."""
+    step = f * STEPS_PER_FRAME
+    pose = record.ego_pose[step]
+    dynamic, yaw_rate = ego_dynamics(record, step)
+    ego2global = _se3(pose[0], pose[1], pose[2])
+    lidar2global = ego2global @ LIDAR2EGO
+    snap = record.snapshots[f]
+    return {
+        "roadblock_ids": route_roadblocks(record, step),
+        "traffic_lights": [(int(c), bool(red)) for c, red in snap.lights],
+        "ego2global_translation": ego2global[:3, 3].copy(),
+        "ego2global_rotation": yaw_quaternion(float(pose[2])),
+        "ego2global": ego2global,
+        "lidar2ego_translation": LIDAR2EGO[:3, 3].copy(),
+        "lidar2ego_rotation": _quaternion_of(LIDAR2EGO),
+        "lidar2ego": LIDAR2EGO.copy(),
+        "lidar2global_translation": lidar2global[:3, 3].copy(),
+        "lidar2global_rotation": _quaternion_of(lidar2global),
+        "lidar2global": lidar2global,
+        "ego_dynamic_state": dynamic,
+        "driving_command": driving_command(record.ego_chain[f], network, pose),
+        "can_bus": can_bus(pose, dynamic, yaw_rate),
+        "lidar_path": f"{ident.log_name}/MergedPointCloud/{frame_token}.pcd" if lidar else None,
+        "cams": camera_entries(ident.log_name, frame_token, rigs),
+        "anns": annotations(snap, pose, frame_token, ident.log_name),
+        "occ_gt_final_path": None,
+        "flow_gt_final_path": None,
+    }

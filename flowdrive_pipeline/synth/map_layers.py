@@ -14,6 +14,7 @@ import shapely
 
 from flowdrive_pipeline.navsim import map_api as layers
 from flowdrive_pipeline.navsim.map_api import MapAPI, MapLayer
+from flowdrive_pipeline.synth import roads as R
 from flowdrive_pipeline.synth.polyline import Polyline, offset, resample
 
 if TYPE_CHECKING:
@@ -85,81 +86,96 @@ def junction_polygon(junction: Junction, half: float, kerb: float) -> shapely.Ge
 def build_layers(
     network: RoadNetwork, groups: dict[tuple[int, int], list[int]], ids: _Ids
 ) -> MapAPI:
-    from flowdrive_pipeline.synth import roads as R
-
+    """Every GPKG layer of the network (sets lane / connector polygons on its segments)."""
     b = {name: _LayerBuilder(name) for name in layers.MAP_LAYERS}
     stop_fid: dict[int, int] = {}  # incoming lane -> stop polygon
-    # intersections
     for junction in network.junctions:
-        junction.fid = ids()
-        b[layers.INTERSECTIONS].add(
-            junction.fid, junction_polygon(junction, R.JUNCTION_HALF, R.KERB_HALF)
-        )
-        c = junction.centre
-        lo, hi = R.KERB_HALF, R.JUNCTION_HALF + 0.5
-        for sx in (-1, 1):  # sidewalk corner plazas between the arms
-            for sy in (-1, 1):
-                xs, ys = (
-                    sorted([c[0] + sx * lo, c[0] + sx * hi]),
-                    sorted([c[1] + sy * lo, c[1] + sy * hi]),
-                )
-                b[layers.WALKWAYS].add(ids(), shapely.box(xs[0], ys[0], xs[1], ys[1]))
-        for arm in junction.arms:  # crosswalk across the whole arm, just outside the box
-            b[layers.CROSSWALKS].add(
-                ids(),
-                arm_box(c, arm, R.JUNCTION_HALF, R.JUNCTION_HALF + R.CROSSWALK_DEPTH, R.KERB_HALF),
-            )
-            u = R.ARM_VECTORS[arm]
-            mid, across = c + u * (R.JUNCTION_HALF + R.CROSSWALK_DEPTH / 2), np.array([-u[1], u[0]])
-            reach = R.KERB_HALF + 0.5  # from just inside one sidewalk to the other
-            line = Polyline(resample(np.stack([mid - reach * across, mid + reach * across])))
-            network.crosswalk_lines.append((junction.index, arm, line))
-    # roadblocks, lanes, boundaries, stop lines, crosswalks, parking strips, sidewalks
+        _add_junction(network, junction, b, ids)
     for group, lane_fids in network.roadblock_lanes.items():
-        first = network.segments[lane_fids[0]]
-        # travel-direction divider line = the inner lane shifted left by half a lane
-        path = offset(first.line.points, 0.5 * R.LANE_WIDTH)
-        b[layers.LANE_GROUPS].add(group, strip_polygon(path, 0.0, -R.ROAD_HALF))
-        boundary_ids = []
-        for k in range(len(lane_fids) + 1):
-            fid = ids()
-            boundary_ids.append(fid)
-            b[layers.BOUNDARIES].add(
-                fid,
-                shapely.LineString(offset(path, -k * R.LANE_WIDTH)),
-                boundary_type_fid=0 if k in (0, len(lane_fids)) else 1,
-            )
-        for k, fid in enumerate(lane_fids):
-            lane = network.segments[fid]
-            lane.polygon = strip_polygon(path, -k * R.LANE_WIDTH, -(k + 1) * R.LANE_WIDTH)
-            b[layers.LANES].add(
-                fid,
-                lane.polygon,
-                lane_fid=fid,
-                lane_group_fid=group,
-                lane_index=k,
-                speed_limit_mps=lane.speed_limit,
-                left_boundary_fid=boundary_ids[k],
-                right_boundary_fid=boundary_ids[k + 1],
-            )
-            b[layers.BASELINE_PATHS].add(
-                ids(), shapely.LineString(lane.line.points), lane_fid=fid, lane_connector_fid=None
-            )
-            stop = lane.line.pose_at([lane.stop_s, lane.stop_s + 1.0])[:, :2]
-            stop_fid[fid] = ids()
-            b[layers.STOP_POLYGONS].add(
-                stop_fid[fid],
-                shapely.buffer(shapely.LineString(stop), R.LANE_WIDTH / 2, cap_style="flat"),
-                stop_polygon_type_fid=STOP_LINE_TRAFFIC_LIGHT,
-            )
-        b[layers.CARPARK_AREAS].add(ids(), strip_polygon(path, -R.ROAD_HALF, -R.KERB_HALF))
-        b[layers.WALKWAYS].add(
-            ids(), strip_polygon(path, -R.KERB_HALF, -R.KERB_HALF - R.SIDEWALK_WIDTH)
-        )
+        _add_roadblock(network, group, lane_fids, b, stop_fid, ids)
     b[layers.CARPARK_AREAS].add(ids(), shapely.box(*network.parking_lot))
     _add_connector_layers(network, groups, b, stop_fid, ids)
     return MapAPI(
         network.location, {name: lb.build() for name, lb in b.items()}, {"synthetic": "true"}
+    )
+
+
+def _add_junction(
+    network: RoadNetwork, junction: Junction, b: dict[str, _LayerBuilder], ids: _Ids
+) -> None:
+    """Intersection polygon, sidewalk corner plazas and one crosswalk per arm."""
+    junction.fid = ids()
+    b[layers.INTERSECTIONS].add(
+        junction.fid, junction_polygon(junction, R.JUNCTION_HALF, R.KERB_HALF)
+    )
+    c = junction.centre
+    lo, hi = R.KERB_HALF, R.JUNCTION_HALF + 0.5
+    for sx in (-1, 1):  # sidewalk corner plazas between the arms
+        for sy in (-1, 1):
+            xs = sorted([c[0] + sx * lo, c[0] + sx * hi])
+            ys = sorted([c[1] + sy * lo, c[1] + sy * hi])
+            b[layers.WALKWAYS].add(ids(), shapely.box(xs[0], ys[0], xs[1], ys[1]))
+    for arm in junction.arms:  # crosswalk across the whole arm, just outside the box
+        b[layers.CROSSWALKS].add(
+            ids(),
+            arm_box(c, arm, R.JUNCTION_HALF, R.JUNCTION_HALF + R.CROSSWALK_DEPTH, R.KERB_HALF),
+        )
+        u = R.ARM_VECTORS[arm]
+        mid, across = c + u * (R.JUNCTION_HALF + R.CROSSWALK_DEPTH / 2), np.array([-u[1], u[0]])
+        reach = R.KERB_HALF + 0.5  # from just inside one sidewalk to the other
+        line = Polyline(resample(np.stack([mid - reach * across, mid + reach * across])))
+        network.crosswalk_lines.append((junction.index, arm, line))
+
+
+def _add_roadblock(
+    network: RoadNetwork,
+    group: int,
+    lane_fids: list[int],
+    b: dict[str, _LayerBuilder],
+    stop_fid: dict[int, int],
+    ids: _Ids,
+) -> None:
+    """Roadblock polygon, boundaries, lanes with baselines and stop lines, parking strip and
+    sidewalk of one road direction."""
+    first = network.segments[lane_fids[0]]
+    # travel-direction divider line = the inner lane shifted left by half a lane
+    path = offset(first.line.points, 0.5 * R.LANE_WIDTH)
+    b[layers.LANE_GROUPS].add(group, strip_polygon(path, 0.0, -R.ROAD_HALF))
+    boundary_ids = []
+    for k in range(len(lane_fids) + 1):
+        fid = ids()
+        boundary_ids.append(fid)
+        b[layers.BOUNDARIES].add(
+            fid,
+            shapely.LineString(offset(path, -k * R.LANE_WIDTH)),
+            boundary_type_fid=0 if k in (0, len(lane_fids)) else 1,
+        )
+    for k, fid in enumerate(lane_fids):
+        lane = network.segments[fid]
+        lane.polygon = strip_polygon(path, -k * R.LANE_WIDTH, -(k + 1) * R.LANE_WIDTH)
+        b[layers.LANES].add(
+            fid,
+            lane.polygon,
+            lane_fid=fid,
+            lane_group_fid=group,
+            lane_index=k,
+            speed_limit_mps=lane.speed_limit,
+            left_boundary_fid=boundary_ids[k],
+            right_boundary_fid=boundary_ids[k + 1],
+        )
+        b[layers.BASELINE_PATHS].add(
+            ids(), shapely.LineString(lane.line.points), lane_fid=fid, lane_connector_fid=None
+        )
+        stop = lane.line.pose_at([lane.stop_s, lane.stop_s + 1.0])[:, :2]
+        stop_fid[fid] = ids()
+        b[layers.STOP_POLYGONS].add(
+            stop_fid[fid],
+            shapely.buffer(shapely.LineString(stop), R.LANE_WIDTH / 2, cap_style="flat"),
+            stop_polygon_type_fid=STOP_LINE_TRAFFIC_LIGHT,
+        )
+    b[layers.CARPARK_AREAS].add(ids(), strip_polygon(path, -R.ROAD_HALF, -R.KERB_HALF))
+    b[layers.WALKWAYS].add(
+        ids(), strip_polygon(path, -R.KERB_HALF, -R.KERB_HALF - R.SIDEWALK_WIDTH)
     )
 
 
@@ -183,8 +199,6 @@ def _add_connector_layers(
     stop_fid: dict[int, int],
     ids: _Ids,
 ) -> None:
-    from flowdrive_pipeline.synth import roads as R
-
     for (from_group, to_group), conn_fids in groups.items():
         polygons = []
         junction = -1

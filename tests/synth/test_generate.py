@@ -8,6 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
+from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.geometry import local_to_global
 from flowdrive_pipeline.navsim.gpkg import map_gpkg_path, read_gpkg, read_map_versions
 from flowdrive_pipeline.navsim.logs import read_log
@@ -179,6 +180,16 @@ def test_synth_is_idempotent_and_reruns_on_new_parameters(tmp_path) -> None:
     generate_world(workspace, config)
     assert not log.exists()  # the old world is replaced, never mixed
     assert len(list(workspace.raw.glob("navsim_logs/*/*.pkl"))) == 1
+
+
+def test_synth_never_overwrites_data_it_did_not_write(tmp_path) -> None:
+    workspace = Workspace.at(tmp_path / "data")
+    real_log = workspace.logs_dir("trainval") / "2021.05.12.22.00.38_veh-35_01008_01518.pkl"
+    real_log.parent.mkdir(parents=True)
+    real_log.write_bytes(b"real data")
+    with pytest.raises(DataError, match="not written by `flowdrive synth`"):
+        generate_world(workspace, SynthConfig(logs=1, frames_per_log=14, cameras="", lidar=False))
+    assert real_log.read_bytes() == b"real data"
 
 
 @pytest.mark.slow
