@@ -72,7 +72,7 @@ def build_features(scene: Scene, workspace: Workspace) -> dict[str, np.ndarray]:
         raise DataError(blobs / frame.lidar_path, "non-finite point coordinates")
     return {
         "camera": feat.camera_feature(*images),
-        "lidar_bev": feat.lidar_bev_feature(feat.lidar_to_ego(points, frame.lidar2ego)),
+        "lidar_bev": feat.lidar_bev_feature(feat.merged_cloud_xyz(points)),
         "status": feat.status_feature(frame.ego),
     }
 

@@ -43,10 +43,13 @@ def camera_feature(l0: np.ndarray, f0: np.ndarray, r0: np.ndarray) -> np.ndarray
     return np.ascontiguousarray(resized.transpose(2, 0, 1))  # (3, 256, 1024)
 
 
-def lidar_to_ego(points: np.ndarray, lidar2ego: np.ndarray) -> np.ndarray:
-    """(6, N) LiDAR-frame points -> (N, 3) ego-frame x, y, z."""
-    xyz = points[:3].T.astype(np.float64)  # (N, 3)
-    return xyz @ lidar2ego[:3, :3].T + lidar2ego[:3, 3]
+def merged_cloud_xyz(points: np.ndarray) -> np.ndarray:
+    """(6, N) merged point cloud -> (N, 3) x, y, z.
+
+    NAVSIM's merged `.pcd` is already in the ego (rear-axle) frame (navsim issue #71), and
+    TransFuser splats it as is, so no `lidar2ego` transform is applied.
+    """
+    return points[:3].T.astype(np.float64)
 
 
 def lidar_bev_feature(points_ego: np.ndarray) -> np.ndarray:

@@ -71,7 +71,7 @@ class PlannerConfig:
     infer_t_start: int = 20  # inference: noise the anchors to t=20, then DDIM 20 -> 10 -> 0
     infer_steps: int = 2
     residual_base: str = "anchor"  # first layer x0 = anchor + offset ("noisy": DiffusionDrive)
-    mode_loss: str = "bce"  # "bce" (FlowDrive eq. 10) or "focal" (DiffusionDrive)
+    mode_loss: str = "bce"  # "bce" (FlowDrive eq. 10), "focal" (DiffusionDrive), "ce" (softmax)
     focal_gamma: float = 2.0  # sigmoid focal loss parameters (DiffusionDrive)
     focal_alpha: float = 0.25
 
@@ -114,8 +114,8 @@ class ModelConfig:
             raise ConfigError("planner.infer_t_start must be in (0, T) and infer_steps >= 1")
         if pl.infer_t_start % pl.infer_steps:
             raise ConfigError("planner.infer_t_start must divide by infer_steps (DDIM stride)")
-        if pl.mode_loss not in ("bce", "focal"):
-            raise ConfigError("planner.mode_loss must be 'bce' or 'focal'")
+        if pl.mode_loss not in ("bce", "focal", "ce"):
+            raise ConfigError("planner.mode_loss must be 'bce', 'focal' or 'ce'")
         if pl.residual_base not in ("anchor", "noisy"):
             raise ConfigError("planner.residual_base must be 'anchor' or 'noisy'")
         if not 0 < pl.train_t_max <= pl.num_train_timesteps:

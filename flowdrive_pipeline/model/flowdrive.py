@@ -104,9 +104,10 @@ class FlowDriveModel(nn.Module):
         gt = batch["trajectory"]  # (B, 8, 3)
         refined = out["refined_anchors"]
         positive = positive_mode(refined.detach(), gt[..., :2])  # y_k: anchor nearest the GT
-        focal = (pl.focal_gamma, pl.focal_alpha) if pl.mode_loss == "focal" else None
+        focal = (pl.focal_gamma, pl.focal_alpha)
         per_layer = [  # eq. 10 on every decoder layer: (mode, traj)
-            planning_loss(scores, poses, gt, positive, focal) for scores, poses in out["layers"]
+            planning_loss(scores, poses, gt, positive, pl.mode_loss, focal)
+            for scores, poses in out["layers"]
         ]
         losses: dict[str, Tensor] = {
             "mode": w.mode * torch.stack([m for m, _ in per_layer]).sum(),
@@ -141,7 +142,8 @@ class FlowDriveModel(nn.Module):
             scores, poses = self.planner(denormalise_xy(x_t), t_batch, scene, self._base(scene))[-1]
             x0 = normalise_xy(poses[..., :2]).clamp(-1.0, 1.0)
             x_t = self.schedule.ddim_step(x_t, x0, t, t_prev)  # eq. 7
-        result = {"poses": poses, "scores": scores.sigmoid(), "anchors": scene["refined_anchors"]}
+        probs = scores.softmax(-1) if pl.mode_loss == "ce" else scores.sigmoid()  # (B, K)
+        result = {"poses": poses, "scores": probs, "anchors": scene["refined_anchors"]}
         if self.flow is not None:
             result["fields"] = self.flow.destandardise(scene["fields"])  # (B, 2, Hf, Wf)
         return result

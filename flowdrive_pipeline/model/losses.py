@@ -39,18 +39,22 @@ def planning_loss(
     poses: Tensor,
     gt: Tensor,
     positive: Tensor,
-    focal: tuple[float, float] | None = None,
+    kind: str = "bce",
+    focal: tuple[float, float] = (2.0, 0.25),
 ) -> tuple[Tensor, Tensor]:
     """Eq. 10 per layer: (mode loss, trajectory L1 of the positive mode).
 
-    scores (B, K) logits, poses (B, K, 8, 3), gt (B, 8, 3), positive (B,). The mode loss is BCE
-    on y_k (eq. 10), or DiffusionDrive's sigmoid focal loss with focal = (gamma, alpha).
+    scores (B, K) logits, poses (B, K, 8, 3), gt (B, 8, 3), positive (B,). The mode loss `kind`:
+    "bce" on y_k (eq. 10), "focal" (DiffusionDrive, focal = (gamma, alpha)) or "ce" (softmax
+    cross-entropy over the K modes).
     """
     target = F.one_hot(positive, scores.shape[1]).to(scores)  # y_k (B, K)
-    if focal is None:
-        mode = F.binary_cross_entropy_with_logits(scores, target)
-    else:
+    if kind == "ce":
+        mode = F.cross_entropy(scores, positive)
+    elif kind == "focal":
         mode = sigmoid_focal_loss(scores, target, *focal)
+    else:
+        mode = F.binary_cross_entropy_with_logits(scores, target)
     chosen = poses[torch.arange(poses.shape[0]), positive]  # (B, 8, 3)
     return mode, F.l1_loss(chosen, gt)
 

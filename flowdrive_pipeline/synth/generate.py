@@ -109,7 +109,9 @@ def write_sensors(job: LogJob, record: SimRecord, frames: list[dict[str, Any]]) 
             image = render_camera(render_map, boxes, names, pose, rigs[cam])
             write_camera(blobs / frame["cams"][cam]["data_path"], image)
         if job.lidar:
-            points = cast_lidar(render_map, boxes, pose, rng, names=names)
+            # NAVSIM/OpenScene merged clouds are in the ego (rear-axle) frame, not the LiDAR frame
+            # (navsim issue #71); lidar2ego in the log only records the roof mount.
+            points = cast_lidar(render_map, boxes, pose, rng, names=names, frame="ego")
             write_pcd(blobs / frame["lidar_path"], points)
 
 

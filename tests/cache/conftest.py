@@ -73,7 +73,7 @@ def write_sensors(workspace: Workspace, scene: Scene, rng: np.random.Generator) 
         write_camera(blobs / cam.data_path, image)
     points = np.zeros((200, 6), np.float32)
     points[:, :2] = rng.uniform(-30, 30, size=(200, 2))
-    points[:, 2] = rng.uniform(-1.0, 1.0, size=200)  # in the LiDAR frame: ego z = z + 1.5
+    points[:, 2] = rng.uniform(0.5, 2.5, size=200)  # ego frame, as NAVSIM merged clouds
     write_pcd(blobs / frame.lidar_path, points)
 
 

@@ -5,7 +5,7 @@ import numpy as np
 from flowdrive_pipeline.cache.features import (
     camera_feature,
     lidar_bev_feature,
-    lidar_to_ego,
+    merged_cloud_xyz,
     status_feature,
 )
 from flowdrive_pipeline.navsim.scene import EgoStatus
@@ -52,12 +52,10 @@ def test_lidar_bev_histogram_height_range_and_clip() -> None:
     assert bev.sum() == 7
 
 
-def test_lidar_points_are_moved_to_the_ego_frame() -> None:
-    lidar2ego = np.eye(4)
-    lidar2ego[:3, 3] = [1.0, 0.0, 1.5]
+def test_merged_cloud_is_used_in_the_ego_frame() -> None:
     points = np.zeros((6, 1), np.float32)
-    points[:3, 0] = [2.0, 3.0, -1.0]
-    np.testing.assert_allclose(lidar_to_ego(points, lidar2ego), [[3.0, 3.0, 0.5]])
+    points[:3, 0] = [2.0, 3.0, 0.5]
+    np.testing.assert_allclose(merged_cloud_xyz(points), [[2.0, 3.0, 0.5]])
 
 
 def test_status_is_command_velocity_acceleration() -> None:
