@@ -48,3 +48,21 @@ def test_positive_mode_is_nearest_anchor() -> None:
 def test_focal_loss_value() -> None:
     loss = sigmoid_focal_loss(torch.zeros(1), torch.ones(1), gamma=2.0, alpha=0.25)
     assert math.isclose(float(loss), 0.25 * 0.5**2 * math.log(2.0), rel_tol=1e-6)
+
+
+def test_planning_loss_kinds_and_positive_trajectory() -> None:
+    import torch.nn.functional as F
+
+    from flowdrive_pipeline.model.losses import planning_loss
+
+    scores = torch.tensor([[2.0, -1.0, 0.5]])
+    poses = torch.zeros(1, 3, 8, 3)
+    poses[0, 2] = 1.0  # the positive mode is off by 1 in x, y and heading
+    gt = torch.zeros(1, 8, 3)
+    positive = torch.tensor([2])
+    mode, traj = planning_loss(scores, poses, gt, positive, "ce")
+    assert torch.isclose(mode, F.cross_entropy(scores, positive))
+    assert float(traj) == 1.0  # only the positive mode is regressed
+    bce, _ = planning_loss(scores, poses, gt, positive, "bce")
+    target = torch.tensor([[0.0, 0.0, 1.0]])
+    assert torch.isclose(bce, F.binary_cross_entropy_with_logits(scores, target))
