@@ -38,18 +38,21 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("evaluate", "flowdrive_pipeline.metrics.command", "evaluate"),
     ("score-vocab", "flowdrive_pipeline.metrics.command", "score_vocab"),
     ("report", "flowdrive_pipeline.report.command", "report"),
+    ("sweep", "flowdrive_pipeline.report.command", "sweep"),
 )
+# The sweep's grid flags take several values each (`--sigma 10 20 40`), parsed by the command.
+EXTRA_ARGS_COMMANDS = {"sweep"}
 
 
 def _register() -> None:
     for name, module_name, function in COMMANDS:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:  # TODO(integration): remove once every stage exists
-            if exc.name != module_name:
-                raise
-            continue
-        app.command(name)(getattr(module, function))
+        module = importlib.import_module(module_name)
+        settings = (
+            {"allow_extra_args": True, "ignore_unknown_options": True}
+            if name in EXTRA_ARGS_COMMANDS
+            else None
+        )
+        app.command(name, context_settings=settings)(getattr(module, function))
 
 
 def main() -> None:

@@ -6,7 +6,7 @@
 # Size knobs (environment): DEMO_LOGS, DEMO_FRAMES, DEMO_EPOCHS.
 set -euo pipefail
 WS=${1:-data}
-LOGS=${DEMO_LOGS:-24}
+LOGS=${DEMO_LOGS:-28}
 FRAMES=${DEMO_FRAMES:-60}
 EPOCHS=${DEMO_EPOCHS:-}
 FD=".venv/bin/flowdrive"
