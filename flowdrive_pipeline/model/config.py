@@ -71,6 +71,8 @@ class PlannerConfig:
     infer_t_start: int = 20  # inference: noise the anchors to t=20, then DDIM 20 -> 10 -> 0
     infer_steps: int = 2
     residual_base: str = "anchor"  # first layer x0 = anchor + offset ("noisy": DiffusionDrive)
+    positive: str = "anchor"  # y_k: mode of the anchor nearest the GT (DiffusionDrive), or
+    # "prediction": the mode whose predicted trajectory is nearest the GT (eq. 10 as printed)
     mode_loss: str = "bce"  # "bce" (FlowDrive eq. 10), "focal" (DiffusionDrive), "ce" (softmax)
     focal_gamma: float = 2.0  # sigmoid focal loss parameters (DiffusionDrive)
     focal_alpha: float = 0.25
@@ -116,6 +118,8 @@ class ModelConfig:
             raise ConfigError("planner.infer_t_start must divide by infer_steps (DDIM stride)")
         if pl.mode_loss not in ("bce", "focal", "ce"):
             raise ConfigError("planner.mode_loss must be 'bce', 'focal' or 'ce'")
+        if pl.positive not in ("anchor", "prediction"):
+            raise ConfigError("planner.positive must be 'anchor' or 'prediction'")
         if pl.residual_base not in ("anchor", "noisy"):
             raise ConfigError("planner.residual_base must be 'anchor' or 'noisy'")
         if not 0 < pl.train_t_max <= pl.num_train_timesteps:

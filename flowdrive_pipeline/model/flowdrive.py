@@ -90,6 +90,12 @@ class FlowDriveModel(nn.Module):
         """The first decoder layer's residual base: the refined anchors, or None (noisy points)."""
         return scene["refined_anchors"] if self.cfg.planner.residual_base == "anchor" else None
 
+    def _positive(self, nearest_anchor: Tensor, poses: Tensor, gt: Tensor) -> Tensor:
+        """y_k of eq. 10: the nearest anchor's mode, or the mode predicting nearest the GT."""
+        if self.cfg.planner.positive == "anchor":
+            return nearest_anchor
+        return positive_mode(poses[..., :2].detach(), gt[..., :2])
+
     def forward(self, batch: dict[str, Tensor]) -> dict[str, Any]:
         scene = self.encode(batch)
         a0 = normalise_xy(scene["refined_anchors"])  # (B, K, 8, 2) in [-1, 1]
@@ -106,7 +112,9 @@ class FlowDriveModel(nn.Module):
         positive = positive_mode(refined.detach(), gt[..., :2])  # y_k: anchor nearest the GT
         focal = (pl.focal_gamma, pl.focal_alpha)
         per_layer = [  # eq. 10 on every decoder layer: (mode, traj)
-            planning_loss(scores, poses, gt, positive, pl.mode_loss, focal)
+            planning_loss(
+                scores, poses, gt, self._positive(positive, poses, gt), pl.mode_loss, focal
+            )
             for scores, poses in out["layers"]
         ]
         losses: dict[str, Tensor] = {

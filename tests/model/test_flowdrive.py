@@ -116,3 +116,14 @@ def test_resnet34_layout_and_strides() -> None:
         x = stage(x)
         sizes.append(x.shape[-1])
     assert sizes == [16, 8, 4, 2] and x.shape[1] == 512
+
+
+def test_positive_by_prediction_picks_the_best_predicted_mode() -> None:
+    model = _model(positive="prediction")
+    poses = torch.zeros(1, 20, 8, 3)
+    poses[0, 7, :, 0] = 5.0
+    gt = torch.zeros(1, 8, 3)
+    gt[0, :, 0] = 5.5
+    nearest_anchor = torch.tensor([3])
+    assert model._positive(nearest_anchor, poses, gt).tolist() == [7]
+    assert _model()._positive(nearest_anchor, poses, gt).tolist() == [3]
