@@ -25,6 +25,7 @@ from flowdrive_pipeline.train.data import (
     field_statistics,
     fields_grid,
     load_anchors,
+    matching_fields,
     preload,
     resolve_fields,
     split_held_out,
@@ -54,7 +55,7 @@ def _datasets(ws: Workspace, config: ExperimentConfig) -> tuple[Any, Any, dict[s
     if cfg.val_split and (ws.cache_dir(cfg.val_split) / "manifest.json").exists():
         try:
             if fields is not None:
-                val_fields = resolve_fields(ws, cfg.val_split, "auto")
+                val_fields = matching_fields(ws, cfg.val_split, fields)
             val = CacheDataset(ws, cfg.val_split, fields=val_fields)
         except DataError as exc:  # no fields for the val split: hold out part of train instead
             typer.echo(f"validation on a held-out part of {cfg.train_split} ({exc})")
@@ -107,6 +108,10 @@ def train(
     batch_size: Annotated[int | None, typer.Option("--batch-size")] = None,
     max_train_samples: Annotated[int | None, typer.Option("--max-train-samples")] = None,
     anchors_k: Annotated[int | None, typer.Option("--anchors-k")] = None,
+    fields: Annotated[
+        str | None,
+        typer.Option("--fields", help="Fields param-id to train on (default: the split's newest)."),
+    ] = None,
     workspace: Workspace_ = Path("data"),
 ) -> None:
     """Train FlowDrive (or a baseline); checkpoints and metrics under data/runs/<run>/."""
@@ -117,6 +122,7 @@ def train(
         "batch_size": batch_size,
         "anchors_k": anchors_k,
         "max_train_samples": max_train_samples,
+        "fields": fields,
     }
     experiment = load_experiment(config, overrides)
     if dry_run:

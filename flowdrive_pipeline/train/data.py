@@ -95,6 +95,23 @@ def resolve_fields(workspace: Workspace, split: str, spec: str) -> str:
     return max(found)[1]
 
 
+def matching_fields(workspace: Workspace, split: str, param_id: str) -> str:
+    """The fields param-id of `split` built with the same parameters as `param_id` (whose split
+    may differ), so validation sees the fields the model is trained on."""
+    reference = read_manifest(workspace.fields_dir(param_id))
+    if reference is None:
+        raise DataError(workspace.fields_dir(param_id), "missing: run `flowdrive fields`")
+    wanted = {k: v for k, v in reference.params.items() if k != "split"}
+    root = workspace.root / "fields"
+    for folder in sorted(root.glob("*")):
+        manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else None
+        if manifest is None or manifest.params.get("split") != split:
+            continue
+        if {k: v for k, v in manifest.params.items() if k != "split"} == wanted:
+            return folder.name
+    raise DataError(root, f"no flow fields for split {split!r} with the parameters of {param_id}")
+
+
 def fields_grid(workspace: Workspace, param_id: str) -> dict[str, Any]:
     """The grid description of a fields artifact (its manifest's params and extra)."""
     path = workspace.fields_dir(param_id) / MANIFEST_NAME
