@@ -27,6 +27,9 @@ for split in navtrain navtest; do
   step "energy fields $split"
   $FD fields -w "$WS" --split "$split"
 done
+token=$(.venv/bin/python -c "import pyarrow.parquet as pq; print(pq.read_table('$WS/cache/navtest/scenes.parquet').column('token')[0])")
+$FD fields -w "$WS" --split navtest --preview "$token"
+$FD show -w "$WS" --split navtest --out "$WS/raw/previews/$token.png" "$token"
 step "baselines: human and constant velocity"
 $FD evaluate -w "$WS" --agent human --split navtest
 $FD evaluate -w "$WS" --agent constant-velocity --split navtest
