@@ -1,0 +1,51 @@
+"""The whole pipeline through the real `flowdrive` CLI on a tiny generated world: the commands
+`make demo` runs, each rerun a no-op, ending in the report table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from flowdrive_pipeline import cli
+from flowdrive_pipeline.report.tables import run_scores
+
+pytestmark = pytest.mark.slow
+
+
+def flowdrive(*args: str) -> str:
+    if not cli.app.registered_commands:
+        cli._register()
+    result = CliRunner().invoke(cli.app, list(args))
+    assert result.exit_code == 0, result.output + repr(result.exception)
+    return result.output
+
+
+def test_synth_to_report(tmp_path: Path) -> None:
+    w = ["-w", str(tmp_path / "data")]
+    flowdrive("synth", *w, "--logs", "2", "--frames-per-log", "26", "--test-fraction", "0.5",
+              "--width", "192", "--height", "108", "--workers", "1")  # fmt: skip
+    for split in ("navtrain", "navtest"):
+        assert "13/13 valid" in flowdrive("cache", *w, "--split", split, "--workers", "1")
+        flowdrive("fields", *w, "--split", split, "--workers", "1")
+    flowdrive("anchors", *w, "--k", "4")
+    flowdrive("evaluate", *w, "--agent", "human", "--split", "navtest", "--workers", "1")
+    config = [
+        "--config",
+        "manifests/experiments/ego-mlp.toml",
+        "--run",
+        "ego-mlp",
+        "--batch-size",
+        "4",
+    ]
+    assert "steps" in flowdrive("train", *w, *config, "--epochs", "1")
+    assert "up to date" in flowdrive("train", *w, *config, "--epochs", "1")
+    flowdrive("predict", *w, "--run", "ego-mlp", "--split", "navtest")
+    flowdrive("evaluate", *w, "--run", "ego-mlp", "--split", "navtest", "--workers", "1")
+    report = flowdrive("report", *w, "--table", "main")
+    assert "| Human agent | 100.0 |" in report
+    assert "| Ego status MLP |" in report and "13/13" in report
+    human = run_scores(tmp_path / "data" / "runs" / "human" / "eval" / "navtest.parquet")
+    assert human.means["epdms"] > 0.85 and human.valid == 13
+    assert (tmp_path / "data" / "reports" / "main" / "main.png").exists()
