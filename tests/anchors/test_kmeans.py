@@ -67,10 +67,11 @@ def test_run_anchors_writes_the_artifacts_and_skips_when_up_to_date(workspace: W
     assert not skipped and manifest.counts == {"samples": 11, "anchors": 3}
     anchors = np.load(folder / "anchors.npy")
     assert anchors.shape == (3, 8, 2) and anchors.dtype == np.float32
-    table = pq.read_table(folder / "anchors.parquet").to_pandas()
-    assert list(table.columns) == ["anchor", "pose", "x", "y"] and len(table) == 24
-    row = table[(table.anchor == 2) & (table.pose == 7)].iloc[0]
-    np.testing.assert_allclose([row.x, row.y], anchors[2, 7])
+    table = pq.read_table(folder / "anchors.parquet")
+    assert table.column_names == ["anchor", "pose", "x", "y"] and table.num_rows == 24
+    cols = {name: table.column(name).to_numpy() for name in table.column_names}
+    (row,) = np.flatnonzero((cols["anchor"] == 2) & (cols["pose"] == 7))
+    np.testing.assert_allclose([cols["x"][row], cols["y"][row]], anchors[2, 7])
     assert (folder / "anchors.png").stat().st_size > 1000
     written = read_manifest(folder)
     assert written is not None and written.extra["split"] == "navtrain"

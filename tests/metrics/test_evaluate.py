@@ -135,8 +135,10 @@ def test_score_vocab_one_row_per_proposal(cached: Workspace, tmp_path: Path) -> 
         "--backend",
         "serial",
     )
-    table = pq.read_table(tmp_path / "vocab.parquet").to_pandas()
-    assert len(table) == 12 and set(table["proposal"]) == {0, 1, 2}
-    first = table[table["token"] == "t0"].sort_values("proposal")
-    assert first["ep"].iloc[0] < first["ep"].iloc[1] < first["ep"].iloc[2]
-    assert table["ec"].isna().all()
+    table = pq.read_table(tmp_path / "vocab.parquet")
+    cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
+    assert table.num_rows == 12 and set(cols["proposal"]) == {0, 1, 2}
+    rows = np.flatnonzero(cols["token"] == "t0")
+    ep = cols["ep"][rows[np.argsort(cols["proposal"][rows])]]
+    assert ep[0] < ep[1] < ep[2]
+    assert np.isnan(cols["ec"]).all()
