@@ -23,6 +23,7 @@ from zarr.codecs import Crc32cCodec, ZstdCodec
 from zarr.core.sync import sync
 
 from flowdrive_pipeline import atomic
+from flowdrive_pipeline.cache.shard_reader import open_fast
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.parallel import run_items
 
@@ -106,22 +107,32 @@ class RowStore:
 
 
 class RowReader:
-    """Reads one row of many zarr arrays concurrently: one event-loop round trip per sample
-    instead of one per array (zarr's per-call overhead dominates the small arrays)."""
+    """Reads one row of many arrays. Arrays in the cache's own sharded layout go through
+    `shard_reader` (cached shard index, one pread per chunk); any other zarr array is read with
+    zarr, all of them concurrently in one event-loop round trip (zarr's per-call overhead
+    dominates the small arrays)."""
 
     def __init__(self, paths: dict[str, Path]) -> None:
+        self.fast = {name: f for name, p in paths.items() if (f := open_fast(p)) is not None}
+        slow = {name: p for name, p in paths.items() if name not in self.fast}
+
         async def open_all() -> dict[str, Any]:
             opened = await asyncio.gather(*[zarr_async.open_array(store=str(p), mode="r")
-                                            for p in paths.values()])
-            return dict(zip(paths, opened, strict=True))
+                                            for p in slow.values()])
+            return dict(zip(slow, opened, strict=True))
 
-        self.arrays = sync(open_all())
+        self.arrays = sync(open_all()) if slow else {}
+        self.order = list(paths)
 
     def read(self, row: int) -> dict[str, np.ndarray]:
         async def read_all() -> list[Any]:
             return await asyncio.gather(*[a.getitem(row) for a in self.arrays.values()])
 
-        return {name: np.asarray(v) for name, v in zip(self.arrays, sync(read_all()), strict=True)}
+        values = {name: f.row(row) for name, f in self.fast.items()}
+        if self.arrays:
+            slow = zip(self.arrays, sync(read_all()), strict=True)
+            values.update({name: np.asarray(v) for name, v in slow})
+        return {name: values[name] for name in self.order}
 
 
 def resume_or_reset(folder: Path, fingerprint: str, owned: Sequence[str],
