@@ -22,3 +22,9 @@ WorkersOption = Annotated[
 SplitOption = Annotated[
     str, typer.Option("--split", help="Split manifest name under manifests/splits/.")
 ]
+
+
+def per_scene_summary(label: str, counts: dict[str, int], computed: int, folder: Path) -> str:
+    """The closing line of a per-scene stage (cache, fields): valid/total, computed, failed."""
+    return (f"{label}: {counts['valid']}/{counts['scenes']} valid, {computed} computed, "
+            f"{counts['failed']} failed -> {folder}")  # fmt: skip

@@ -13,7 +13,12 @@ import typer
 
 from flowdrive_pipeline.cache.stage import CacheConfig, run_cache
 from flowdrive_pipeline.cache.verify import verify_cache
-from flowdrive_pipeline.cli_common import RayAddressOption, WorkersOption, WorkspaceOption
+from flowdrive_pipeline.cli_common import (
+    RayAddressOption,
+    WorkersOption,
+    WorkspaceOption,
+    per_scene_summary,
+)
 from flowdrive_pipeline.config import load_stage_config
 from flowdrive_pipeline.workspace import Workspace
 
@@ -49,8 +54,6 @@ def cache(
     if result.skipped:
         typer.echo(f"cache {split}: up to date ({folder})")
         return
-    counts = result.manifest.counts
-    typer.echo(f"cache {split}: {counts['valid']}/{counts['scenes']} valid, "
-               f"{result.computed} computed, {counts['failed']} failed -> {folder}")
+    typer.echo(per_scene_summary(f"cache {split}", result.manifest.counts, result.computed, folder))
     for token, reason in list(result.failures.items())[:10]:
         typer.echo(f"  failed {token}: {reason}")

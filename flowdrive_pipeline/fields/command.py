@@ -11,7 +11,12 @@ from typing import Annotated
 
 import typer
 
-from flowdrive_pipeline.cli_common import RayAddressOption, WorkersOption, WorkspaceOption
+from flowdrive_pipeline.cli_common import (
+    RayAddressOption,
+    WorkersOption,
+    WorkspaceOption,
+    per_scene_summary,
+)
 from flowdrive_pipeline.config import load_stage_config
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.fields.stage import FieldsConfig, cached_scenes, fields_param_id, run_fields
@@ -57,5 +62,4 @@ def fields(
         typer.echo(f"fields {param_id}: up to date ({folder})")
         return
     counts = result.manifest.counts
-    typer.echo(f"fields {param_id}: {counts['valid']}/{counts['scenes']} valid, "
-               f"{result.computed} computed, {counts['failed']} failed -> {folder}")
+    typer.echo(per_scene_summary(f"fields {param_id}", counts, result.computed, folder))

@@ -19,6 +19,7 @@ from typing import Literal
 
 import numpy as np
 
+from flowdrive_pipeline.geometry import normalize_angle
 from flowdrive_pipeline.synth.render_map import Material, RenderMap, rasterize_materials
 from flowdrive_pipeline.synth.rigs import LIDAR2EGO
 
@@ -62,7 +63,7 @@ def box_columns(boxes: np.ndarray, azimuth_steps: int) -> list[np.ndarray]:
     corners = _footprint(boxes)  # (N, 4, 2)
     centre_azimuth = np.arctan2(boxes[:, 1], boxes[:, 0])  # (N,)
     rel = np.arctan2(corners[..., 1], corners[..., 0]) - centre_azimuth[:, None]  # (N, 4)
-    rel = (rel + np.pi) % (2.0 * np.pi) - np.pi
+    rel = normalize_angle(rel)
     step = 2.0 * np.pi / azimuth_steps
     lo = np.floor((centre_azimuth + rel.min(1)) / step).astype(np.int64) - 1  # (N,)
     hi = np.ceil((centre_azimuth + rel.max(1)) / step).astype(np.int64) + 1
