@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from flowdrive_pipeline.cache.features import camera_feature
+from flowdrive_pipeline.cache.image_codec import camera_codec
 from flowdrive_pipeline.cache.store import CacheStore
 
 
@@ -88,23 +89,27 @@ def disk_bytes(folder: Path) -> tuple[int, int]:
     return sum(p.stat().st_size for p in files), len(files)
 
 
-def bench_ours(root: Path, samples: list[dict], reads: np.ndarray) -> dict[str, float]:
-    store = CacheStore(root / "ours")
+def bench_ours(root: Path, samples: list[dict], reads: np.ndarray, camera: str,
+               level: int) -> dict[str, float]:
+    """Our store with the camera coded `camera` at `level` (image_codec.CAMERA_CODECS)."""
+    store = CacheStore(root / f"ours-{camera}-{level}")
     store.folder.mkdir(parents=True)
     t0 = time.perf_counter()
-    store.create(len(samples), shard_size=1024)
+    store.create(len(samples), shard_size=1024, codecs={"camera": camera_codec(camera, level)})
     for start in range(0, len(samples), 256):  # the stage flushes every 256 samples
         batch = samples[start : start + 256]
         store.write_rows(list(range(start, start + len(batch))), batch)
     write_s = time.perf_counter() - t0
     reader = store.reader()  # what CacheDataset uses: all arrays of a row read concurrently
     t0 = time.perf_counter()
+    camera_error = 0
     for row in reads:
-        reader.read(int(row))
+        got = reader.read(int(row))["camera"].astype(np.int16)
+        camera_error = max(camera_error, int(np.abs(got - samples[row]["camera"]).max()))
     read_s = time.perf_counter() - t0
     size, files = disk_bytes(store.folder)
     return {"write": len(samples) / write_s, "read": len(reads) / read_s, "mb": size / 1e6,
-            "files": files}
+            "files": files, "max_err": camera_error}
 
 
 def bench_navsim(root: Path, samples: list[dict], reads: np.ndarray) -> dict[str, float]:
@@ -149,18 +154,20 @@ def main() -> None:
         source = f"{args.workspace} cache {args.split}"
     args.samples = len(samples)
     reads = rng.integers(0, args.samples, args.reads)
+    formats = [("webp-lossless", 2), ("webp-lossless", 0), ("jpeg", 95), ("zstd", 3)]
     with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
-        ours = bench_ours(Path(tmp), samples, reads)
+        results = {f"ours, camera {fmt}-{level}": bench_ours(Path(tmp), samples, reads, fmt, level)
+                   for fmt, level in formats}
         navsim = bench_navsim(Path(tmp), samples, reads)
     print(f"{args.samples} samples ({source}), {args.reads} random whole-sample reads")
-    print(f"{'':22s}{'ours (zarr)':>14s}{'navsim (gz pkl)':>17s}{'ratio':>9s}")
-    rows = [("write samples/s", "write", ours["write"] / navsim["write"]),
-            ("random read samples/s", "read", ours["read"] / navsim["read"]),
-            ("disk MB", "mb", navsim["mb"] / ours["mb"]),
-            ("files", "files", navsim["files"] / max(ours["files"], 1))]
-    for label, key, ratio in rows:
-        print(f"{label:22s}{ours[key]:14.1f}{navsim[key]:17.1f}{ratio:8.1f}x")
-    print("(ratios: ours faster / smaller / fewer files)")
+    print(f"{'format':28s}{'write/s':>9s}{'read/s':>9s}{'disk MB':>9s}{'files':>7s}"
+          f"{'max err':>9s}{'read x':>8s}{'smaller x':>11s}")
+    print(f"{'navsim gzip pickle':28s}{navsim['write']:9.1f}{navsim['read']:9.1f}"
+          f"{navsim['mb']:9.2f}{navsim['files']:7d}")
+    for name, r in results.items():
+        print(f"{name:28s}{r['write']:9.1f}{r['read']:9.1f}{r['mb']:9.2f}{r['files']:7d}"
+              f"{r['max_err']:9d}{r['read'] / navsim['read']:7.1f}x{navsim['mb'] / r['mb']:10.1f}x")
+    print("(x: ours faster / smaller than navsim; max err: largest camera pixel error read back)")
 
 
 if __name__ == "__main__":

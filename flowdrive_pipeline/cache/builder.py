@@ -42,6 +42,11 @@ class CacheSample:
     metric: Any = None  # metrics.metric_cache.MetricCache, or None when not built
 
 
+def sample_parts(sample: CacheSample) -> tuple[dict[str, np.ndarray], Any]:
+    """`rows.fill_rows` parts: the arrays (encoded in the worker) and the metric cache."""
+    return sample.arrays, sample.metric
+
+
 def check_scene(scene: Scene, log_path: str) -> None:
     """Reject scenes whose poses or ego state are not finite (they would poison every target)."""
     for frame in scene.frames:

@@ -3,6 +3,7 @@
     flowdrive cache --split navtrain
     flowdrive cache --split navtest --backend ray --address auto
     flowdrive cache --split navtrain --verify
+    flowdrive cache --split navtrain --camera-codec jpeg --camera-level 95
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ def cache(
     address: RayAddressOption = None,
     max_failure_rate: Annotated[float | None, typer.Option(help="Fail above this rate.")] = None,
     shard_size: Annotated[int | None, typer.Option(help="Samples per shard file.")] = None,
+    camera_codec: Annotated[str | None, typer.Option(
+        help="webp-lossless (bit-exact), jpeg (lossy) or zstd (fastest reads).")] = None,
+    camera_level: Annotated[int | None, typer.Option(
+        help="webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: level 1-22.")] = None,
     no_metric_cache: Annotated[bool, typer.Option("--no-metric-cache",
                                                   help="Skip the metric cache.")] = False,
     verify: Annotated[bool, typer.Option("--verify", help="Re-read every sample.")] = False,
@@ -47,6 +52,7 @@ def cache(
     config = load_stage_config(CacheConfig, "cache", {
         "split": split, "backend": backend, "workers": workers, "ray_address": address,
         "max_failure_rate": max_failure_rate, "shard_size": shard_size,
+        "camera_codec": camera_codec, "camera_level": camera_level,
         "metric_cache": False if no_metric_cache else None,
     })
     result = run_cache(config, ws)

@@ -5,6 +5,9 @@ Shared by `cache` and `fields`: row i of every array belongs to row i of the cac
 replaced (atomically) only after the row's data is on disk, so no partially written sample is
 ever read as valid. `progress.json` holds the fingerprint of the work in progress, so a restart
 with the same fingerprint resumes and anything else starts afresh.
+
+zarr creates the arrays (metadata); chunks are encoded by the workers and spliced into shards
+by `cache/shards.py`, which also serves the reads.
 """
 
 from __future__ import annotations
@@ -12,18 +15,19 @@ from __future__ import annotations
 import asyncio
 import json
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zarr
 import zarr.api.asynchronous as zarr_async
+from zarr.abc.codec import ArrayBytesCodec, BytesBytesCodec
 from zarr.codecs import Crc32cCodec, ZstdCodec
 from zarr.core.sync import sync
 
 from flowdrive_pipeline import atomic
-from flowdrive_pipeline.cache.shard_reader import open_fast
+from flowdrive_pipeline.cache.shards import ChunkCodec, ShardedRows, open_rows
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.parallel import run_items
 
@@ -31,14 +35,20 @@ VALID = "valid.npy"
 PROGRESS = "progress.json"
 # group -> array -> (per-sample shape, dtype)
 Schema = dict[str, dict[str, tuple[tuple[int, ...], str]]]
+# what a worker's result splits into: (arrays of one sample, anything else the stage keeps)
+Parts = Callable[[Any], tuple[dict[str, np.ndarray], Any]]
+Chunks = dict[str, bytes]  # array name -> encoded chunk of one sample
 # Small per-sample arrays get 8x larger shards so that they stay few files.
 _SMALL_BYTES = 64 * 1024
 _SMALL_SHARD_FACTOR = 8
 
 
-def _shard_rows(shape: tuple[int, ...], dtype: str, shard_size: int) -> int:
+def _shard_rows(shape: tuple[int, ...], dtype: str, shard_size: int, n: int) -> int:
+    """Rows per shard; never more than the array has, as every shard's index is written whole
+    (16 bytes per row) even when the shard holds fewer rows."""
     nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
-    return shard_size * _SMALL_SHARD_FACTOR if nbytes < _SMALL_BYTES else shard_size
+    rows = shard_size * _SMALL_SHARD_FACTOR if nbytes < _SMALL_BYTES else shard_size
+    return max(1, min(rows, n))
 
 
 class RowStore:
@@ -48,17 +58,23 @@ class RowStore:
         self.folder = Path(folder)
         self.schema = schema
 
-    def create(self, n: int, shard_size: int) -> None:
-        """Fresh empty arrays of `n` rows, replacing any earlier content; nothing valid."""
+    def create(self, n: int, shard_size: int,
+               codecs: Mapping[str, ArrayBytesCodec | BytesBytesCodec] | None = None) -> None:
+        """Fresh empty arrays of `n` rows, replacing any earlier content; nothing valid.
+        `codecs` replaces zstd level 3 for the named arrays: a compressor after the raw bytes,
+        or a serializer such as the image codec. A CRC32C always follows."""
+        codecs = codecs or {}
         for group_name, arrays in self.schema.items():
             group = zarr.open_group(self.folder / group_name, mode="w")
             for name, (shape, dtype) in arrays.items():
-                rows = _shard_rows(shape, dtype, shard_size)
-                group.create_array(
-                    name, shape=(n, *shape), dtype=dtype, chunks=(1, *shape),
-                    shards=(rows, *shape), compressors=[ZstdCodec(level=3), Crc32cCodec()],
-                    fill_value=0,
-                )
+                rows = _shard_rows(shape, dtype, shard_size, n)
+                codec = codecs.get(name, ZstdCodec(level=3))
+                if isinstance(codec, ArrayBytesCodec):
+                    chain = {"serializer": codec, "compressors": [Crc32cCodec()]}
+                else:
+                    chain = {"compressors": [codec, Crc32cCodec()]}
+                group.create_array(name, shape=(n, *shape), dtype=dtype, chunks=(1, *shape),
+                                   shards=(rows, *shape), fill_value=0, **chain)
         self.write_valid(np.zeros(n, bool))
 
     def valid(self) -> np.ndarray:
@@ -79,24 +95,36 @@ class RowStore:
                 out[name] = group[name]  # type: ignore[assignment]
         return out
 
+    def sharded(self) -> dict[str, ShardedRows]:
+        """Direct access to every array (DataError if one is not in the layout we create)."""
+        out: dict[str, ShardedRows] = {}
+        for name, path in self.array_paths().items():
+            rows = open_rows(path)
+            if rows is None:
+                raise DataError(path, "not in the cache's sharded layout; delete the folder "
+                                "and rerun the stage")
+            out[name] = rows
+        return out
+
+    def chunk_codecs(self) -> dict[str, ChunkCodec]:
+        """Picklable per-array encoders, for workers to encode their own samples."""
+        return {name: rows.codec for name, rows in self.sharded().items()}
+
+    def write_chunks(self, rows: Sequence[int], chunks: Sequence[Chunks]) -> None:
+        """Store encoded samples at `rows`; each touched shard is rewritten once, atomically."""
+        for name, array in self.sharded().items():
+            array.write_chunks({int(row): sample[name]
+                                for row, sample in zip(rows, chunks, strict=True)})
+
     def write_rows(self, rows: Sequence[int], samples: Sequence[dict[str, np.ndarray]]) -> None:
-        """Write samples at `rows`, one slice write per run of consecutive rows."""
-        order = np.argsort(rows)
-        rows_sorted = np.asarray(rows)[order]
-        runs = np.split(np.arange(len(rows_sorted)), np.flatnonzero(np.diff(rows_sorted) != 1) + 1)
-        for name, array in self.arrays("r+").items():
-            for run in runs:
-                if len(run) == 0:
-                    continue
-                block = np.stack([samples[order[k]][name] for k in run])  # (R, ...)
-                start = int(rows_sorted[run[0]])
-                array[start : start + len(run)] = block
+        """Encode samples here and store them at `rows`."""
+        codecs = self.chunk_codecs()
+        self.write_chunks(rows, [encode_sample(codecs, s) for s in samples])
 
     def read_row(self, row: int,
                  arrays: dict[str, zarr.Array] | None = None) -> dict[str, np.ndarray]:
         arrays = arrays or self.arrays()
         return {name: np.asarray(array[row]) for name, array in arrays.items()}
-
 
     def array_paths(self) -> dict[str, Path]:
         return {name: self.folder / group / name for group, arrays in self.schema.items()
@@ -108,12 +136,12 @@ class RowStore:
 
 class RowReader:
     """Reads one row of many arrays. Arrays in the cache's own sharded layout go through
-    `shard_reader` (cached shard index, one pread per chunk); any other zarr array is read with
+    `shards` (cached shard index, one pread per chunk); any other zarr array is read with
     zarr, all of them concurrently in one event-loop round trip (zarr's per-call overhead
     dominates the small arrays)."""
 
     def __init__(self, paths: dict[str, Path]) -> None:
-        self.fast = {name: f for name, p in paths.items() if (f := open_fast(p)) is not None}
+        self.fast = {name: f for name, p in paths.items() if (f := open_rows(p)) is not None}
         slow = {name: p for name, p in paths.items() if name not in self.fast}
 
         async def open_all() -> dict[str, Any]:
@@ -155,40 +183,46 @@ def resume_or_reset(folder: Path, fingerprint: str, owned: Sequence[str],
     return False
 
 
+def encode_sample(codecs: dict[str, ChunkCodec], arrays: dict[str, np.ndarray]) -> Chunks:
+    return {name: codec.encode(np.asarray(arrays[name])) for name, codec in codecs.items()}
+
+
 def fill_rows(
     store: RowStore,
     fn: Callable[[Any], Any],
     items: Sequence[tuple[int, Any]],
     *,
-    arrays_of: Callable[[Any], dict[str, np.ndarray]],
+    parts: Parts,
     flush_every: int,
     run_kwargs: dict[str, Any],
     before_valid: Callable[[list[Any]], None] | None = None,
     on_flush: Callable[[int], None] | None = None,
 ) -> tuple[dict[int, str], int]:
-    """Run `fn` on every (row, item) not yet valid, flushing every `flush_every` results:
-    arrays, then `before_valid(results)` (e.g. the metric cache), then the valid mask.
+    """Run `fn` on every (row, item) not yet valid; the worker splits its result with `parts`
+    (picklable) and encodes the arrays. Every `flush_every` results: chunks, then
+    `before_valid(extras)` (e.g. the metric cache), then the valid mask.
     Returns (row -> failure reason, rows written)."""
     valid = store.valid()
     todo = [(row, item) for row, item in items if not valid[row]]
     failures: dict[int, str] = {}
-    buffer: list[tuple[int, Any]] = []
+    buffer: list[tuple[int, tuple[Chunks, Any]]] = []
     written = 0
 
     def flush() -> int:
         if not buffer:
             return 0
         rows = [row for row, _ in buffer]
-        store.write_rows(rows, [arrays_of(value) for _, value in buffer])
+        store.write_chunks(rows, [chunks for _, (chunks, _) in buffer])
         if before_valid is not None:
-            before_valid([value for _, value in buffer])
+            before_valid([extra for _, (_, extra) in buffer])
         valid[rows] = True
         store.write_valid(valid)
         count = len(buffer)
         buffer.clear()
         return count
 
-    for outcome in run_items(_RowCall(fn), todo, **run_kwargs):
+    call = _EncodedRowCall(fn, parts, store.chunk_codecs())
+    for outcome in run_items(call, todo, **run_kwargs):
         row = outcome.item[0]
         if not outcome.ok:
             failures[row] = outcome.error or "unknown error"
@@ -202,11 +236,18 @@ def fill_rows(
     return failures, written
 
 
-class _RowCall:
-    """Picklable `(row, item) -> fn(item)`."""
+def arrays_only(arrays: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], None]:
+    """`parts` for workers that return just the arrays."""
+    return arrays, None
 
-    def __init__(self, fn: Callable[[Any], Any]) -> None:
-        self.fn = fn
 
-    def __call__(self, row_item: tuple[int, Any]) -> Any:
-        return self.fn(row_item[1])
+class _EncodedRowCall:
+    """Picklable `(row, item) -> (encoded chunks, extra)` run in the worker."""
+
+    def __init__(self, fn: Callable[[Any], Any], parts: Parts,
+                 codecs: dict[str, ChunkCodec]) -> None:
+        self.fn, self.parts, self.codecs = fn, parts, codecs
+
+    def __call__(self, row_item: tuple[int, Any]) -> tuple[Chunks, Any]:
+        arrays, extra = self.parts(self.fn(row_item[1]))
+        return encode_sample(self.codecs, arrays), extra

@@ -12,11 +12,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from flowdrive_pipeline import atomic
-from flowdrive_pipeline.cache.builder import BUILDER_VERSION, CacheSample, SampleBuilder
+from flowdrive_pipeline.cache.builder import BUILDER_VERSION, SampleBuilder, sample_parts
+from flowdrive_pipeline.cache.image_codec import CAMERA_CODECS, camera_codec, check_format
 from flowdrive_pipeline.cache.rows import PROGRESS, fill_rows, resume_or_reset
 from flowdrive_pipeline.cache.store import FEATURES, SCENES, TARGETS, CacheStore
 from flowdrive_pipeline.config import as_params
@@ -36,6 +38,8 @@ RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failu
 class CacheConfig:
     split: str = "navtrain"  # split manifest name under manifests/splits/
     shard_size: int = 1024  # samples per shard file of the large arrays (small ones: 8x)
+    camera_codec: str = "webp-lossless"  # webp-lossless (bit-exact), jpeg (lossy) or zstd
+    camera_level: int = 2  # webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: 1-22
     flush_every: int = 256  # samples buffered per flush (arrays, one metric shard, valid mask)
     max_failure_rate: float = 0.1  # stage fails when more scenes than this fraction fail
     metric_cache: bool = True  # also build the per-scene metric cache for `evaluate`
@@ -48,6 +52,10 @@ class CacheConfig:
             raise ConfigError("cache: shard_size and flush_every must be >= 1")
         if not 0.0 <= self.max_failure_rate <= 1.0:
             raise ConfigError("cache: max_failure_rate must be in [0, 1]")
+        try:
+            check_format(self.camera_codec, self.camera_level, CAMERA_CODECS)
+        except ValueError as error:
+            raise ConfigError(f"cache: camera_codec/camera_level: {error}") from None
         if self.backend not in BACKENDS:
             raise ConfigError(f"cache: backend must be one of {', '.join(BACKENDS)}")
 
@@ -110,13 +118,15 @@ def run_cache(
         return CacheResult(expected, skipped=True)
     store = CacheStore(folder)
     resume_or_reset(folder, expected.fingerprint, OWNED,
-                    lambda: store.create_for(scenes, config.shard_size))
+                    lambda: store.create_for(
+                        scenes, config.shard_size,
+                        camera_codec(config.camera_codec, config.camera_level)))
     from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
 
     metric_store = MetricCacheStore(workspace.metric_cache_dir(config.split))
 
-    def write_metric(samples: list[CacheSample]) -> None:
-        metrics = [s.metric for s in samples if s.metric is not None]
+    def write_metric(metrics: list[Any]) -> None:
+        metrics = [m for m in metrics if m is not None]
         if metrics:
             metric_store.write_shard(metrics)
 
@@ -125,7 +135,7 @@ def run_cache(
                   "progress": progress}
     row_failures, written = fill_rows(
         store, SampleBuilder(workspace, metric_cache=config.metric_cache),
-        list(enumerate(scenes)), arrays_of=lambda s: s.arrays, flush_every=config.flush_every,
+        list(enumerate(scenes)), parts=sample_parts, flush_every=config.flush_every,
         run_kwargs=run_kwargs, before_valid=write_metric, on_flush=on_flush)
     failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}
     return _finish(config, folder, expected, store.valid(), failures, written)
@@ -141,7 +151,8 @@ def _finish(config: CacheConfig, folder: Path, expected: Manifest, valid: np.nda
     expected.extra = {
         "lidar_bev": "uint8 counts of points with z > 0.2 m per 0.25 m cell, clipped at 5; "
                      "divide by 5 for TransFuser's [0, 1] feature",
-        "camera": "uint8 RGB, L0|F0|R0 crops resized to 1024x256",
+        "camera": "uint8 RGB, L0|F0|R0 crops resized to 1024x256; chunks coded "
+                  f"{config.camera_codec} (level {config.camera_level})",
         "bev_semantic": "row i: x in [i, i+1)*0.25 m; column j: y in [j-128, j-127)*0.25 m",
         "runtime": {k: v for k, v in as_params(config).items() if k in RUNTIME_PARAMS},
     }

@@ -1,7 +1,8 @@
 """The cache's on-disk form: sharded zarr v3 arrays, a scene index and a valid mask.
 
-    data/cache/<split>/features.zarr   camera (N, 3, 256, 1024) uint8, lidar_bev (N, 1, 256, 256)
-                                       uint8 counts 0..5, status (N, 8) f32
+    data/cache/<split>/features.zarr   camera (N, 3, 256, 1024) uint8 (each chunk one
+                                       lossless WebP; JPEG or zstd when configured),
+                                       lidar_bev (N, 1, 256, 256) uint8 counts 0..5, status (N, 8)
     data/cache/<split>/targets.zarr    trajectory (N, 8, 3) f32, agent_states (N, 30, 5) f32,
                                        agent_labels (N, 30) bool, bev_semantic (N, 128, 256) uint8
     data/cache/<split>/scenes.parquet  row i describes row i of every array
@@ -17,8 +18,10 @@ from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+from zarr.abc.codec import ArrayBytesCodec, BytesBytesCodec
 
 from flowdrive_pipeline import atomic
+from flowdrive_pipeline.cache.image_codec import ImageCodec
 from flowdrive_pipeline.cache.rows import VALID, RowStore, Schema
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, read_manifest
@@ -65,9 +68,11 @@ class CacheStore(RowStore):
     def __init__(self, folder: Path) -> None:
         super().__init__(folder, SCHEMA)
 
-    def create_for(self, scenes: list[Scene], shard_size: int) -> None:
-        """Fresh empty arrays for `scenes` and their scene index."""
-        self.create(len(scenes), shard_size)
+    def create_for(self, scenes: list[Scene], shard_size: int,
+                   camera: ArrayBytesCodec | BytesBytesCodec | None = None) -> None:
+        """Fresh empty arrays for `scenes` and their scene index; the camera's codec is
+        `camera` (default: one lossless WebP per chunk)."""
+        self.create(len(scenes), shard_size, {"camera": camera or ImageCodec()})
         atomic.write_parquet(self.folder / SCENES, scene_index(scenes))
 
     def scenes(self) -> pa.Table:

@@ -35,14 +35,14 @@ def verify_cache(workspace: Workspace, split: str, progress: bool = True) -> dic
     store = CacheStore(workspace.cache_dir(split))
     tokens = store.tokens()
     valid = store.valid()
-    arrays = store.arrays()
+    reader = store.reader()  # CRC-checked direct reads
     manifest = read_manifest(store.folder)
     with_metric = manifest is None or bool(manifest.params.get("metric_cache", True))
     metric_tokens = _metric_tokens(workspace, split) if with_metric else set()
     corrupt: dict[str, str] = {}
     for row in tqdm(np.flatnonzero(valid), desc=f"verify {split}", disable=not progress):
         try:
-            problem = _row_problem(store.read_row(int(row), arrays))
+            problem = _row_problem(reader.read(int(row)))
         except DECODE_ERRORS as exc:
             problem = f"unreadable ({type(exc).__name__}: {exc})"
         if problem is None and with_metric and tokens[row] not in metric_tokens:

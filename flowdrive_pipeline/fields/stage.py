@@ -14,7 +14,14 @@ from dataclasses import dataclass
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.cache.builder import load_map_cached
-from flowdrive_pipeline.cache.rows import PROGRESS, RowStore, Schema, fill_rows, resume_or_reset
+from flowdrive_pipeline.cache.rows import (
+    PROGRESS,
+    RowStore,
+    Schema,
+    arrays_only,
+    fill_rows,
+    resume_or_reset,
+)
 from flowdrive_pipeline.cache.store import require_cache
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
@@ -141,7 +148,7 @@ def run_fields(config: FieldsConfig, workspace: Workspace, *, scenes: list[Scene
                   "desc": f"fields {param_id}", "ray_address": config.ray_address or None,
                   "progress": progress}
     row_failures, written = fill_rows(store, FieldBuilder(workspace, config.field_params()),
-                                      list(enumerate(scenes)), arrays_of=lambda a: a,
+                                      list(enumerate(scenes)), parts=arrays_only,
                                       flush_every=config.flush_every, run_kwargs=run_kwargs)
     failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}
     atomic.write_json(folder / PROGRESS,

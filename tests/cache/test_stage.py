@@ -12,7 +12,7 @@ from flowdrive_pipeline.cache.dataset import CacheDataset
 from flowdrive_pipeline.cache.stage import CacheConfig, run_cache
 from flowdrive_pipeline.cache.store import CacheStore
 from flowdrive_pipeline.cache.verify import verify_cache
-from flowdrive_pipeline.errors import DataError, StageFailed
+from flowdrive_pipeline.errors import ConfigError, DataError, StageFailed
 from flowdrive_pipeline.navsim.scene import EgoStatus, Scene
 from flowdrive_pipeline.workspace import Workspace
 
@@ -76,6 +76,26 @@ def test_changed_parameter_rebuilds(workspace: Workspace, tiny_world: World) -> 
     other = run_cache(dataclasses.replace(CONFIG, shard_size=4), workspace, scenes=scenes,
                       progress=False)
     assert not other.skipped and other.computed == 2
+
+
+def test_jpeg_camera_is_opt_in_close_and_recorded(workspace: Workspace,
+                                                 tiny_world: World) -> None:
+    scenes = tiny_world(2)
+    config = dataclasses.replace(CONFIG, camera_codec="jpeg", camera_level=95)
+    result = run_cache(config, workspace, scenes=scenes, progress=False)
+    assert result.manifest.params["camera_codec"] == "jpeg"
+    assert "jpeg (level 95)" in result.manifest.extra["camera"]
+    direct = SampleBuilder(workspace, metric_cache=False)(scenes[0]).arrays["camera"]
+    stored = CacheStore(workspace.cache_dir("navtrain")).read_row(0)["camera"]
+    assert np.abs(stored.astype(int) - direct).mean() < 3.0  # lossy, but close
+    lossless = run_cache(CONFIG, workspace, scenes=scenes, progress=False)
+    assert not lossless.skipped  # the codec is part of the fingerprint
+
+
+@pytest.mark.parametrize("codec,level", [("png", 1), ("webp-lossless", 9), ("jpeg", 101)])
+def test_bad_camera_codec_is_a_config_error(codec: str, level: int) -> None:
+    with pytest.raises(ConfigError, match="camera_codec"):
+        CacheConfig(camera_codec=codec, camera_level=level).validate()
 
 
 def _corrupt_inputs(workspace: Workspace, scenes: list[Scene]) -> list[Scene]:
