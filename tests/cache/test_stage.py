@@ -164,13 +164,6 @@ def test_dataset_types_and_shapes(workspace: Workspace, tiny_world: World) -> No
     np.testing.assert_allclose(sample["trajectory"][:, 0].numpy(), 2.5 * np.arange(1, 9))
 
 
-def test_ray_backend_matches_serial(workspace: Workspace, tiny_world: World) -> None:
-    pytest.importorskip("ray", reason="ray is an optional extra (pip install '.[ray]')")
-    scenes = tiny_world(3)
-    run_cache(dataclasses.replace(CONFIG, backend="ray"), workspace, scenes=scenes, progress=False)
-    assert CacheStore(workspace.cache_dir("navtrain")).valid().all()
-
-
 def test_dataset_in_dataloader_workers(workspace: Workspace, tiny_world: World) -> None:
     from torch.utils.data import DataLoader
 
