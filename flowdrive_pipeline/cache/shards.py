@@ -22,7 +22,7 @@ import os
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 from numcodecs import CRC32C, Zstd
@@ -33,6 +33,7 @@ from flowdrive_pipeline.cache.image_codec import decode_image, encode_image
 
 EMPTY = np.uint64(2**64 - 1)  # offset/nbytes of a chunk that was never written (spec)
 _CRC = CRC32C()
+_ZSTD = Zstd()  # decoding needs no level
 _ZSTD_CHAIN = ("bytes", "zstd", "crc32c")
 _IMAGE_CHAIN = (IMAGE_CODEC, "crc32c")
 
@@ -59,7 +60,7 @@ class ChunkCodec:
         if self.chain == _IMAGE_CHAIN:
             return decode_image(data, shape)
         out = np.empty(shape, dtype)  # writable, so torch.from_numpy is safe
-        Zstd().decode(data, out=out)
+        _ZSTD.decode(data, out=out)
         return out
 
 
@@ -78,35 +79,32 @@ class ShardedRows:
     def _shard_file(self, shard: int) -> Path:
         return self.path.joinpath("c", str(shard), *["0"] * (len(self.shape) - 1))
 
-    def _shard_index(self, shard: int) -> tuple[Path, np.ndarray | None]:
-        """(file, (shard_rows, 2) offsets/nbytes or None when the shard was never written),
-        re-read when the file changed on disk."""
-        file = self._shard_file(shard)
-        try:
-            stat = file.stat()
-        except FileNotFoundError:
-            self._index.pop(shard, None)
-            return file, None
+    def _shard_index(self, shard: int, f: BinaryIO) -> np.ndarray:
+        """(shard_rows, 2) offsets/nbytes of the open shard file `f`, cached until the file
+        is replaced (the stamp comes from the open descriptor, so index and data agree)."""
+        stat = os.fstat(f.fileno())
         stamp = (stat.st_ino, stat.st_mtime_ns, stat.st_size)
         cached = self._index.get(shard)
         if cached is None or cached[0] != stamp:
             size = self.shard_rows * 16 + 4  # uint64 pairs + crc32c
-            with open(file, "rb") as f:
-                f.seek(-size, os.SEEK_END)
-                raw = _CRC.decode(f.read(size))
+            raw = _CRC.decode(os.pread(f.fileno(), size, stat.st_size - size))
             cached = (stamp, np.frombuffer(raw, "<u8").reshape(self.shard_rows, 2))
             self._index[shard] = cached
-        return file, cached[1]
+        return cached[1]
 
     def row(self, i: int) -> np.ndarray:
         """Row `i` (shape[1:]); the fill value for a row never written."""
         shard, within = divmod(i, self.shard_rows)
-        file, index = self._shard_index(shard)
-        offset, nbytes = index[within] if index is not None else (EMPTY, EMPTY)
-        if offset == EMPTY:
+        encoded = None
+        try:
+            with open(self._shard_file(shard), "rb") as f:
+                offset, nbytes = self._shard_index(shard, f)[within]
+                if offset != EMPTY:
+                    encoded = os.pread(f.fileno(), int(nbytes), int(offset))
+        except FileNotFoundError:  # a shard never written
+            pass
+        if encoded is None:
             return np.full(self.shape[1:], self.fill_value, self.dtype)
-        with open(file, "rb") as f:
-            encoded = os.pread(f.fileno(), int(nbytes), int(offset))
         return self.codec.decode(encoded, self.shape[1:], self.dtype)
 
     def write_chunks(self, chunks: dict[int, bytes]) -> None:
@@ -120,10 +118,12 @@ class ShardedRows:
             self._rewrite_shard(shard, updates)
 
     def _rewrite_shard(self, shard: int, updates: dict[int, bytes]) -> None:
-        file, index = self._shard_index(shard)
+        file = self._shard_file(shard)
         blobs: list[bytes | None] = [None] * self.shard_rows
-        if index is not None:
-            data = file.read_bytes()
+        if file.exists():
+            with open(file, "rb") as f:
+                index = self._shard_index(shard, f)
+                data = f.read()
             for k, (offset, nbytes) in enumerate(index):
                 if offset != EMPTY:
                     blobs[k] = data[int(offset) : int(offset + nbytes)]
