@@ -6,7 +6,8 @@ NAVSIM's dataset cache (navsim_v2_metrics.md §5) writes, per sample and per bui
 Both formats get the same synthetic samples (1920x1080 frames with sensor noise, JPEG
 round-tripped and run through our camera feature builder; sparse LiDAR counts;
 piecewise-constant BEV semantics); we measure write throughput, random whole-sample
-read throughput and disk size.
+read throughput and disk size, for each camera codec of ours (image_codec.CAMERA_CODECS).
+Writes here encode in this one process, as navsim's do; the cache stage encodes in its workers.
 
     .venv/bin/python benchmarks/cache.py [--samples 48] [--reads 48] [--workspace data]
 """

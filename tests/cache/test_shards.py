@@ -49,10 +49,11 @@ def test_a_corrupt_chunk_raises(tmp_path: Path) -> None:
         open_rows(tmp_path / "a").row(0)
 
 
-def test_written_chunks_read_back_by_zarr_and_directly(tmp_path: Path) -> None:
-    array = make_array(tmp_path / "a", (10, 3, 5), "float32")
+@pytest.mark.parametrize("dtype", ["uint8", "float32", "bool", "int64"])
+def test_written_chunks_read_back_by_zarr_and_directly(tmp_path: Path, dtype: str) -> None:
+    array = make_array(tmp_path / "a", (10, 3, 5), dtype)
     rows = open_rows(tmp_path / "a")
-    data = np.random.default_rng(1).normal(size=(10, 3, 5)).astype(np.float32)
+    data = (np.random.default_rng(1).normal(size=(10, 3, 5)) * 50).astype(dtype)
     rows.write_chunks({i: rows.codec.encode(data[i]) for i in (0, 2, 5)})
     rows.write_chunks({1: rows.codec.encode(data[1]), 2: rows.codec.encode(data[7])})
     expected = np.zeros_like(data)
