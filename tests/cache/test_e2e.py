@@ -56,6 +56,9 @@ def test_stages_through_the_cli(world: Path, tmp_path: Path) -> None:
     assert "20/20 valid" in _run("cache", *w)
     assert "up to date" in _run("cache", *w)
     assert "0 corrupt" in _run("cache", "--verify", *w)
+    bad = CliRunner().invoke(_app(), ["cache", *w, "--camera-codec", "png"])
+    assert bad.exit_code != 0 and "camera_codec" in str(bad.exception)
+    assert "up to date" in _run("cache", *w)  # the refused run changed nothing
     assert "k=20: 20 GT" in _run("anchors", "--k", "20", *w)
     assert np.load(ws.anchors_dir(20) / "anchors.npy").shape == (20, 8, 2)
     assert "up to date" in _run("anchors", "--k", "20", *w)
