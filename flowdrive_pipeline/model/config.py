@@ -71,8 +71,14 @@ class PlannerConfig:
     infer_t_start: int = 20  # inference: noise the anchors to t=20, then DDIM 20 -> 10 -> 0
     infer_steps: int = 2
     residual_base: str = "anchor"  # first layer x0 = anchor + offset ("noisy": DiffusionDrive)
-    positive: str = "anchor"  # y_k: mode of the anchor nearest the GT (DiffusionDrive), or
-    # "prediction": the mode whose predicted trajectory is nearest the GT (eq. 10 as printed)
+    # y_k of eq. 10: "anchor", the mode of the anchor nearest the GT (DiffusionDrive), or
+    # "prediction", the mode whose predicted trajectory is nearest the GT (eq. 10 as printed).
+    positive: str = "anchor"
+    # y_k of eq. 11 (and the "anchor" positive of eq. 10): the mode whose refined anchor is
+    # nearest the GT ("refined") or whose fixed K-Means anchor is ("kmeans": a mode keeps its
+    # identity from frame to frame). Tiny model, 3 seeds on the demo world (README): these
+    # defaults 84.3 EPDMS on average, prediction + kmeans 85.0 with LK +7; within seed noise.
+    anchor_positive: str = "refined"
     mode_loss: str = "bce"  # "bce" (FlowDrive eq. 10), "focal" (DiffusionDrive), "ce" (softmax)
     focal_gamma: float = 2.0  # sigmoid focal loss parameters (DiffusionDrive)
     focal_alpha: float = 0.25
@@ -120,6 +126,8 @@ class ModelConfig:
             raise ConfigError("planner.mode_loss must be 'bce', 'focal' or 'ce'")
         if pl.positive not in ("anchor", "prediction"):
             raise ConfigError("planner.positive must be 'anchor' or 'prediction'")
+        if pl.anchor_positive not in ("kmeans", "refined"):
+            raise ConfigError("planner.anchor_positive must be 'kmeans' or 'refined'")
         if pl.residual_base not in ("anchor", "noisy"):
             raise ConfigError("planner.residual_base must be 'anchor' or 'noisy'")
         if not 0 < pl.train_t_max <= pl.num_train_timesteps:

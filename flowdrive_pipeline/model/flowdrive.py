@@ -90,11 +90,18 @@ class FlowDriveModel(nn.Module):
         """The first decoder layer's residual base: the refined anchors, or None (noisy points)."""
         return scene["refined_anchors"] if self.cfg.planner.residual_base == "anchor" else None
 
+    def _anchor_positive(self, refined: Tensor, gt: Tensor) -> Tensor:
+        """y_k of eq. 11 (B,): the mode whose anchor is nearest the GT, its fixed K-Means anchor
+        (`anchor_positive = "kmeans"`, stable across frames) or its refined one (B, K, 8, 2)."""
+        kmeans = self.cfg.planner.anchor_positive == "kmeans"
+        reference = self.anchors.unsqueeze(0) if kmeans else refined.detach()
+        return positive_mode(reference, gt[..., :2])
+
     def _positive(self, nearest_anchor: Tensor, poses: Tensor, gt: Tensor) -> Tensor:
         """y_k of eq. 10: the nearest anchor's mode, or the mode predicting nearest the GT."""
-        if self.cfg.planner.positive == "anchor":
-            return nearest_anchor
-        return positive_mode(poses[..., :2].detach(), gt[..., :2])
+        if self.cfg.planner.positive == "prediction":
+            return positive_mode(poses[..., :2].detach(), gt[..., :2])
+        return nearest_anchor
 
     def forward(self, batch: dict[str, Tensor]) -> dict[str, Any]:
         scene = self.encode(batch)
@@ -109,7 +116,7 @@ class FlowDriveModel(nn.Module):
         w, pl = self.cfg.loss, self.cfg.planner
         gt = batch["trajectory"]  # (B, 8, 3)
         refined = out["refined_anchors"]
-        positive = positive_mode(refined.detach(), gt[..., :2])  # y_k: anchor nearest the GT
+        positive = self._anchor_positive(refined, gt)  # y_k of eq. 11 (B,)
         focal = (pl.focal_gamma, pl.focal_alpha)
         per_layer = [  # eq. 10 on every decoder layer: (mode, traj)
             planning_loss(

@@ -126,4 +126,17 @@ def test_positive_by_prediction_picks_the_best_predicted_mode() -> None:
     gt[0, :, 0] = 5.5
     nearest_anchor = torch.tensor([3])
     assert model._positive(nearest_anchor, poses, gt).tolist() == [7]
-    assert _model()._positive(nearest_anchor, poses, gt).tolist() == [3]
+    assert _model(positive="anchor")._positive(nearest_anchor, poses, gt).tolist() == [3]
+
+
+def test_kmeans_positive_ignores_the_refinement() -> None:
+    """A refiner that moves mode 5 onto the GT does not change the kmeans positive (the fixed
+    anchor nearest the GT) but does change the refined-anchor positive."""
+    anchors = fake_anchors()  # (20, 8, 2)
+    gt = torch.zeros(1, 8, 3)
+    gt[0, :, :2] = anchors[2]  # the GT lies on K-Means anchor 2
+    refined = anchors.unsqueeze(0).clone()
+    refined[0, 2] += 3.0  # refinement pushes anchor 2 away ...
+    refined[0, 5] = gt[0, :, :2]  # ... and mode 5 onto the GT
+    assert _model(anchor_positive="kmeans")._anchor_positive(refined, gt).tolist() == [2]
+    assert _model(anchor_positive="refined")._anchor_positive(refined, gt).tolist() == [5]

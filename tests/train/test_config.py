@@ -62,3 +62,12 @@ def test_overrides_and_unknown_keys(tmp_path: Path) -> None:
     (tmp_path / "tiny.toml").write_text((EXPERIMENTS_DIR / "tiny.toml").read_text())
     with pytest.raises(ConfigError, match="num_anchor"):
         load_experiment(bad)
+
+
+@pytest.mark.parametrize("key,value", [("positive", "kmeans"), ("anchor_positive", "nearest")])
+def test_unknown_positive_choice_is_refused(tmp_path: Path, key: str, value: str) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'extends = "tiny"\n[planner]\n{key} = "{value}"\n')
+    (tmp_path / "tiny.toml").write_text((EXPERIMENTS_DIR / "tiny.toml").read_text())
+    with pytest.raises(ConfigError, match=f"planner.{key}"):
+        load_experiment(bad)
