@@ -87,10 +87,11 @@ class RowStore:
         with atomic.atomic_path(self.folder / VALID) as tmp, open(tmp, "wb") as f:
             np.save(f, np.asarray(mask, bool))
 
-    def arrays(self, mode: str = "r") -> dict[str, zarr.Array]:
+    def arrays(self) -> dict[str, zarr.Array]:
+        """Read-only zarr views of every array (writes go through `write_chunks`)."""
         out: dict[str, zarr.Array] = {}
         for group_name, arrays in self.schema.items():
-            group = zarr.open_group(self.folder / group_name, mode=mode)
+            group = zarr.open_group(self.folder / group_name, mode="r")
             for name in arrays:
                 out[name] = group[name]  # type: ignore[assignment]
         return out
