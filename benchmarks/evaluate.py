@@ -6,7 +6,7 @@ The baseline iterates like navsim's `pdm_scorer.py` (for each proposal and time 
 ego polygon, test every track, map polygon and the centreline with shapely) on the same
 simulated states, so only the scoring differs, and checks both give the same NC/DAC/DDC/LK. It
 skips TTC, TLC and HC, so its cost is a lower bound of such a loop.
-Scenes are hand-built (metrics/synthetic.py): a straight road, 12 moving vehicles, a cone.
+Scenes are hand-built (tests/worlds/straight_road.py): a straight road, 12 moving vehicles, a cone.
 Timings are CPU seconds of one process with numpy/BLAS threads pinned to 1 ("per core").
 """
 
@@ -19,18 +19,23 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 
+# the hand-built scenes live with the tests (tests/worlds/)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from flowdrive_pipeline.metric_cache.builder import build_metric_cache  # noqa: E402
+from flowdrive_pipeline.metric_cache.cache import MetricCache  # noqa: E402
 from flowdrive_pipeline.metrics import geometry_ops as G  # noqa: E402
-from flowdrive_pipeline.metrics.cache_builder import build_metric_cache  # noqa: E402
 from flowdrive_pipeline.metrics.epdms import score_scenes, score_trajectories  # noqa: E402
-from flowdrive_pipeline.metrics.metric_cache import MetricCache  # noqa: E402
 from flowdrive_pipeline.metrics.scorer import ScenePrep, SubScores  # noqa: E402
 from flowdrive_pipeline.metrics.simulation import simulate_trajectories  # noqa: E402
-from flowdrive_pipeline.metrics.synthetic import (  # noqa: E402
+from tests.worlds.straight_road import (  # noqa: E402
     SceneSpec,
     Track,
     constant_velocity_poses,

@@ -34,7 +34,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("anchors", "flowdrive_pipeline.anchors.command", "anchors"),
     ("fields", "flowdrive_pipeline.fields.command", "fields"),
     ("train", "flowdrive_pipeline.train.command", "train"),
-    ("predict", "flowdrive_pipeline.train.command", "predict"),
+    ("predict", "flowdrive_pipeline.predict.command", "predict"),
     ("evaluate", "flowdrive_pipeline.metrics.command", "evaluate"),
     ("score-vocab", "flowdrive_pipeline.metrics.command", "score_vocab"),
     ("report", "flowdrive_pipeline.report.command", "report"),

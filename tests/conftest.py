@@ -11,6 +11,9 @@ import torch
 
 from flowdrive_pipeline.workspace import Workspace
 
+# hand-built straight-road scenes (road, build, score) for the metric and metric-cache tests
+pytest_plugins = ["tests.worlds.fixtures"]
+
 
 @pytest.fixture
 def workspace(tmp_path: Path) -> Workspace:

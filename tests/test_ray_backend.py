@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flowdrive_pipeline.cache.rows import RowStore
 from flowdrive_pipeline.cache.stage import CacheConfig, run_cache
 from flowdrive_pipeline.cache.store import CacheStore
 from flowdrive_pipeline.fields.stage import FieldsConfig, fields_schema, run_fields
+from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metrics.agents import write_agent_predictions
 from flowdrive_pipeline.metrics.evaluate import EvaluateConfig, score_predictions
-from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
+from flowdrive_pipeline.storage.rows import RowStore
 from flowdrive_pipeline.synth.config import SynthConfig
 from flowdrive_pipeline.synth.generate import generate_world
 from flowdrive_pipeline.workspace import Workspace

@@ -107,7 +107,7 @@ class SampleBuilder:
         arrays = {**build_features(scene, self.workspace), **build_targets(scene, map_api)}
         metric = None
         if self.metric_cache:
-            from flowdrive_pipeline.metrics.metric_cache import build_metric_cache
+            from flowdrive_pipeline.metric_cache.builder import build_metric_cache
 
             metric = build_metric_cache(scene, map_api)
         return CacheSample(scene.token, arrays, metric)

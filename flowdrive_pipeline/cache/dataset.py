@@ -17,10 +17,10 @@ import torch
 from torch.utils.data import Dataset
 
 from flowdrive_pipeline.cache.features import LIDAR_HIST_MAX
-from flowdrive_pipeline.cache.rows import RowReader
 from flowdrive_pipeline.cache.store import VALID, CacheStore, require_cache
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, read_manifest
+from flowdrive_pipeline.storage.rows import RowReader
 from flowdrive_pipeline.workspace import Workspace
 
 FIELDS_STORE = "fields.zarr"

@@ -19,13 +19,13 @@ import numpy as np
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.cache.builder import BUILDER_VERSION, SampleBuilder, sample_parts
 from flowdrive_pipeline.cache.image_codec import CAMERA_CODECS, camera_codec, check_format
-from flowdrive_pipeline.cache.rows import PROGRESS, fill_rows, resume_or_reset
 from flowdrive_pipeline.cache.store import FEATURES, SCENES, TARGETS, CacheStore
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, is_up_to_date, stable_hash
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
+from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
 from flowdrive_pipeline.workspace import Workspace
 
 # Entries of the cache folder this stage owns (deleted when the work starts afresh).
@@ -121,7 +121,7 @@ def run_cache(
                     lambda: store.create_for(
                         scenes, config.shard_size,
                         camera_codec(config.camera_codec, config.camera_level)))
-    from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
+    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 
     metric_store = MetricCacheStore(workspace.metric_cache_dir(config.split))
 

@@ -57,7 +57,7 @@ def verify_cache(workspace: Workspace, split: str, progress: bool = True) -> dic
 
 
 def _metric_tokens(workspace: Workspace, split: str) -> set[str]:
-    from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
+    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 
     try:
         return MetricCacheStore(workspace.metric_cache_dir(split)).tokens()

@@ -33,7 +33,7 @@ from flowdrive_pipeline.fields.potentials import (
     risk_potential_field,
 )
 from flowdrive_pipeline.geometry import global_to_local
-from flowdrive_pipeline.metrics.route import route_centerline
+from flowdrive_pipeline.metric_cache.route import route_centerline
 from flowdrive_pipeline.navsim.map_api import MapAPI
 from flowdrive_pipeline.navsim.route import baseline_paths, route_lane_ids
 from flowdrive_pipeline.navsim.scene import Annotations, Scene

@@ -14,14 +14,6 @@ from dataclasses import dataclass
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.cache.builder import load_map_cached
-from flowdrive_pipeline.cache.rows import (
-    PROGRESS,
-    RowStore,
-    Schema,
-    arrays_only,
-    fill_rows,
-    resume_or_reset,
-)
 from flowdrive_pipeline.cache.store import require_cache
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
@@ -35,6 +27,14 @@ from flowdrive_pipeline.manifest import (
 )
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
+from flowdrive_pipeline.storage.rows import (
+    PROGRESS,
+    RowStore,
+    Schema,
+    arrays_only,
+    fill_rows,
+    resume_or_reset,
+)
 from flowdrive_pipeline.workspace import Workspace
 
 BUILDER_VERSION = "fields-1"

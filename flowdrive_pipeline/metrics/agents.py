@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from flowdrive_pipeline.errors import ConfigError
-from flowdrive_pipeline.metrics.metric_cache import MetricCache
+from flowdrive_pipeline.metric_cache.cache import MetricCache
 from flowdrive_pipeline.predictions import NUM_POSES, write_predictions
 
 AGENTS: tuple[str, ...] = ("human", "constant-velocity")

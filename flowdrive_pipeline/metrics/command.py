@@ -16,10 +16,10 @@ import typer
 from flowdrive_pipeline.cli_common import RayAddressOption, WorkersOption, WorkspaceOption
 from flowdrive_pipeline.config import load_stage_config
 from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import AGENTS, write_agent_predictions
 from flowdrive_pipeline.metrics.evaluate import EvaluateConfig, evaluate_predictions
-from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
-from flowdrive_pipeline.metrics.split_cache import build_split_metric_cache
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
 from flowdrive_pipeline.workspace import Workspace
 

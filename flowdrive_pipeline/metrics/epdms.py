@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flowdrive_pipeline.metric_cache.cache import MetricCache
 from flowdrive_pipeline.metrics.comfort import two_frame_extended_comfort
-from flowdrive_pipeline.metrics.metric_cache import MetricCache
 from flowdrive_pipeline.metrics.scorer import ScenePrep, SubScores, score_states
 from flowdrive_pipeline.metrics.simulation import (
     initial_state_array,

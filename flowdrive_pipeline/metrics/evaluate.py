@@ -19,6 +19,7 @@ from flowdrive_pipeline import atomic
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import Manifest, file_hash, read_manifest, stable_hash
+from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metrics.epdms import (
     METRICS,
     NAVSIM_COLUMNS,
@@ -26,7 +27,6 @@ from flowdrive_pipeline.metrics.epdms import (
     extended_comfort,
     score_scenes,
 )
-from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
 from flowdrive_pipeline.metrics.scorer import ScenePrep
 from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate, run_items
 from flowdrive_pipeline.predictions import read_selected_lenient

@@ -16,9 +16,9 @@ import numpy as np
 import shapely
 
 from flowdrive_pipeline.geometry import PACIFICA
+from flowdrive_pipeline.metric_cache.cache import INTERSECTION, NUM_AGENT_TYPES, MetricCache
 from flowdrive_pipeline.metrics import geometry_ops as G
 from flowdrive_pipeline.metrics.comfort import history_comfort
-from flowdrive_pipeline.metrics.metric_cache import INTERSECTION, NUM_AGENT_TYPES, MetricCache
 from flowdrive_pipeline.metrics.simulation import HEADING, VEL_X, VEL_Y
 
 STOPPED_EGO_SPEED = 5e-2  # get_collision_type stopped_speed_threshold

@@ -16,9 +16,9 @@ import pyarrow as pa
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metrics.epdms import METRICS, epdms, score_trajectories
 from flowdrive_pipeline.metrics.evaluate import EvaluateConfig
-from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
 from flowdrive_pipeline.metrics.scorer import ScenePrep
 from flowdrive_pipeline.parallel import check_failure_rate, run_items
 

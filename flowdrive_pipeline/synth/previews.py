@@ -25,7 +25,7 @@ def scene_images(workspace: Workspace, scene: Scene) -> dict[str, np.ndarray]:
 
 
 def render_preview(workspace: Workspace, scene: Scene, path: Path) -> Path:
-    from flowdrive_pipeline.synth.preview import write_scene_preview
+    from flowdrive_pipeline.synth.scene_figure import write_scene_preview
 
     write_scene_preview(
         path, scene, load_map(workspace, scene.map_name), scene_images(workspace, scene)

@@ -1,8 +1,7 @@
-"""`flowdrive train` and `flowdrive predict`.
+"""`flowdrive train`.
 
 flowdrive train --config manifests/experiments/tiny.toml [--run NAME] [--resume] [--dry-run]
 torchrun --nproc_per_node=2 -m flowdrive_pipeline.cli train --config ... --run NAME
-flowdrive predict --run NAME --split navtest [--figures 4] [--submission]
 """
 
 from __future__ import annotations
@@ -14,15 +13,13 @@ from typing import Annotated
 import torch
 import typer
 
-from flowdrive_pipeline.config import load_stage_config
 from flowdrive_pipeline.model import build_model, needs_anchors
 from flowdrive_pipeline.model.profile import count_parameters, example_batch, flops_per_sample
-from flowdrive_pipeline.train.config import ExperimentConfig, PredictConfig, load_experiment
-from flowdrive_pipeline.train.stage import field_extent, train_stage
+from flowdrive_pipeline.train.config import ExperimentConfig, load_experiment
+from flowdrive_pipeline.train.stage import train_stage
 from flowdrive_pipeline.workspace import Workspace
 
 ConfigOption = Annotated[Path, typer.Option("--config", help="manifests/experiments/<name>.toml")]
-RunOption = Annotated[str, typer.Option("--run", help="Run name under data/runs/.")]
 Workspace_ = Annotated[Path, typer.Option("--workspace", "-w", help="Workspace root.")]
 
 
@@ -86,38 +83,3 @@ def train(
         f"val {last.get('val/total', float('nan')):.4g}"
     )
 
-
-def predict(
-    run: RunOption,
-    split: Annotated[str | None, typer.Option("--split", help="Cached split to predict.")] = None,
-    figures: Annotated[int | None, typer.Option("--figures", help="PNGs for N scenes.")] = None,
-    submission: Annotated[
-        bool, typer.Option("--submission", help="Also write navsim's pickle.")
-    ] = False,
-    batch_size: Annotated[int | None, typer.Option("--batch-size")] = None,
-    checkpoint: Annotated[str | None, typer.Option("--checkpoint")] = None,
-    workspace: Workspace_ = Path("data"),
-) -> None:
-    """Predict all modes + scores for a split: data/runs/<run>/predictions/<split>.parquet."""
-    from flowdrive_pipeline.cache.dataset import CacheDataset
-    from flowdrive_pipeline.train.predict import run_prediction
-
-    overrides = {
-        "split": split,
-        "figures": figures,
-        "submission": submission or None,
-        "batch_size": batch_size,
-        "checkpoint": checkpoint,
-    }
-    cfg = load_stage_config(PredictConfig, "predict", overrides)
-    ws = Workspace.at(workspace)
-    run_dir = ws.run_dir(run)
-    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    dataset = CacheDataset(ws, cfg.split)
-    written = run_prediction(run_dir, dataset, cfg, device, field_extent(ws, run_dir))
-    for name, path in written.items():
-        if not name.startswith("figure:"):
-            typer.echo(f"{name}: {path}")
-    n_fig = sum(name.startswith("figure:") for name in written)
-    if n_fig:
-        typer.echo(f"figures: {n_fig} under {run_dir / 'figures' / cfg.split}")

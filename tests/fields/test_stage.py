@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from flowdrive_pipeline.cache import builder
-from flowdrive_pipeline.cache.rows import RowStore
 from flowdrive_pipeline.cache.store import CacheStore
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.fields.scene_fields import scene_fields
@@ -18,6 +17,7 @@ from flowdrive_pipeline.fields.stage import (
 )
 from flowdrive_pipeline.manifest import Manifest, read_manifest
 from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.storage.rows import RowStore
 from flowdrive_pipeline.workspace import Workspace
 
 from .conftest import MAP_NAME, route_map, route_scene

@@ -6,14 +6,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from flowdrive_pipeline.metrics.cache_builder import build_metric_cache
-from flowdrive_pipeline.metrics.synthetic import (
+from flowdrive_pipeline.metric_cache.builder import build_metric_cache
+from flowdrive_pipeline.navsim.scene import Annotations
+from tests.worlds.straight_road import (
     SceneSpec,
     Track,
     constant_velocity_poses,
     make_scene,
 )
-from flowdrive_pipeline.navsim.scene import Annotations
 
 T = np.arange(1, 9) * 0.5
 

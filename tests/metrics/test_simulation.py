@@ -6,7 +6,7 @@ import numpy as np
 
 from flowdrive_pipeline.geometry import global_to_local
 from flowdrive_pipeline.metrics.simulation import VEL_X, interpolate_poses, simulate_trajectories
-from flowdrive_pipeline.metrics.synthetic import constant_velocity_poses
+from tests.worlds.straight_road import constant_velocity_poses
 
 EGO = np.array([100.0, 50.0, 0.3, 10.0, 0.0, 0.0, 0.0])
 

@@ -12,9 +12,9 @@ import numpy as np
 import shapely
 
 from flowdrive_pipeline.geometry import local_to_global
-from flowdrive_pipeline.metrics import metric_cache as mc
-from flowdrive_pipeline.metrics.pdm_closed import pdm_closed_reference
-from flowdrive_pipeline.metrics.route import route_centerline, route_lane_ids
+from flowdrive_pipeline.metric_cache import cache as mc
+from flowdrive_pipeline.metric_cache.pdm_closed import pdm_closed_reference
+from flowdrive_pipeline.metric_cache.route import route_centerline, route_lane_ids
 from flowdrive_pipeline.metrics.scorer import ScenePrep
 from flowdrive_pipeline.navsim.map_api import (
     CARPARK_AREAS,
@@ -208,7 +208,7 @@ def build_metric_cache(scene: Scene, map_api: MapAPI) -> mc.MetricCache:
         **lanes,
         **light_arrays(frames, route_ids, lanes),
     )
-    from flowdrive_pipeline.metrics.route import _baselines, starting_lane
+    from flowdrive_pipeline.metric_cache.route import _baselines, starting_lane
 
     start = starting_lane(_baselines(map_api), route_ids, ego[:3])
     cache.pdm_trajectory, cache.pdm_progress = pdm_closed_reference(

@@ -9,8 +9,8 @@ import pytest
 import shapely
 
 from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore
-from flowdrive_pipeline.metrics.synthetic import SceneSpec, Track
+from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+from tests.worlds.straight_road import SceneSpec, Track
 
 
 def test_cache_holds_route_agents_lights_and_reference(build) -> None:

@@ -16,8 +16,8 @@ import numpy as np
 import shapely
 
 from flowdrive_pipeline.geometry import PACIFICA
+from flowdrive_pipeline.metric_cache.cache import MetricCache
 from flowdrive_pipeline.metrics.geometry_ops import Polyline
-from flowdrive_pipeline.metrics.metric_cache import MetricCache
 from flowdrive_pipeline.metrics.scorer import ScenePrep, score_states
 from flowdrive_pipeline.metrics.simulation import (
     DT,

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flowdrive_pipeline.metrics.metric_cache import MetricCacheStore, build_metric_cache
+from flowdrive_pipeline.metric_cache.builder import build_metric_cache
+from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.parallel import check_failure_rate, run_items
 from flowdrive_pipeline.workspace import Workspace

@@ -1,6 +1,6 @@
 """Direct reads and writes of the cache's own zarr v3 layout (sharded, one chunk per sample).
 
-The layout `cache/rows.py` creates with zarr — `sharding_indexed`, inner codecs
+The layout `storage/rows.py` creates with zarr — `sharding_indexed`, inner codecs
 bytes -> zstd -> crc32c or flowdrive.image -> crc32c, index bytes -> crc32c at the end of the
 shard (zarr v3 sharding spec) — is simple enough to handle without zarr, and doing so pays:
 

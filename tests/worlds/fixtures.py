@@ -1,4 +1,5 @@
-"""Hand-built scenes on the synthetic straight road (flowdrive_pipeline/metrics/synthetic.py)."""
+"""Fixtures of hand-built scenes on the straight road (tests/worlds/straight_road.py), loaded
+for every test by the root conftest (`pytest_plugins`)."""
 
 from __future__ import annotations
 
@@ -7,12 +8,12 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from flowdrive_pipeline.metrics.cache_builder import build_metric_cache
+from flowdrive_pipeline.metric_cache.builder import build_metric_cache
+from flowdrive_pipeline.metric_cache.cache import MetricCache
 from flowdrive_pipeline.metrics.epdms import score_trajectories
-from flowdrive_pipeline.metrics.metric_cache import MetricCache
 from flowdrive_pipeline.metrics.scorer import ScenePrep
-from flowdrive_pipeline.metrics.synthetic import SceneSpec, make_scene, straight_road_map
 from flowdrive_pipeline.navsim.map_api import MapAPI
+from tests.worlds.straight_road import SceneSpec, make_scene, straight_road_map
 
 
 @pytest.fixture(scope="session")

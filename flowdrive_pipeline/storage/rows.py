@@ -7,7 +7,7 @@ ever read as valid. `progress.json` holds the fingerprint of the work in progres
 with the same fingerprint resumes and anything else starts afresh.
 
 zarr creates the arrays (metadata); chunks are encoded by the workers and spliced into shards
-by `cache/shards.py`, which also serves the reads.
+by `storage/shards.py`, which also serves the reads.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from zarr.codecs import Crc32cCodec, ZstdCodec
 from zarr.core.sync import sync
 
 from flowdrive_pipeline import atomic
-from flowdrive_pipeline.cache.shards import ChunkCodec, ShardedRows, open_rows
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.parallel import run_items
+from flowdrive_pipeline.storage.shards import ChunkCodec, ShardedRows, open_rows
 
 VALID = "valid.npy"
 PROGRESS = "progress.json"

@@ -11,7 +11,7 @@ import shapely
 from flowdrive_pipeline.navsim import map_api as layers
 from flowdrive_pipeline.navsim.map_api import MapAPI, MapLayer
 from flowdrive_pipeline.navsim.scene import Annotations, EgoStatus, Frame, Scene
-from flowdrive_pipeline.synth.preview import write_scene_preview
+from flowdrive_pipeline.synth.scene_figure import write_scene_preview
 
 
 def _layer(name: str, fids: list[int], geometries: list[shapely.Geometry]) -> MapLayer:

@@ -7,11 +7,11 @@ import pytest
 import zarr
 from zarr.codecs import Crc32cCodec, ZstdCodec
 
-from flowdrive_pipeline.cache.shards import open_rows
+from flowdrive_pipeline.storage.shards import open_rows
 
 
 def make_array(path: Path, shape: tuple[int, ...], dtype: str, shard_rows: int = 4) -> zarr.Array:
-    """The cache's layout (cache/rows.py): one chunk per row, sharded, zstd + crc32c."""
+    """The cache's layout (storage/rows.py): one chunk per row, sharded, zstd + crc32c."""
     return zarr.create_array(
         store=str(path), shape=shape, dtype=dtype, chunks=(1, *shape[1:]),
         shards=(shard_rows, *shape[1:]), compressors=[ZstdCodec(level=3), Crc32cCodec()],

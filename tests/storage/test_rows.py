@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flowdrive_pipeline.cache.rows import PROGRESS, RowStore, resume_or_reset
+from flowdrive_pipeline.storage.rows import PROGRESS, RowStore, resume_or_reset
 
 SCHEMA = {"g.zarr": {"a": ((2, 3), "float32"), "b": ((4,), "uint8")}}
 

@@ -213,9 +213,3 @@ class MetricCacheStore:
     def load_all(self) -> dict[str, MetricCache]:
         return self.load_many(sorted(self._index))
 
-
-def build_metric_cache(scene: object, map_api: object) -> MetricCache:
-    """Everything scoring needs for `scene` (navsim `metric_cache_processor.py`)."""
-    from flowdrive_pipeline.metrics.cache_builder import build_metric_cache as build
-
-    return build(scene, map_api)  # type: ignore[arg-type]

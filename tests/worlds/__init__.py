@@ -1,0 +1,1 @@
+"""Hand-built test worlds shared by tests and benchmarks."""
