@@ -1,6 +1,6 @@
 """Sensor blobs: merged LiDAR `.pcd` files and camera JPEGs (reference navsim_v2_metrics.md §4.2).
 
-    write_pcd(path, points)          # (N, 6) float32 x, y, z, intensity, ring, lidar_id
+    write_pcd(path, points)          # (N, 6) float32 x, y, z, intensity, ring, lidar_info
     points = read_pcd(path)          # (6, N) float32, as nuPlan `LidarPointCloud...points`
     rgb = read_camera(path)          # (H, W, 3) uint8 RGB, as navsim `np.array(Image.open())`
 """
@@ -17,8 +17,11 @@ from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.navsim.scene import Frame
 from flowdrive_pipeline.workspace import Workspace
 
-# nuPlan `LidarIndex`: the merged point cloud's fields, in order.
-PCD_FIELDS: tuple[str, ...] = ("x", "y", "z", "intensity", "ring", "lidar_id")
+# The merged point cloud's fields, in order. nuplan-devkit pointcloud.py `to_pcd_bin2` (what
+# navsim's `Lidar.from_paths` -> `LidarPointCloud.from_buffer(..., "pcd")` calls) looks the
+# sixth field up by the name `lidar_info`; navsim's `LidarIndex` calls the same row `lidar_id`.
+# `read_pcd` takes whatever names a file has.
+PCD_FIELDS: tuple[str, ...] = ("x", "y", "z", "intensity", "ring", "lidar_info")
 _PCD_HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT",
                     "POINTS", "DATA")
 # PCD TYPE letter + SIZE -> numpy dtype (PCD v0.7 spec).
@@ -27,7 +30,11 @@ _PCD_DTYPES = {("F", 4): "<f4", ("F", 8): "<f8", ("I", 1): "i1", ("I", 2): "<i2"
 
 
 def write_pcd(path: Path, points: np.ndarray) -> None:
-    """Binary PCD v0.7 with the six float32 `PCD_FIELDS`; points is (N, 6)."""
+    """Binary PCD v0.7 with the six float32 `PCD_FIELDS`; points is (N, 6), N may be 0.
+
+    The header is what nuplan-devkit's `PointCloud.parse_header` needs: every line has a value,
+    COUNT all 1, VIEWPOINT integers, DATA binary.
+    """
     points = np.ascontiguousarray(points, dtype="<f4")  # (N, 6)
     if points.ndim != 2 or points.shape[1] != len(PCD_FIELDS):
         raise ValueError(f"points must be (N, {len(PCD_FIELDS)}), got {points.shape}")

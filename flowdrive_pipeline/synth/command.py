@@ -1,7 +1,7 @@
 """`flowdrive synth` and `flowdrive show`: write the synthetic NAVSIM world, preview a scene.
 
-flowdrive synth --logs 8 --seed 0                 # maps, logs, 3 cameras + LiDAR, splits
-flowdrive synth --logs 200 --no-cameras --no-lidar   # metric-only world (fast)
+flowdrive synth --logs 8 --seed 0                 # maps, logs, 8 cameras + LiDAR, splits
+flowdrive synth --logs 200 --no-cameras --no-lidar   # metric-only world (fast, empty clouds)
 flowdrive show <token> --split navtest --out scene.png
 """
 
@@ -34,7 +34,7 @@ def synth(
         bool, typer.Option("--no-cameras", help="Render no camera images.")
     ] = False,
     no_lidar: Annotated[
-        bool, typer.Option("--no-lidar", help="Write no LiDAR point clouds.")
+        bool, typer.Option("--no-lidar", help="Write empty (0-point) LiDAR clouds.")
     ] = False,
     preview: Annotated[int | None, typer.Option(help="Write this many scene previews.")] = None,
     workers: Annotated[int | None, typer.Option(help="Worker processes (0: all cores).")] = None,

@@ -18,7 +18,10 @@ class SynthConfig:
     test_fraction: float = 0.2  # share of logs in the `test` data split (navtest)
     width: int = 640  # camera image size (px)
     height: int = 360
-    cameras: str = "CAM_L0,CAM_F0,CAM_R0"  # cameras rendered (all 8 are listed in the logs)
+    # Cameras rendered; every frame lists all 8 (navsim `Cameras.from_camera_dict` needs all 8
+    # keys and opens only those its sensor config names), so a subset loads with a config
+    # naming only rendered cameras.
+    cameras: str = ",".join(CAMERA_NAMES)
     lidar: bool = True  # write MergedPointCloud .pcd files
     preview: int = 0  # scene previews written to raw/previews/
     workers: int = 0  # worker processes (0: all cores)

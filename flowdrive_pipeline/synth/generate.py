@@ -91,13 +91,19 @@ def _render_map(location: str) -> Any:
 
 
 def write_sensors(job: LogJob, record: SimRecord, frames: list[dict[str, Any]]) -> None:
-    """Camera JPEGs and LiDAR sweeps of every frame, from the rendering helper's models."""
+    """Camera JPEGs and LiDAR sweeps of every frame, from the rendering helper's models.
+
+    Without LiDAR every frame still gets a valid empty cloud at its `lidar_path` (navsim reads
+    the file whenever a sensor config asks for `lidar_pc`).
+    """
+    blobs = Workspace.at(job.root).sensor_blobs_dir(job.data_split)
     if not job.cameras and not job.lidar:
+        for frame in frames:
+            write_pcd(blobs / frame["lidar_path"], np.zeros((0, 6), np.float32))
         return
     from flowdrive_pipeline.synth.camera import render_camera
     from flowdrive_pipeline.synth.lidar import cast_lidar
 
-    blobs = Workspace.at(job.root).sensor_blobs_dir(job.data_split)
     render_map = _render_map(job.ident.map_location)
     rigs = default_camera_rigs(job.width, job.height)
     rng = np.random.default_rng([job.ident.seed, job.ident.index, 7])
@@ -108,11 +114,12 @@ def write_sensors(job: LogJob, record: SimRecord, frames: list[dict[str, Any]]) 
         for cam in job.cameras:
             image = render_camera(render_map, boxes, names, pose, rigs[cam])
             write_camera(blobs / frame["cams"][cam]["data_path"], image)
+        points = np.zeros((0, 6), np.float32)
         if job.lidar:
             # NAVSIM/OpenScene merged clouds are in the ego (rear-axle) frame, not the LiDAR frame
             # (navsim issue #71); lidar2ego in the log only records the roof mount.
             points = cast_lidar(render_map, boxes, pose, rng, names=names, frame="ego")
-            write_pcd(blobs / frame["lidar_path"], points)
+        write_pcd(blobs / frame["lidar_path"], points)
 
 
 def generate_log(job: LogJob) -> dict[str, Any]:
@@ -130,9 +137,7 @@ def generate_log(job: LogJob) -> dict[str, Any]:
         }
     record = simulate_job(job)
     network = build_network(job.ident.map_location)
-    frames = log_frames(
-        record, network, job.ident, default_camera_rigs(job.width, job.height), job.lidar
-    )
+    frames = log_frames(record, network, job.ident, default_camera_rigs(job.width, job.height))
     write_sensors(job, record, frames)
     write_log(path, frames)
     return {

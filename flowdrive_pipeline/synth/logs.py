@@ -1,6 +1,6 @@
 """A simulated log as OpenScene frame dicts: every key of navsim_v2_metrics.md §4.1.
 
-    frames = log_frames(record, LogIdentity(...), rigs, render=("CAM_F0", ...), lidar=True)
+    frames = log_frames(record, network, LogIdentity(...), rigs)
 
 Only builtins and numpy arrays go in, so navsim's (and our) restricted unpickler accepts the
 pickle. Boxes and velocities are in the ego (rear-axle) frame of their frame.
@@ -54,10 +54,14 @@ def driving_command(
     return [0, 1, 0, 0]
 
 
-def route_roadblocks(record: SimRecord, step: int) -> list[int]:
-    """Roadblocks and roadblock connectors the ego drives from `step` on (then as planned)."""
+def route_roadblocks(record: SimRecord, step: int) -> list[str]:
+    """Roadblocks and roadblock connectors the ego drives from `step` on (then as planned).
+
+    Strings, as OpenScene writes them: nuPlan map object ids are strings, and navsim's
+    `abstract_pdm_planner._load_route_dicts` looks each one up with `get_map_object(id_, ...)`.
+    """
     groups = [int(g) for g in record.ego_group[step:]] + record.final_plan_groups
-    return list(dict.fromkeys(groups))  # in driving order, each once
+    return [str(g) for g in dict.fromkeys(groups)]  # in driving order, each once
 
 
 def _se3(x: float, y: float, yaw: float, z: float = 0.0) -> np.ndarray:
@@ -141,7 +145,6 @@ def log_frames(
     network: RoadNetwork,
     ident: LogIdentity,
     rigs: dict[str, CameraRig],
-    lidar: bool,
 ) -> list[dict[str, Any]]:
     """The OpenScene frame dicts of a log (sensor files are written separately)."""
     n = len(record.snapshots)
@@ -149,7 +152,7 @@ def log_frames(
     return [
         {
             **_frame_ids(ident, tokens, f),
-            **_frame_state(record, network, ident, rigs, lidar, tokens[f], f),
+            **_frame_state(record, network, ident, rigs, tokens[f], f),
         }
         for f in range(n)
     ]
@@ -178,7 +181,6 @@ def _frame_state(
     network: RoadNetwork,
     ident: LogIdentity,
     rigs: dict[str, CameraRig],
-    lidar: bool,
     frame_token: str,
     f: int,
 ) -> dict[str, Any]:
@@ -191,6 +193,8 @@ def _frame_state(
     snap = record.snapshots[f]
     return {
         "roadblock_ids": route_roadblocks(record, step),
+        # nuPlan `TrafficLightStatusData.lane_connector_id` is an int (navsim_scenario.py passes
+        # it through; PDM's observation takes str() of it).
         "traffic_lights": [(int(c), bool(red)) for c, red in snap.lights],
         "ego2global_translation": ego2global[:3, 3].copy(),
         "ego2global_rotation": yaw_quaternion(float(pose[2])),
@@ -204,7 +208,9 @@ def _frame_state(
         "ego_dynamic_state": dynamic,
         "driving_command": driving_command(record.ego_chain[f], network, pose),
         "can_bus": can_bus(pose, dynamic, yaw_rate),
-        "lidar_path": f"{ident.log_name}/MergedPointCloud/{frame_token}.pcd" if lidar else None,
+        # Always a path: navsim's Scene.from_scene_dict_list calls Path() on it. A world made
+        # with --no-lidar holds empty (0-point) clouds there.
+        "lidar_path": f"{ident.log_name}/MergedPointCloud/{frame_token}.pcd",
         "cams": camera_entries(ident.log_name, frame_token, rigs),
         "anns": annotations(snap, pose, frame_token, ident.log_name),
         "occ_gt_final_path": None,

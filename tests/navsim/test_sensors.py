@@ -36,7 +36,7 @@ def test_pcd_round_trip_returns_fields_by_points(tmp_path: Path) -> None:
     assert got.shape == (6, 1000) and got.dtype == np.float32
     np.testing.assert_array_equal(got, pts.T)
     header = (tmp_path / "a.pcd").read_bytes()[:300].decode("ascii", errors="replace")
-    assert "FIELDS x y z intensity ring lidar_id\n" in header and "DATA binary\n" in header
+    assert "FIELDS x y z intensity ring lidar_info\n" in header and "DATA binary\n" in header
 
 
 def test_empty_pcd(tmp_path: Path) -> None:

@@ -87,9 +87,9 @@ def test_every_openscene_key_with_sane_values(metric_world: Workspace) -> None:
             assert frame["sample_prev"] == (frames[k - 1]["token"] if k else None)
             assert frame["map_location"] in MAP_LOCATIONS
             assert set(frame["cams"]) == set(CAMERA_NAMES)
-            assert frame["lidar_path"] is None  # --no-lidar
-            assert frame["roadblock_ids"] and all(
-                isinstance(r, int) for r in frame["roadblock_ids"]
+            assert frame["lidar_path"].endswith(".pcd")  # an empty cloud with --no-lidar
+            assert frame["roadblock_ids"] and all(  # nuPlan map ids are strings
+                isinstance(r, str) and r.isdigit() for r in frame["roadblock_ids"]
             )
             assert sum(frame["driving_command"]) == 1
             anns = frame["anns"]
