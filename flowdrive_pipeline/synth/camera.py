@@ -10,7 +10,7 @@ vertices of a frame are transformed and projected at once with numpy; cv2.fillPo
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -24,6 +24,7 @@ from flowdrive_pipeline.synth.render_map import (
     polygon_rings,
 )
 from flowdrive_pipeline.synth.rigs import CameraRig
+from flowdrive_pipeline.synth.signals import HEAD_NAMES, HEAD_SIZE, LAMP_STATES, POLE_NAME
 
 __all__ = ["RenderMap", "build_render_map", "render_camera", "world_to_camera", "project"]
 
@@ -58,8 +59,14 @@ CLASS_COLORS: dict[str, tuple[int, int, int]] = {
     "czone_sign": (255, 110, 160),
     "generic_object": (142, 100, 62),
     "ego": (160, 160, 160),
+    POLE_NAME: (128, 128, 124),
+    **dict.fromkeys(HEAD_NAMES.values(), (34, 36, 34)),  # dark housing
 }
 UNKNOWN_CLASS_COLOR = (128, 128, 128)
+# Signal lamps, top to bottom as LAMP_STATES: lit (emissive, not shaded) and unlit lenses.
+LIT_LAMP_COLORS = {"red": (255, 36, 24), "yellow": (255, 196, 0), "green": (32, 255, 96)}
+UNLIT_LAMP_COLORS = {"red": (72, 30, 28), "yellow": (72, 60, 22), "green": (24, 60, 34)}
+HEAD_STATE = {name: state for state, name in HEAD_NAMES.items()}
 SUN_DIRECTION = np.array([0.35, 0.25, 0.9]) / np.linalg.norm([0.35, 0.25, 0.9])
 
 # Box corners: index = 4 * (x > 0) + 2 * (y > 0) + (z > 0); faces as corner cycles.
@@ -77,6 +84,14 @@ _WINDOW_SIGNS[..., 2] = np.where(_CORNER_SIGNS[_FACES[:4]][..., 2] > 0, 0.76, 0.
 _WINDOW_SIGNS[:2, :, 1] *= 0.84  # front / back faces: shrink across
 _WINDOW_SIGNS[2:, :, 0] *= 0.84  # side faces: shrink along
 WINDOW_COLOR = (58, 66, 78)
+
+# Lamp lenses on a signal head's +x face (box-frame signs): 0.3 m squares, 0.38 m apart.
+_LAMP_HALF_Y = 0.15 / (HEAD_SIZE[1] / 2)
+_LAMP_HALF_Z = 0.15 / (HEAD_SIZE[2] / 2)
+_LAMP_CENTRES_Z = np.array([0.38, 0.0, -0.38]) / (HEAD_SIZE[2] / 2)  # red, yellow, green
+_LAMP_QUAD = np.array([[1.0, -_LAMP_HALF_Y, -_LAMP_HALF_Z], [1.0, _LAMP_HALF_Y, -_LAMP_HALF_Z],
+                       [1.0, _LAMP_HALF_Y, _LAMP_HALF_Z], [1.0, -_LAMP_HALF_Y, _LAMP_HALF_Z]])
+_LAMP_SIGNS = _LAMP_QUAD[None] + np.array([[0.0, 0.0, z] for z in _LAMP_CENTRES_Z])[:, None]
 
 _backdrops: dict[tuple, np.ndarray] = {}
 
@@ -261,7 +276,8 @@ def paint_boxes(image: np.ndarray, boxes: np.ndarray, names: Sequence[str],
                 world2cam: np.ndarray, rig: CameraRig, planes: np.ndarray) -> None:
     """Painter's algorithm: boxes far to near, front faces only (they never overlap in a box).
 
-    Vehicles get a dark window band on their side, front and back faces.
+    Vehicles get a dark window band on their side, front and back faces; signal heads their
+    three lamps on the +x face (the one facing the approach), the frame's state lit.
     """
     if len(boxes) == 0:
         return
@@ -294,6 +310,17 @@ def paint_boxes(image: np.ndarray, boxes: np.ndarray, names: Sequence[str],
             if windows is not None and f < 4:
                 paint_polygon(image, in_camera(windows[f]), planes, rig.intrinsic,
                               shade(WINDOW_COLOR, normals[n, f]), outline=False)
+            if f == 0 and names[n] in HEAD_STATE:
+                paint_lamps(image, boxes[n], HEAD_STATE[names[n]], in_camera, planes, rig)
+
+
+def paint_lamps(image: np.ndarray, head: np.ndarray, state: str, in_camera: Callable,
+                planes: np.ndarray, rig: CameraRig) -> None:
+    """The three lenses of a signal head (7,), the one of `state` lit (emissive: unshaded)."""
+    lenses = box_points(head[None], _LAMP_SIGNS)[0]  # (3, 4, 3) global
+    for lamp, quad in zip(LAMP_STATES, lenses, strict=True):
+        color = LIT_LAMP_COLORS[lamp] if lamp == state else UNLIT_LAMP_COLORS[lamp]
+        paint_polygon(image, in_camera(quad), planes, rig.intrinsic, color, outline=False)
 
 
 def render_camera(render_map: RenderMap, boxes: np.ndarray, names: Sequence[str],

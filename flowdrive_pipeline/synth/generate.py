@@ -31,11 +31,13 @@ from flowdrive_pipeline.synth.logs import LogIdentity, log_frames
 from flowdrive_pipeline.synth.map_layers import LOCATION_EPSG
 from flowdrive_pipeline.synth.rigs import default_camera_rigs
 from flowdrive_pipeline.synth.roads import MAP_VERSION, build_network
+from flowdrive_pipeline.synth.signals import SignalHead, signal_boxes, signal_heads
 from flowdrive_pipeline.synth.world import SimRecord, simulate_log
 from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
-BUILDER_VERSION = "1"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "2"  # bump when the generated world changes for the same parameters
+# 2: string roadblock ids, `lidar_info` PCD field, clouds always written, visible signal heads
 PENDING = ".synth_pending.json"
 SENSOR_RADIUS = 80.0  # m: agents rendered into cameras and LiDAR
 
@@ -84,6 +86,11 @@ def simulate_job(job: LogJob) -> SimRecord:
 
 
 @cache
+def _signal_heads(location: str) -> list[SignalHead]:
+    return signal_heads(build_network(location))
+
+
+@cache
 def _render_map(location: str) -> Any:
     from flowdrive_pipeline.synth.camera import build_render_map
 
@@ -109,8 +116,12 @@ def write_sensors(job: LogJob, record: SimRecord, frames: list[dict[str, Any]]) 
     rng = np.random.default_rng([job.ident.seed, job.ident.index, 7])
     for frame, snap in zip(frames, record.snapshots, strict=True):
         pose = record.ego_pose[frame["frame_idx"] * 5]
-        near = np.linalg.norm(snap.boxes[:, :2] - pose[:2], axis=1) < SENSOR_RADIUS
-        boxes, names = snap.boxes[near], [snap.names[i] for i in np.flatnonzero(near)]
+        # Agents and the signal heads showing this frame's lights (sensors only, not `anns`).
+        heads, head_names = signal_boxes(_signal_heads(job.ident.map_location), snap.signal_states)
+        every = np.concatenate([snap.boxes.reshape(-1, 7), heads])
+        every_name = [*snap.names, *head_names]
+        near = np.linalg.norm(every[:, :2] - pose[:2], axis=1) < SENSOR_RADIUS
+        boxes, names = every[near], [every_name[i] for i in np.flatnonzero(near)]
         for cam in job.cameras:
             image = render_camera(render_map, boxes, names, pose, rigs[cam])
             write_camera(blobs / frame["cams"][cam]["data_path"], image)

@@ -6,10 +6,11 @@ hit nothing within `max_range` are dropped. Boxes are tested only against the az
 they cover, so the work is proportional to the returns, not rays × boxes.
 
 Output rows follow nuPlan's `LidarIndex` (reference navsim_v2_metrics.md §4.2): x, y, z,
-intensity, ring, lidar_id, float32. NAVSIM's cloud merges 5 LiDARs; here `lidar_id` is the
-72° azimuth sector of the return. Note: navsim's maintainers state the merged cloud is stored in
-the ego (rear-axle) frame (navsim issue #71); `frame="ego"` gives that, the default is the LiDAR
-frame of `rigs.LIDAR2EGO`.
+intensity, ring, lidar_id, float32 (the PCD names the last field `lidar_info`, as nuPlan's
+reader requires). NAVSIM's cloud merges 5 LiDARs; here `lidar_id` is the 72° azimuth sector of
+the return. Signal poles and heads come in as boxes like any object. Note: navsim's
+maintainers state the merged cloud is stored in the ego (rear-axle) frame (navsim issue #71);
+`frame="ego"` gives that, the default is the LiDAR frame of `rigs.LIDAR2EGO`.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 from flowdrive_pipeline.geometry import normalize_angle
 from flowdrive_pipeline.synth.render_map import Material, RenderMap, rasterize_materials
 from flowdrive_pipeline.synth.rigs import LIDAR2EGO
+from flowdrive_pipeline.synth.signals import HEAD_NAMES, POLE_NAME
 
 ELEVATION_MIN_DEG, ELEVATION_MAX_DEG = -25.0, 10.0  # a 32-beam unit's vertical field of view
 NUM_LIDARS = 5
@@ -38,6 +40,7 @@ GROUND_INTENSITY: dict[Material, float] = {
 CLASS_INTENSITY: dict[str, float] = {
     "vehicle": 60.0, "pedestrian": 25.0, "bicycle": 35.0, "traffic_cone": 150.0,
     "barrier": 80.0, "czone_sign": 200.0, "generic_object": 40.0, "ego": 60.0,
+    POLE_NAME: 70.0, **dict.fromkeys(HEAD_NAMES.values(), 45.0),  # signal poles and heads
 }
 UNKNOWN_CLASS_INTENSITY = 40.0
 

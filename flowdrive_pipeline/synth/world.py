@@ -49,6 +49,8 @@ class Snapshot:
     velocities: np.ndarray  # (N, 2)
     track_ids: list[int]  # stable per agent
     lights: list[tuple[int, bool]]
+    # (junction, approach arm) -> "green" / "yellow" / "red": what the signal heads show
+    signal_states: dict[tuple[int, int], str] = field(default_factory=dict)
 
 
 @dataclass
@@ -187,7 +189,9 @@ def snapshot(
     )
     names = ["vehicle"] * n_veh + ["pedestrian"] * len(pp) + list(statics.names)
     lights = [(c.fid, plans[c.junction].is_red(c.arm, t)) for c in network.connectors]
-    return Snapshot(boxes, names, velocities, list(range(1, len(boxes) + 1)), lights)
+    states = {(j.index, arm): plans[j.index].state(arm, t) for j in network.junctions
+              for arm in j.incoming}
+    return Snapshot(boxes, names, velocities, list(range(1, len(boxes) + 1)), lights, states)
 
 
 def simulate_log(
