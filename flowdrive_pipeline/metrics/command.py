@@ -1,6 +1,7 @@
 """`flowdrive evaluate` and `flowdrive score-vocab`: NAVSIM v2 EPDMS on a cached split.
 
 flowdrive evaluate --agent human --split navtest          # data/runs/human/eval/navtest.*
+flowdrive evaluate --agent pdm-closed --split navtest     # the cache's privileged reference
 flowdrive evaluate --run tiny --split navtest      # runs/tiny/predictions/navtest.parquet
 flowdrive evaluate --predictions X/predictions/navtest.parquet --split navtest   # -> X/eval/
 flowdrive score-vocab --split navtrain --anchors data/anchors/k8192/anchors.npy --out vocab.parquet
@@ -50,7 +51,7 @@ def evaluate(
         str | None, typer.Option(help="Score data/runs/<run>/predictions/<split>.parquet.")
     ] = None,
     agent: Annotated[
-        str | None, typer.Option(help="Baseline agent: human | constant-velocity.")
+        str | None, typer.Option(help="Baseline agent: human | constant-velocity | pdm-closed.")
     ] = None,
     backend: Annotated[str | None, typer.Option(help="process, serial or ray.")] = None,
     workers: WorkersOption = None,

@@ -13,6 +13,10 @@ The TOML format (documented in manifests/splits/README.md) mirrors navsim's `sce
     num_future_frames = 10
     frame_interval = 1           # or "none": non-overlapping scenes (navsim `null`)
     has_route = true
+
+    [curation]                   # optional: how a curated split was filtered (flowdrive curate)
+    source = "navtest_all"       # the uncurated split it filters
+    cv_threshold = 0.8           # ... and the thresholds and counts of its rules
 """
 
 from __future__ import annotations
@@ -49,6 +53,9 @@ class SplitSpec:
     has_route: bool = True
     description: str = ""
     source: Path | None = None  # the TOML it was read from
+    # The `[curation]` table of a curated split (source split, thresholds, scenes each rule
+    # removed); None for lists not made by `flowdrive curate`.
+    curation: dict[str, str | int | float] | None = None
 
 
 def workspace_split_path(workspace: Workspace, name: str) -> Path:
@@ -89,9 +96,13 @@ def read_split(path: Path, name: str | None = None) -> SplitSpec:
     """Parse one split TOML."""
     path = Path(path)
     try:
-        table = tomllib.loads(path.read_text())["split"]
+        document = tomllib.loads(path.read_text())
+        table = document["split"]
     except (OSError, tomllib.TOMLDecodeError, KeyError) as exc:
         raise DataError(path, f"not a split manifest with a [split] table ({exc!r})") from None
+    curation = document.get("curation")
+    if curation is not None and not isinstance(curation, dict):
+        raise DataError(path, "[curation] must be a table")
     unknown = set(table) - _KEYS
     if unknown or "data_split" not in table:
         raise DataError(path, f"[split] needs data_split; unknown keys {sorted(unknown)}")
@@ -107,6 +118,7 @@ def read_split(path: Path, name: str | None = None) -> SplitSpec:
             has_route=bool(table.get("has_route", True)),
             description=str(table.get("description", "")),
             source=path,
+            curation=curation,
         )
     except (TypeError, ValueError) as exc:
         raise DataError(path, f"bad value in [split] ({exc})") from None
@@ -139,7 +151,18 @@ def write_split(path: Path, spec: SplitSpec) -> None:
         lines.append(f"logs = {_toml_list(spec.logs)}")
     if spec.tokens is not None:
         lines.append(f"tokens = {_toml_list(spec.tokens)}")
+    if spec.curation is not None:
+        lines += ["", "[curation]"]
+        lines += [f"{key} = {_toml_scalar(value)}" for key, value in spec.curation.items()]
     write_text(path, "\n".join(lines) + "\n")
+
+
+def _toml_scalar(value: str | int | float | bool) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    return json.dumps(str(value))
 
 
 def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = True) -> list[Scene]:

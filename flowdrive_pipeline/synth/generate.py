@@ -175,18 +175,20 @@ def scene_tokens(frame_tokens: list[str]) -> list[str]:
 
 
 def write_splits(workspace: Workspace, summaries: list[dict[str, Any]]) -> dict[str, int]:
+    """The uncurated lists `navtrain_all` / `navtest_all` (every scene) and, until `flowdrive
+    curate` replaces them with its filters, the same lists as `navtrain` / `navtest`."""
     counts = {}
     for name, data_split in (("navtrain", "trainval"), ("navtest", "test")):
         chosen = sorted((s for s in summaries if s["split"] == data_split), key=lambda s: s["log"])
         tokens = [t for s in chosen for t in scene_tokens(s["tokens"])]
-        spec = SplitSpec(
-            name,
-            data_split,
-            tuple(s["log"] for s in chosen),
-            tuple(tokens),
-            description=f"synthetic {name}-like split ({len(tokens)} scenes)",
-        )
-        write_split(workspace_split_path(workspace, name), spec)
+        logs = tuple(s["log"] for s in chosen)
+        for split, description in (
+            (f"{name}_all", f"synthetic {name}-like split, uncurated ({len(tokens)} scenes)"),
+            (name, f"synthetic {name}-like split, not curated yet ({len(tokens)} scenes; "
+                   "`flowdrive curate` filters it)"),
+        ):
+            spec = SplitSpec(split, data_split, logs, tuple(tokens), description=description)
+            write_split(workspace_split_path(workspace, split), spec)
         counts[name] = len(tokens)
     return counts
 

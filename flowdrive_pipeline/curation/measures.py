@@ -1,0 +1,98 @@
+"""What a curated split holds: its size, standstill starts, constant velocity and human scores
+over the kept scenes, and the share of each scenario tag (when `raw/scenarios.parquet` exists).
+
+    measures = measure_split(rows, read_tags(workspace))
+    print("\\n".join(format_measures("navtest", measures)))
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.metrics.epdms import METRICS
+from flowdrive_pipeline.workspace import Workspace
+
+STANDSTILL_SPEED = 0.5  # m/s: a scene whose current ego speed is below this starts at standstill
+# Scenario tags that mean nothing interactive happens (DESIGN.md "Scenario tags"): the rest
+# (cut_in, lead_brake, jaywalker, ...) are interactive.
+QUIET_TAGS = frozenset({"cruise", "stop", "turn"})
+SCENARIOS_FILE = "scenarios.parquet"
+
+
+@dataclass
+class SplitMeasures:
+    scenes_in: int
+    kept: int
+    removed: dict[str, int]  # rule -> scenes it removed (a scene may count for two rules)
+    standstill_share: float  # of kept scenes
+    cv_epdms: float  # mean over kept scenes, human filter on (as `flowdrive evaluate`)
+    cv_metrics: dict[str, float]  # sub-metric means over kept scenes
+    human_epdms_unfiltered: float  # mean over kept scenes, human filter off
+    interactive_share: float | None = None  # of kept scenes; None without a tags file
+    tag_shares: dict[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def read_tags(workspace: Workspace) -> dict[str, list[str]] | None:
+    """token -> scenario tags from `raw/scenarios.parquet`, None when the world has none."""
+    path = workspace.raw / SCENARIOS_FILE
+    if not path.is_file():
+        return None
+    try:
+        table = pq.read_table(path, columns=["token", "tags"]).to_pydict()
+    except Exception as exc:  # pyarrow raises several types for a bad file
+        raise DataError(path, f"not a scenario tags table (token, tags): {exc}") from None
+    return {str(t): [str(x) for x in (tags or [])]
+            for t, tags in zip(table["token"], table["tags"], strict=True)}
+
+
+def _mean(values: list[float]) -> float:
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.mean(finite)) if finite else float("nan")
+
+
+def measure_split(rows: list[dict], tags: dict[str, list[str]] | None) -> SplitMeasures:
+    kept = [r for r in rows if r["kept"]]
+    removed: dict[str, int] = {}
+    for r in rows:
+        for reason in filter(None, r["reason"].split(",")):
+            removed[reason] = removed.get(reason, 0) + 1
+    measures = SplitMeasures(
+        scenes_in=len(rows),
+        kept=len(kept),
+        removed=removed,
+        standstill_share=_mean([float(r["speed"] < STANDSTILL_SPEED) for r in kept]),
+        cv_epdms=_mean([r["cv_epdms"] for r in kept]),
+        cv_metrics={m: _mean([r[f"cv_{m}"] for r in kept]) for m in METRICS},
+        human_epdms_unfiltered=_mean([r["human_epdms"] for r in kept]),
+    )
+    if tags is not None:
+        scene_tags = [set(tags.get(r["token"], [])) for r in kept]
+        measures.interactive_share = _mean([float(bool(t - QUIET_TAGS)) for t in scene_tags])
+        names = sorted(set().union(*scene_tags)) if scene_tags else []
+        measures.tag_shares = {n: _mean([float(n in t) for t in scene_tags]) for n in names}
+    return measures
+
+
+def format_measures(split: str, m: SplitMeasures) -> list[str]:
+    """Human-readable lines, as `flowdrive curate` prints them."""
+    removed = ", ".join(f"{k} {v}" for k, v in sorted(m.removed.items())) or "none"
+    subs = "  ".join(f"{k.upper()} {v:.3f}" for k, v in m.cv_metrics.items())
+    lines = [
+        f"{split}: {m.kept} of {m.scenes_in} scenes kept (removed: {removed})",
+        f"  standstill starts (< {STANDSTILL_SPEED} m/s): {m.standstill_share:.1%}",
+        f"  constant velocity EPDMS {m.cv_epdms:.3f}: {subs}",
+        f"  human EPDMS (no human filter) {m.human_epdms_unfiltered:.3f}",
+    ]
+    if m.interactive_share is None:
+        lines.append(f"  scenario tags: none (no raw/{SCENARIOS_FILE})")
+    else:
+        shares = ", ".join(f"{k} {v:.1%}" for k, v in m.tag_shares.items())
+        lines.append(f"  interactive scenes {m.interactive_share:.1%}; tags: {shares}")
+    return lines

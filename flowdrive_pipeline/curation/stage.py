@@ -1,0 +1,213 @@
+"""`flowdrive curate`: navtrain / navtest as curated scene filters over a synthetic world's
+uncurated lists, the way NAVSIM's navtrain / navtest keep only the challenging scenes.
+
+    results = curate_world(Workspace.at("data"), CurateConfig())
+
+For each curated split (`navtrain` from `navtrain_all`, `navtest` from `navtest_all`):
+1. the metric cache of the uncurated split, built from the logs and maps only (no sensors);
+2. constant velocity scored as `flowdrive evaluate` scores it (human filter on), and the logged
+   human scored without the human filter (the filter compares the human with itself);
+3. rules: a scene constant velocity already solves (CV EPDMS > `cv_threshold`) and a scene the
+   human fails (human EPDMS < `human_threshold`) are dropped, and so is a scene either agent
+   could not be scored on; a scene both rules drop counts for both;
+4. `raw/curation/<split>.parquet` (per scene: scores, standstill, kept, reason) and
+   `raw/splits/<split>.toml` with the kept tokens and a `[curation]` table (thresholds, counts).
+Sensors are cached afterwards, by `flowdrive cache --split <split>`, for the survivors only.
+Real NAVSIM data has no `_all` lists: its official token lists are used as they are.
+Skipped when `raw/curation/manifest.json` was made from the same world and parameters.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from flowdrive_pipeline import atomic
+from flowdrive_pipeline.config import as_params
+from flowdrive_pipeline.curation.measures import SplitMeasures, measure_split, read_tags
+from flowdrive_pipeline.errors import ConfigError, DataError
+from flowdrive_pipeline.manifest import Manifest, is_up_to_date, manifest_fingerprint
+from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
+from flowdrive_pipeline.metrics.agents import write_agent_predictions
+from flowdrive_pipeline.metrics.epdms import METRICS
+from flowdrive_pipeline.metrics.evaluate import EvaluateConfig, score_predictions
+from flowdrive_pipeline.navsim.splits import (
+    SplitSpec,
+    load_split,
+    workspace_split_path,
+    write_split,
+)
+from flowdrive_pipeline.parallel import BACKENDS
+from flowdrive_pipeline.workspace import Workspace
+
+STAGE = "curate"
+BUILDER_VERSION = "1"  # bump when the rules or the scores they read change
+CURATED_SPLITS: tuple[tuple[str, str], ...] = (("navtrain", "navtrain_all"),
+                                               ("navtest", "navtest_all"))
+CV_SOLVES, HUMAN_FAILS, NOT_SCORED = "cv_solves", "human_fails", "not_scored"
+
+
+@dataclass
+class CurateConfig:
+    cv_threshold: float = 0.8  # drop scenes where constant velocity scores EPDMS above this
+    human_threshold: float = 0.8  # drop scenes where the human scores EPDMS below this
+    backend: str = "process"  # process | serial | ray
+    workers: int = 0  # 0 = all cores
+
+    def validate(self) -> None:
+        if not (0.0 <= self.cv_threshold <= 1.0 and 0.0 <= self.human_threshold <= 1.0):
+            raise ConfigError("curate: thresholds must be in [0, 1]")
+        if self.backend not in BACKENDS or self.workers < 0:
+            raise ConfigError(f"curate: backend one of {BACKENDS}, workers >= 0")
+
+
+@dataclass
+class CurationResult:
+    split: str
+    source: str
+    rows: list[dict]  # one per uncurated scene
+    measures: SplitMeasures
+
+
+def curation_dir(workspace: Workspace) -> Path:
+    return workspace.raw / "curation"
+
+
+def expected_manifest(workspace: Workspace, config: CurateConfig) -> Manifest:
+    params = {k: v for k, v in as_params(config).items() if k in ("cv_threshold",
+                                                                   "human_threshold")}
+    inputs = {"world": manifest_fingerprint(workspace.raw)}
+    return Manifest(STAGE, params, inputs=inputs, builder_version=BUILDER_VERSION)
+
+
+def agent_rows(workspace: Workspace, split: str, agent: str, config: CurateConfig,
+               human_filter: bool) -> dict[str, dict]:
+    """token -> evaluate row (9 sub-metrics, epdms, valid) of a baseline agent on `split`."""
+    cache_dir = workspace.metric_cache_dir(split)
+    evaluate = EvaluateConfig(backend=config.backend, workers=config.workers,
+                              human_filter=human_filter, max_failure_rate=1.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        predictions = Path(tmp) / f"{agent}.parquet"
+        write_agent_predictions(agent, MetricCacheStore(cache_dir).load_all(), predictions)
+        rows, _ = score_predictions(cache_dir, predictions, evaluate)
+    return {r["token"]: r for r in rows}
+
+
+def removal_reasons(cv_epdms: float, human_epdms: float, config: CurateConfig) -> list[str]:
+    """The rules that drop a scene (none: it is kept); NaN scores mean it was not scored."""
+    if not (np.isfinite(cv_epdms) and np.isfinite(human_epdms)):
+        return [NOT_SCORED]
+    reasons = []
+    if cv_epdms > config.cv_threshold:  # a trivial plan already solves it
+        reasons.append(CV_SOLVES)
+    if human_epdms < config.human_threshold:  # the logged human itself fails it
+        reasons.append(HUMAN_FAILS)
+    return reasons
+
+
+def scene_rows(workspace: Workspace, source: SplitSpec, config: CurateConfig) -> list[dict]:
+    """Per uncurated scene (manifest order): CV and human scores, speed, kept and why not."""
+    cv = agent_rows(workspace, source.name, "constant-velocity", config, human_filter=True)
+    human = agent_rows(workspace, source.name, "human", config, human_filter=False)
+    caches = MetricCacheStore(workspace.metric_cache_dir(source.name)).load_all()
+    rows = []
+    for token in source.tokens or sorted(caches):
+        c, h = cv.get(token), human.get(token)
+        scored = token in caches and c is not None and h is not None and c["valid"] and h["valid"]
+        nan = float("nan")
+        row = {"token": token,
+               "speed": float(np.hypot(*caches[token].ego_state[3:5])) if token in caches else nan,
+               "human_epdms": float(h["epdms"]) if scored else nan}
+        row.update({f"cv_{m}": float(c[m]) if scored else nan for m in (*METRICS, "epdms")})
+        reasons = removal_reasons(row["cv_epdms"], row["human_epdms"], config)
+        row.update(kept=not reasons, reason=",".join(reasons))
+        rows.append(row)
+    return rows
+
+
+def curation_table(rows: list[dict], config: CurateConfig, source: str) -> dict:
+    """The `[curation]` table of a curated split manifest."""
+    def removed(reason: str) -> int:
+        return sum(reason in r["reason"].split(",") for r in rows)
+
+    return {
+        "source": source,
+        "cv_threshold": config.cv_threshold,
+        "human_threshold": config.human_threshold,
+        "cv_scored_with_human_filter": True,
+        "human_scored_with_human_filter": False,
+        "scenes_in": len(rows),
+        "kept": sum(r["kept"] for r in rows),
+        "removed_cv_solves": removed(CV_SOLVES),
+        "removed_human_fails": removed(HUMAN_FAILS),
+        "removed_not_scored": removed(NOT_SCORED),
+    }
+
+
+def write_rows(path: Path, rows: list[dict]) -> None:
+    columns = ("token", "speed", "human_epdms", *(f"cv_{m}" for m in (*METRICS, "epdms")),
+               "kept", "reason")
+    types = {"token": pa.string(), "kept": pa.bool_(), "reason": pa.string()}
+    table = pa.table({c: pa.array([r[c] for r in rows], types.get(c, pa.float64()))
+                      for c in columns})
+    atomic.write_parquet(path, table)
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The per-scene rows `write_rows` wrote."""
+    try:
+        return pq.read_table(path).to_pylist()
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise DataError(path, f"not a curation table ({exc})") from None
+
+
+def uncurated_split(workspace: Workspace, name: str) -> SplitSpec:
+    if not workspace_split_path(workspace, name).is_file():
+        raise DataError(workspace_split_path(workspace, name),
+                        "no uncurated split here: `flowdrive curate` filters a world made by "
+                        "`flowdrive synth`; real NAVSIM data uses navsim's official token lists")
+    return load_split(name, workspace)
+
+
+def curate_split(workspace: Workspace, name: str, source_name: str,
+                 config: CurateConfig) -> CurationResult:
+    """Metric cache (no sensors), scores, rules, the curated manifest of one split."""
+    source = uncurated_split(workspace, source_name)
+    shutil.rmtree(workspace.metric_cache_dir(source_name), ignore_errors=True)
+    build_split_metric_cache(workspace, source_name, config.backend, config.workers or None,
+                             max_failure_rate=1.0)
+    rows = scene_rows(workspace, source, config)
+    write_rows(curation_dir(workspace) / f"{name}.parquet", rows)
+    kept = tuple(r["token"] for r in rows if r["kept"])
+    table = curation_table(rows, config, source_name)
+    spec = SplitSpec(name, source.data_split, source.logs, kept,
+                     description=f"curated from {source_name}: {len(kept)} of {len(rows)} scenes "
+                                 "(flowdrive curate)",
+                     curation=table)
+    write_split(workspace_split_path(workspace, name), spec)
+    return CurationResult(name, source_name, rows, measure_split(rows, read_tags(workspace)))
+
+
+def curate_world(workspace: Workspace, config: CurateConfig) -> list[CurationResult]:
+    """Every curated split; skipped (results read back) when up to date."""
+    config.validate()
+    expected = expected_manifest(workspace, config)
+    folder = curation_dir(workspace)
+    if not is_up_to_date(folder, expected):
+        results = [curate_split(workspace, name, source, config)
+                   for name, source in CURATED_SPLITS]
+        expected.counts = {r.split: r.measures.kept for r in results}
+        expected.extra = {r.split: r.measures.as_dict() for r in results}
+        expected.write(folder)
+        return results
+    tags = read_tags(workspace)
+    return [CurationResult(name, source, rows, measure_split(rows, tags))
+            for name, source in CURATED_SPLITS
+            for rows in [read_rows(folder / f"{name}.parquet")]]
