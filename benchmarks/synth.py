@@ -16,8 +16,7 @@ from pathlib import Path
 
 from flowdrive_pipeline.navsim import logs as navsim_logs
 from flowdrive_pipeline.navsim.splits import load_scenes
-from flowdrive_pipeline.synth.config import SynthConfig
-from flowdrive_pipeline.synth.generate import generate_world
+from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 TARGET_GENERATE = 1000 / 600.0  # scenes/s
@@ -39,7 +38,7 @@ def main() -> None:
         config = SynthConfig(logs=args.logs, frames_per_log=args.frames, workers=args.workers,
                              test_fraction=0.0)
         start = time.perf_counter()
-        manifest = generate_world(ws, config)
+        manifest = run_synth(config, ws)
         gen_s = time.perf_counter() - start
         n = manifest.counts["navtrain"] + manifest.counts["navtest"]
         navsim_logs._read_log_cached.cache_clear()  # read from disk, not the in-process cache

@@ -48,6 +48,18 @@ def load_stage_config(cls: type[T], stage: str, overrides: dict[str, Any] | None
     return config
 
 
+def field_flags(cls: type, flags: dict[str, Any]) -> dict[str, Any]:
+    """The command parameters (`locals()`) named like a field of the config dataclass `cls`."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return {k: v for k, v in flags.items() if k in names}
+
+
+def config_from_flags(cls: type[T], stage: str, flags: dict[str, Any]) -> T:
+    """`load_stage_config` from a command's parameters (`locals()`): each parameter named like a
+    field of `cls` is a flag (None = not given), so a new flag needs no override dict."""
+    return load_stage_config(cls, stage, field_flags(cls, flags))
+
+
 def as_params(config: Any) -> dict[str, Any]:
     """The resolved parameters of a config dataclass, as written into manifests."""
     return {

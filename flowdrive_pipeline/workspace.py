@@ -57,8 +57,55 @@ class Workspace:
     def run_dir(self, run: str) -> Path:
         return self.root / "runs" / run
 
+    def run(self, run: str) -> RunFolder:
+        """The paths inside `runs/<run>/`."""
+        return RunFolder(self.run_dir(run))
+
     def report_dir(self, name: str) -> Path:
         return self.root / "reports" / name
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """Paths inside one run folder `runs/<run>/` (train, predict and evaluate write here)."""
+
+    path: Path
+
+    @classmethod
+    def of_predictions(cls, predictions: str | Path) -> RunFolder:
+        """The run holding a `<run>/predictions/<split>.parquet` file."""
+        return cls(Path(predictions).parent.parent)
+
+    @property
+    def config_toml(self) -> Path:
+        return self.path / "config.toml"
+
+    @property
+    def metrics_log(self) -> Path:
+        return self.path / "metrics.jsonl"
+
+    @property
+    def checkpoints_dir(self) -> Path:
+        return self.path / "checkpoints"
+
+    def checkpoint(self, name: str) -> Path:
+        return self.checkpoints_dir / name
+
+    def predictions(self, split: str) -> Path:
+        return self.path / "predictions" / f"{split}.parquet"
+
+    def submission(self, split: str) -> Path:
+        return self.path / "predictions" / f"{split}_submission.pkl"
+
+    def figures_dir(self, split: str) -> Path:
+        return self.path / "figures" / split
+
+    @property
+    def eval_dir(self) -> Path:
+        return self.path / "eval"
+
+    def eval_table(self, split: str) -> Path:
+        return self.eval_dir / f"{split}.parquet"
 
 
 # Split manifests live in the repository, not in the workspace.

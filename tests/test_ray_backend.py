@@ -14,10 +14,9 @@ from flowdrive_pipeline.cache.store import CacheStore
 from flowdrive_pipeline.fields.stage import FieldsConfig, fields_schema, run_fields
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metrics.agents import write_agent_predictions
-from flowdrive_pipeline.metrics.evaluate import EvaluateConfig, score_predictions
+from flowdrive_pipeline.metrics.stage import EvaluateConfig, score_predictions
 from flowdrive_pipeline.storage.rows import RowStore
-from flowdrive_pipeline.synth.config import SynthConfig
-from flowdrive_pipeline.synth.generate import generate_world
+from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 ray = pytest.importorskip("ray", reason="ray is an optional extra (pip install '.[ray]')")
@@ -52,8 +51,8 @@ def test_ray_backend_equals_the_process_pool(tmp_path: Path, local_ray: object) 
     results = {}
     for backend in ("process", "ray"):
         workspace = Workspace.at(tmp_path / backend)
-        generate_world(workspace, SynthConfig(logs=1, frames_per_log=18, test_fraction=0.0,
-                                              width=192, height=108, workers=1))
+        run_synth(SynthConfig(logs=1, frames_per_log=18, test_fraction=0.0, width=192,
+                              height=108, workers=1), workspace)
         cache = run_cache(CacheConfig(split="navtrain", backend=backend, workers=2), workspace,
                           progress=False)
         assert cache.manifest.counts["failed"] == 0 and cache.computed > 0

@@ -15,51 +15,52 @@ import typer
 from flowdrive_pipeline.cache.stage import CacheConfig, run_cache
 from flowdrive_pipeline.cache.verify import verify_cache
 from flowdrive_pipeline.cli_common import (
-    RayAddressOption,
-    WorkersOption,
     WorkspaceOption,
     per_scene_summary,
+    runner_options,
+    stage_options,
 )
-from flowdrive_pipeline.config import load_stage_config
+from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.workspace import Workspace
+
+option = stage_options("cache")
+Backend, Workers, RayAddress, MaxFailureRate = runner_options("cache")
 
 
 def cache(
-    split: Annotated[str, typer.Option("--split", help="Split manifest name.")] = "navtrain",
+    split: Annotated[str | None, option("split", "Split manifest name.", "--split")] = None,
     workspace: WorkspaceOption = Workspace.at().root,
-    backend: Annotated[str | None, typer.Option(help="process, serial or ray.")] = None,
-    workers: WorkersOption = None,
-    address: RayAddressOption = None,
-    max_failure_rate: Annotated[float | None, typer.Option(help="Fail above this rate.")] = None,
-    shard_size: Annotated[int | None, typer.Option(help="Samples per shard file.")] = None,
-    camera_codec: Annotated[str | None, typer.Option(
-        help="webp-lossless (bit-exact), jpeg (lossy) or zstd (fastest reads).")] = None,
-    camera_level: Annotated[int | None, typer.Option(
-        help="webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: level 1-22.")] = None,
-    no_metric_cache: Annotated[bool, typer.Option("--no-metric-cache",
-                                                  help="Skip the metric cache.")] = False,
+    backend: Backend = None,
+    workers: Workers = None,
+    ray_address: RayAddress = None,
+    max_failure_rate: MaxFailureRate = None,
+    shard_size: Annotated[int | None, option("shard_size", "Samples per shard file.")] = None,
+    camera_codec: Annotated[str | None, option(
+        "camera_codec", "webp-lossless (bit-exact), jpeg (lossy) or zstd (fastest reads).")] = None,
+    camera_level: Annotated[int | None, option(
+        "camera_level", "webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: 1-22.")] = None,
+    flush_every: Annotated[int | None, option(
+        "flush_every", "Samples buffered per durable flush.")] = None,
+    metric_cache: Annotated[bool | None, option(
+        "metric_cache", "Also build the metric cache.", "--metric-cache/--no-metric-cache")] = None,
     verify: Annotated[bool, typer.Option("--verify", help="Re-read every sample.")] = False,
 ) -> None:
     """Cache camera, LiDAR BEV, status, trajectory, boxes, BEV semantics and the metric cache."""
     ws = Workspace.at(workspace)
+    config = config_from_flags(CacheConfig, "cache", locals())
     if verify:
-        corrupt = verify_cache(ws, split)
+        corrupt = verify_cache(ws, config.split)
         for token, problem in corrupt.items():
             typer.echo(f"corrupt {token}: {problem}")
-        typer.echo(f"verify {split}: {len(corrupt)} corrupt samples"
+        typer.echo(f"verify {config.split}: {len(corrupt)} corrupt samples"
                    + ("; rerun `flowdrive cache` to rebuild them" if corrupt else ""))
         raise typer.Exit(1 if corrupt else 0)
-    config = load_stage_config(CacheConfig, "cache", {
-        "split": split, "backend": backend, "workers": workers, "ray_address": address,
-        "max_failure_rate": max_failure_rate, "shard_size": shard_size,
-        "camera_codec": camera_codec, "camera_level": camera_level,
-        "metric_cache": False if no_metric_cache else None,
-    })
     result = run_cache(config, ws)
-    folder = ws.cache_dir(split)
+    folder = ws.cache_dir(config.split)
     if result.skipped:
-        typer.echo(f"cache {split}: up to date ({folder})")
+        typer.echo(f"cache {config.split}: up to date ({folder})")
         return
-    typer.echo(per_scene_summary(f"cache {split}", result.manifest.counts, result.computed, folder))
+    typer.echo(per_scene_summary(f"cache {config.split}", result.manifest.counts, result.computed,
+                                 folder))
     for token, reason in list(result.failures.items())[:10]:
         typer.echo(f"  failed {token}: {reason}")

@@ -24,40 +24,35 @@ from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, is_up_to_date, stable_hash
 from flowdrive_pipeline.navsim.scene import Scene
-from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
+from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
 from flowdrive_pipeline.workspace import Workspace
 
 # Entries of the cache folder this stage owns (deleted when the work starts afresh).
 OWNED = (FEATURES, TARGETS, "metric", SCENES, MANIFEST_NAME)
 # Parameters that change how the work runs, not what it produces (kept out of the fingerprint).
-RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failure_rate")
+RUNTIME_PARAMS = (*RUNNER_PARAMS, "flush_every")
 
 
 @dataclass
-class CacheConfig:
+class CacheConfig(RunnerConfig):
+    """Defaults: stages/cache.toml [params] (runner fields: runner.RunnerConfig)."""
+
     split: str = "navtrain"  # split manifest name under manifests/splits/
     shard_size: int = 1024  # samples per shard file of the large arrays (small ones: 8x)
     camera_codec: str = "webp-lossless"  # webp-lossless (bit-exact), jpeg (lossy) or zstd
     camera_level: int = 2  # webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: 1-22
     flush_every: int = 256  # samples buffered per flush (arrays, one metric shard, valid mask)
-    max_failure_rate: float = 0.1  # stage fails when more scenes than this fraction fail
     metric_cache: bool = True  # also build the per-scene metric cache for `evaluate`
-    backend: str = "process"  # process, serial or ray
-    workers: int = 0  # 0 = all cores
-    ray_address: str = ""  # Ray cluster address for backend ray ("" = local)
 
     def validate(self) -> None:
+        self.validate_runner("cache")
         if self.shard_size < 1 or self.flush_every < 1:
             raise ConfigError("cache: shard_size and flush_every must be >= 1")
-        if not 0.0 <= self.max_failure_rate <= 1.0:
-            raise ConfigError("cache: max_failure_rate must be in [0, 1]")
         try:
             check_format(self.camera_codec, self.camera_level, CAMERA_CODECS)
         except ValueError as error:
             raise ConfigError(f"cache: camera_codec/camera_level: {error}") from None
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"cache: backend must be one of {', '.join(BACKENDS)}")
 
 
 @dataclass
@@ -130,9 +125,7 @@ def run_cache(
         if metrics:
             metric_store.write_shard(metrics)
 
-    run_kwargs = {"backend": config.backend, "workers": config.workers or None,
-                  "desc": f"cache {config.split}", "ray_address": config.ray_address or None,
-                  "progress": progress}
+    run_kwargs = config.run_kwargs(f"cache {config.split}", progress)
     row_failures, written = fill_rows(
         store, SampleBuilder(workspace, metric_cache=config.metric_cache),
         list(enumerate(scenes)), parts=sample_parts, flush_every=config.flush_every,
@@ -145,7 +138,7 @@ def _finish(config: CacheConfig, folder: Path, expected: Manifest, valid: np.nda
             failures: dict[str, str], computed: int) -> CacheResult:
     atomic.write_json(folder / PROGRESS,
                       {"fingerprint": expected.fingerprint, "failures": failures})
-    check_failure_rate("cache", failures, len(valid), config.max_failure_rate)
+    config.check_failures("cache", failures, len(valid))
     expected.counts = {"scenes": len(valid), "valid": int(valid.sum()), "failed": len(failures)}
     expected.failures = failures
     expected.extra = {

@@ -12,39 +12,39 @@ from typing import Annotated
 import typer
 
 from flowdrive_pipeline.cli_common import (
-    RayAddressOption,
-    WorkersOption,
     WorkspaceOption,
     per_scene_summary,
+    runner_options,
+    stage_options,
 )
-from flowdrive_pipeline.config import load_stage_config
+from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.fields.stage import FieldsConfig, cached_scenes, fields_param_id, run_fields
 from flowdrive_pipeline.workspace import Workspace
 
+option = stage_options("fields")
+Backend, Workers, RayAddress, MaxFailureRate = runner_options("fields")
+
 
 def fields(
-    split: Annotated[str | None, typer.Option(help="Cached split to align with.")] = None,
-    sigma: Annotated[float | None, typer.Option(help="Eq. 2 spread (sigma_unit).")] = None,
-    eta: Annotated[float | None, typer.Option(help="Eq. 2 risk weight.")] = None,
-    k_lat: Annotated[float | None, typer.Option("--k-lat", help="Eq. 3 lateral weight.")] = None,
-    k_lon: Annotated[float | None, typer.Option("--k-lon", help="Eq. 3 longitudinal weight.")]
+    split: Annotated[str | None, option("split", "Cached split to align with.")] = None,
+    sigma: Annotated[float | None, option("sigma", "Eq. 2 spread (sigma_unit).")] = None,
+    eta: Annotated[float | None, option("eta", "Eq. 2 risk weight.")] = None,
+    k_lat: Annotated[float | None, option("k_lat", "Eq. 3 lateral weight.", "--k-lat")] = None,
+    k_lon: Annotated[float | None, option("k_lon", "Eq. 3 longitudinal weight.", "--k-lon")]
     = None,
-    sigma_unit: Annotated[str | None, typer.Option(help="m or cells.")] = None,
-    resolution: Annotated[float | None, typer.Option(help="Grid metres per cell.")] = None,
+    sigma_unit: Annotated[str | None, option("sigma_unit", "m or cells.")] = None,
+    resolution: Annotated[float | None, option("resolution", "Grid metres per cell.")] = None,
     workspace: WorkspaceOption = Workspace.at().root,
-    backend: Annotated[str | None, typer.Option(help="process, serial or ray.")] = None,
-    workers: WorkersOption = None,
-    address: RayAddressOption = None,
+    backend: Backend = None,
+    workers: Workers = None,
+    ray_address: RayAddress = None,
+    max_failure_rate: MaxFailureRate = None,
     preview: Annotated[str | None, typer.Option(help="Write a PNG for this token.")] = None,
 ) -> None:
     """Compute U_risk, U_lane and their flows for every cached scene of the split."""
     ws = Workspace.at(workspace)
-    config = load_stage_config(FieldsConfig, "fields", {
-        "split": split, "sigma": sigma, "eta": eta, "k_lat": k_lat, "k_lon": k_lon,
-        "sigma_unit": sigma_unit, "resolution": resolution, "backend": backend,
-        "workers": workers, "ray_address": address,
-    })
+    config = config_from_flags(FieldsConfig, "fields", locals())
     param_id = fields_param_id(config)
     if preview is not None:
         from flowdrive_pipeline.fields.preview import preview_figure

@@ -26,7 +26,7 @@ from flowdrive_pipeline.manifest import (
     stable_hash,
 )
 from flowdrive_pipeline.navsim.scene import Scene
-from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
+from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import (
     PROGRESS,
     RowStore,
@@ -39,11 +39,13 @@ from flowdrive_pipeline.workspace import Workspace
 
 BUILDER_VERSION = "fields-1"
 FIELDS_STORE = "fields.zarr"
-RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failure_rate")
+RUNTIME_PARAMS = (*RUNNER_PARAMS, "flush_every")
 
 
 @dataclass
-class FieldsConfig:
+class FieldsConfig(RunnerConfig):
+    """Defaults: stages/fields.toml [params] (runner fields: runner.RunnerConfig)."""
+
     split: str = "navtrain"  # cached split whose rows the fields align with
     sigma: float = 10.0  # eq. 2 spread, in sigma_unit
     eta: float = 1.0  # eq. 2 risk weight
@@ -59,20 +61,15 @@ class FieldsConfig:
     lane_scale: float = 1000.0  # u_lane = min((U_lane - grid min) / lane_scale, 1)
     shard_size: int = 1024
     flush_every: int = 256
-    max_failure_rate: float = 0.1
-    backend: str = "process"
-    workers: int = 0  # 0 = all cores
-    ray_address: str = ""
 
     def validate(self) -> None:
+        self.validate_runner("fields")
         if min(self.sigma, self.resolution, self.risk_scale, self.lane_scale) <= 0:
             raise ConfigError("fields: sigma, resolution, risk_scale, lane_scale must be > 0")
         if self.x_max <= self.x_min or self.y_max <= self.y_min:
             raise ConfigError("fields: grid extent must have x_max > x_min and y_max > y_min")
         if self.sigma_unit not in ("m", "cells"):
             raise ConfigError("fields: sigma_unit must be 'm' or 'cells'")
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"fields: backend must be one of {', '.join(BACKENDS)}")
 
     def field_params(self) -> FieldParams:
         grid = FieldGrid(self.x_min, self.x_max, self.y_min, self.y_max, self.resolution)
@@ -144,16 +141,14 @@ def run_fields(config: FieldsConfig, workspace: Workspace, *, scenes: list[Scene
     store = RowStore(folder, fields_schema(config))
     resume_or_reset(folder, expected.fingerprint, (FIELDS_STORE, MANIFEST_NAME),
                     lambda: store.create(len(scenes), config.shard_size))
-    run_kwargs = {"backend": config.backend, "workers": config.workers or None,
-                  "desc": f"fields {param_id}", "ray_address": config.ray_address or None,
-                  "progress": progress}
+    run_kwargs = config.run_kwargs(f"fields {param_id}", progress)
     row_failures, written = fill_rows(store, FieldBuilder(workspace, config.field_params()),
                                       list(enumerate(scenes)), parts=arrays_only,
                                       flush_every=config.flush_every, run_kwargs=run_kwargs)
     failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}
     atomic.write_json(folder / PROGRESS,
                       {"fingerprint": expected.fingerprint, "failures": failures})
-    check_failure_rate("fields", failures, len(scenes), config.max_failure_rate)
+    config.check_failures("fields", failures, len(scenes))
     valid = store.valid()
     expected.counts = {"scenes": len(scenes), "valid": int(valid.sum()), "failed": len(failures)}
     expected.failures = failures

@@ -13,15 +13,18 @@ from typing import Annotated
 
 import typer
 
-from flowdrive_pipeline.cli_common import RayAddressOption, WorkersOption, WorkspaceOption
-from flowdrive_pipeline.config import load_stage_config
+from flowdrive_pipeline.cli_common import WorkspaceOption, runner_options, stage_options
+from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import AGENTS, write_agent_predictions
-from flowdrive_pipeline.metrics.evaluate import EvaluateConfig, evaluate_predictions
+from flowdrive_pipeline.metrics.stage import EvaluateConfig, run_evaluate
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
-from flowdrive_pipeline.workspace import Workspace
+from flowdrive_pipeline.workspace import RunFolder, Workspace
+
+option = stage_options("evaluate")
+Backend, Workers, RayAddress, MaxFailureRate = runner_options("evaluate")
 
 
 def resolve_predictions(
@@ -34,10 +37,10 @@ def resolve_predictions(
     if predictions is not None:
         return Path(predictions)
     if run is not None:
-        return ws.run_dir(run) / "predictions" / f"{split}.parquet"
+        return ws.run(run).predictions(split)
     if agent not in AGENTS:
         raise ConfigError(f"evaluate: --agent must be one of {', '.join(AGENTS)}")
-    path = ws.run_dir(agent) / "predictions" / f"{split}.parquet"
+    path = ws.run(agent).predictions(split)
     write_agent_predictions(agent, MetricCacheStore(ws.metric_cache_dir(split)).load_all(), path)
     return path
 
@@ -52,9 +55,10 @@ def evaluate(
     agent: Annotated[
         str | None, typer.Option(help="Baseline agent: human | constant-velocity.")
     ] = None,
-    backend: Annotated[str | None, typer.Option(help="process, serial or ray.")] = None,
-    workers: WorkersOption = None,
-    address: RayAddressOption = None,
+    backend: Backend = None,
+    workers: Workers = None,
+    ray_address: RayAddress = None,
+    max_failure_rate: MaxFailureRate = None,
     build_metric_cache: Annotated[
         bool,
         typer.Option(
@@ -62,29 +66,19 @@ def evaluate(
             help="If the split has no metric cache yet, build it from raw/ first (no features).",
         ),
     ] = False,
-    no_human_filter: Annotated[
-        bool,
-        typer.Option("--no-human-filter", help="Disable navsim's human false-positive filter."),
-    ] = False,
+    human_filter: Annotated[bool | None, option(
+        "human_filter", "navsim's human false-positive filter.",
+        "--human-filter/--no-human-filter")] = None,
 ) -> None:
     """EPDMS per token (9 sub-metrics) -> eval/<split>.parquet, .csv, _summary.json."""
     ws = Workspace.at(workspace)
-    config = load_stage_config(
-        EvaluateConfig,
-        "evaluate",
-        {
-            "backend": backend,
-            "workers": workers,
-            "ray_address": address,
-            "human_filter": False if no_human_filter else None,
-        },
-    )
+    config = config_from_flags(EvaluateConfig, "evaluate", locals())
     if build_metric_cache and not MetricCacheStore(ws.metric_cache_dir(split)).tokens():
         count = build_split_metric_cache(ws, split, config.backend, config.workers or None)
         typer.echo(f"metric cache {split}: {count} scenes -> {ws.metric_cache_dir(split)}")
     path = resolve_predictions(ws, split, predictions, run, agent)
-    eval_dir = path.parent.parent / "eval"
-    summary = evaluate_predictions(ws.metric_cache_dir(split), path, eval_dir, split, config)
+    eval_dir = RunFolder.of_predictions(path).eval_dir
+    summary = run_evaluate(ws.metric_cache_dir(split), path, eval_dir, split, config)
     if summary.get("skipped"):
         typer.echo(f"evaluate {split}: up to date ({eval_dir}), EPDMS {summary['epdms']:.4f}")
         return
@@ -117,14 +111,16 @@ def score_vocab(
     ],
     split: Annotated[str, typer.Option("--split", help="Cached split to score.")] = "navtrain",
     workspace: WorkspaceOption = Workspace.at().root,
-    backend: Annotated[str | None, typer.Option(help="process, serial or ray.")] = None,
-    workers: WorkersOption = None,
-    address: RayAddressOption = None,
+    backend: Backend = None,
+    workers: Workers = None,
+    ray_address: RayAddress = None,
+    max_failure_rate: MaxFailureRate = None,
+    human_filter: Annotated[bool | None, option(
+        "human_filter", "navsim's human false-positive filter.",
+        "--human-filter/--no-human-filter")] = None,
 ) -> None:
     """Score every vocabulary trajectory in every cached scene (distillation targets)."""
     ws = Workspace.at(workspace)
-    config = load_stage_config(
-        EvaluateConfig, "evaluate", {"backend": backend, "workers": workers, "ray_address": address}
-    )
+    config = config_from_flags(EvaluateConfig, "evaluate", locals())
     rows = score_vocabulary(ws.metric_cache_dir(split), Path(anchors), Path(out), config)
     typer.echo(f"score-vocab {split}: {rows} rows -> {out}")

@@ -18,9 +18,8 @@ from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metrics.epdms import METRICS, epdms, score_trajectories
-from flowdrive_pipeline.metrics.evaluate import EvaluateConfig
 from flowdrive_pipeline.metrics.scorer import ScenePrep
-from flowdrive_pipeline.parallel import check_failure_rate, run_items
+from flowdrive_pipeline.metrics.stage import EvaluateConfig
 
 
 def load_vocabulary(path: Path) -> np.ndarray:
@@ -70,19 +69,13 @@ def score_vocabulary(cache_dir: Path, anchors: Path, out: Path, config: Evaluate
         )
     parts: dict[str, dict[str, np.ndarray]] = {}
     failures: dict[str, str] = {}
-    for outcome in run_items(
-        ScoreVocab(cache_dir, vocab, config.human_filter),
-        tokens,
-        backend=config.backend,
-        workers=config.workers or None,
-        desc="score-vocab",
-        ray_address=config.ray_address or None,
-    ):
+    for outcome in config.run(ScoreVocab(cache_dir, vocab, config.human_filter), tokens,
+                              "score-vocab"):
         if outcome.ok:
             parts[outcome.item] = outcome.value
         else:
             failures[outcome.item] = outcome.error
-    check_failure_rate("score-vocab", failures, len(tokens), config.max_failure_rate)
+    config.check_failures("score-vocab", failures, len(tokens))
     done = sorted(parts)
     k = len(vocab)
     columns = {

@@ -8,49 +8,37 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import torch
 import typer
 
-from flowdrive_pipeline.config import load_stage_config
-from flowdrive_pipeline.train.config import PredictConfig
-from flowdrive_pipeline.train.stage import field_extent
+from flowdrive_pipeline.cli_common import WorkspaceOption, stage_options
+from flowdrive_pipeline.config import config_from_flags
+from flowdrive_pipeline.predict.stage import PredictConfig, run_predict
 from flowdrive_pipeline.workspace import Workspace
 
 RunOption = Annotated[str, typer.Option("--run", help="Run name under data/runs/.")]
-Workspace_ = Annotated[Path, typer.Option("--workspace", "-w", help="Workspace root.")]
+option = stage_options("predict")
 
 
 def predict(
     run: RunOption,
-    split: Annotated[str | None, typer.Option("--split", help="Cached split to predict.")] = None,
-    figures: Annotated[int | None, typer.Option("--figures", help="PNGs for N scenes.")] = None,
-    submission: Annotated[
-        bool, typer.Option("--submission", help="Also write navsim's pickle.")
-    ] = False,
-    batch_size: Annotated[int | None, typer.Option("--batch-size")] = None,
-    checkpoint: Annotated[str | None, typer.Option("--checkpoint")] = None,
-    workspace: Workspace_ = Path("data"),
+    split: Annotated[str | None, option("split", "Cached split to predict.", "--split")] = None,
+    figures: Annotated[int | None, option("figures", "PNGs for N scenes.", "--figures")] = None,
+    submission: Annotated[bool | None, option(
+        "submission", "Also write navsim's pickle.", "--submission/--no-submission")] = None,
+    batch_size: Annotated[int | None, option("batch_size", "Scenes per batch.",
+                                             "--batch-size")] = None,
+    checkpoint: Annotated[str | None, option("checkpoint", "File under checkpoints/.",
+                                             "--checkpoint")] = None,
+    seed: Annotated[int | None, option("seed", "DDIM start-noise seed.", "--seed")] = None,
+    workspace: WorkspaceOption = Path("data"),
 ) -> None:
     """Predict all modes + scores for a split: data/runs/<run>/predictions/<split>.parquet."""
-    from flowdrive_pipeline.cache.dataset import CacheDataset
-    from flowdrive_pipeline.predict.stage import run_prediction
-
-    overrides = {
-        "split": split,
-        "figures": figures,
-        "submission": submission or None,
-        "batch_size": batch_size,
-        "checkpoint": checkpoint,
-    }
-    cfg = load_stage_config(PredictConfig, "predict", overrides)
+    config = config_from_flags(PredictConfig, "predict", locals())
     ws = Workspace.at(workspace)
-    run_dir = ws.run_dir(run)
-    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    dataset = CacheDataset(ws, cfg.split)
-    written = run_prediction(run_dir, dataset, cfg, device, field_extent(ws, run_dir))
+    written = run_predict(config, ws, run)
     for name, path in written.items():
         if not name.startswith("figure:"):
             typer.echo(f"{name}: {path}")
     n_fig = sum(name.startswith("figure:") for name in written)
     if n_fig:
-        typer.echo(f"figures: {n_fig} under {run_dir / 'figures' / cfg.split}")
+        typer.echo(f"figures: {n_fig} under {ws.run(run).figures_dir(config.split)}")

@@ -1,4 +1,7 @@
-"""Inference over a cached split: predictions parquet, navsim-style submission pickle, figures.
+"""The predict stage: a trained run over a cached split -> predictions parquet, navsim-style
+submission pickle, figures.
+
+    written = run_predict(PredictConfig(split="navtest"), Workspace.at("data"), "tiny")
 
 The model and its config come from the checkpoint alone (`torch.load(weights_only=True)`).
 The submission pickle follows navsim's layout without navsim classes: each trajectory is stored
@@ -8,6 +11,7 @@ as a plain (8, 3) float32 numpy array of (x, y, heading) poses, not a `Trajector
 from __future__ import annotations
 
 import pickle
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,12 +21,37 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from flowdrive_pipeline import atomic
+from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model
 from flowdrive_pipeline.predictions import write_predictions
 from flowdrive_pipeline.train.checkpoint import load_checkpoint
-from flowdrive_pipeline.train.config import ExperimentConfig, PredictConfig, experiment_from_dict
+from flowdrive_pipeline.train.config import ExperimentConfig, experiment_from_dict
 from flowdrive_pipeline.train.data import collate, to_device
 from flowdrive_pipeline.train.figures import BEV_EXTENT, scene_figure
+from flowdrive_pipeline.train.stage import field_extent
+from flowdrive_pipeline.workspace import RunFolder, Workspace
+
+
+@dataclass
+class PredictConfig:
+    """`flowdrive predict` settings (defaults: stages/predict.toml [params])."""
+
+    split: str = "navtest"
+    batch_size: int = 16
+    checkpoint: str = "last.pt"  # file under data/runs/<run>/checkpoints/
+    figures: int = 0  # PNGs for the first N scenes
+    submission: bool = False  # also write navsim's submission pickle
+    team_name: str = "flowdrive"
+    authors: str = "anonymous"
+    email: str = "none"
+    institution: str = "none"
+    country: str = "none"
+    seed: int = 0  # DDIM start noise
+    num_workers: int = 0
+
+    def validate(self) -> None:
+        if self.batch_size < 1 or self.figures < 0:
+            raise ConfigError("predict.batch_size must be >= 1 and figures >= 0")
 
 
 def load_trained_model(
@@ -107,21 +136,22 @@ def run_prediction(
     field_extent: tuple[float, float, float, float] = BEV_EXTENT,
 ) -> dict[str, Path]:
     """Predict `dataset` with the run's checkpoint; write parquet (+ pickle, + figures)."""
-    model, _ = load_trained_model(run_dir / "checkpoints" / cfg.checkpoint, device)
+    folder = RunFolder(run_dir)
+    model, _ = load_trained_model(folder.checkpoint(cfg.checkpoint), device)
     result = predict_dataset(model, dataset, cfg, device, keep=cfg.figures)
     selected = result["scores"].argmax(axis=1)  # (T,)
-    written = {"predictions": run_dir / "predictions" / f"{cfg.split}.parquet"}
+    written = {"predictions": folder.predictions(cfg.split)}
     write_predictions(
         written["predictions"], result["tokens"], result["poses"], result["scores"], selected
     )
     if cfg.submission:
         chosen = result["poses"][np.arange(len(selected)), selected]  # (T, 8, 3)
-        written["submission"] = run_dir / "predictions" / f"{cfg.split}_submission.pkl"
+        written["submission"] = folder.submission(cfg.split)
         atomic.write_bytes(
             written["submission"], pickle.dumps(submission(result["tokens"], chosen, cfg))
         )
     for item in result["figures"]:
-        path = run_dir / "figures" / cfg.split / f"{item['token']}.png"
+        path = folder.figures_dir(cfg.split) / f"{item['token']}.png"
         scene_figure(
             path,
             item["token"],
@@ -136,3 +166,13 @@ def run_prediction(
         )
         written[f"figure:{item['token']}"] = path
     return written
+
+
+def run_predict(config: PredictConfig, workspace: Workspace, run: str) -> dict[str, Path]:
+    """Predict the cached split `config.split` with run `run` (on a GPU when there is one)."""
+    from flowdrive_pipeline.cache.dataset import CacheDataset
+
+    run_dir = workspace.run_dir(run)
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dataset = CacheDataset(workspace, config.split)
+    return run_prediction(run_dir, dataset, config, device, field_extent(workspace, run_dir))

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from flowdrive_pipeline.cli_common import WorkspaceOption
-from flowdrive_pipeline.report import report as report_stage
+from flowdrive_pipeline.report.stage import run_report
 from flowdrive_pipeline.workspace import Workspace
 
 
@@ -21,7 +21,10 @@ def report(
     split: Annotated[str | None, typer.Option(help="Override every table's split.")] = None,
 ) -> None:
     """Paper-style EPDMS tables (.md, .tex, .csv) and figures (.png) from evaluated runs."""
-    report_stage.main(Workspace.at(workspace), name, table, split)
+    ws = Workspace.at(workspace)
+    for markdown in run_report(ws, name, table, split):
+        typer.echo(markdown)
+    typer.echo(f"written to {ws.report_dir(name)}")
 
 
 def sweep(

@@ -18,7 +18,7 @@ from flowdrive_pipeline.fields.stage import FieldsConfig, fields_param_id
 from flowdrive_pipeline.metrics.command import evaluate as evaluate_stage
 from flowdrive_pipeline.predict.command import predict as predict_stage
 from flowdrive_pipeline.report.grid import grid_points, point_label
-from flowdrive_pipeline.report.report import write_table
+from flowdrive_pipeline.report.stage import write_table
 from flowdrive_pipeline.report.tables import TableRow, TableSpec
 from flowdrive_pipeline.train.command import train as train_stage
 from flowdrive_pipeline.workspace import Workspace

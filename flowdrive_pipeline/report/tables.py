@@ -91,7 +91,7 @@ def collect(spec: TableSpec, workspace: Workspace) -> list[tuple[TableRow, RunSc
     """Scores of every row whose run has been evaluated; missing runs give None (shown as -)."""
     rows = []
     for row in spec.rows:
-        path = workspace.run_dir(row.run) / "eval" / f"{spec.split}.parquet"
+        path = workspace.run(row.run).eval_table(spec.split)
         rows.append((row, run_scores(path) if path.exists() else None))
     return rows
 

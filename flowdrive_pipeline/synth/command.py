@@ -12,52 +12,44 @@ from typing import Annotated
 
 import typer
 
-from flowdrive_pipeline.cli_common import WorkspaceOption
-from flowdrive_pipeline.config import load_stage_config
+from flowdrive_pipeline.cli_common import WorkspaceOption, stage_options
+from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.synth.config import SynthConfig
+from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
+
+option = stage_options("synth")
 
 
 def synth(
     workspace: WorkspaceOption = Path("data"),
-    logs: Annotated[int | None, typer.Option(help="Number of logs.")] = None,
-    seed: Annotated[int | None, typer.Option(help="World seed (same seed, same world).")] = None,
-    frames_per_log: Annotated[int | None, typer.Option(help="2 Hz frames per log (>= 14).")] = None,
-    test_fraction: Annotated[
-        float | None, typer.Option(help="Share of logs in the test split.")
-    ] = None,
-    width: Annotated[int | None, typer.Option(help="Camera image width (px).")] = None,
-    height: Annotated[int | None, typer.Option(help="Camera image height (px).")] = None,
-    cameras: Annotated[str | None, typer.Option(help="Comma-separated cameras to render.")] = None,
+    logs: Annotated[int | None, option("logs", "Number of logs.")] = None,
+    seed: Annotated[int | None, option("seed", "World seed (same seed, same world).")] = None,
+    frames_per_log: Annotated[int | None, option("frames_per_log",
+                                                 "2 Hz frames per log (>= 14).")] = None,
+    test_fraction: Annotated[float | None, option("test_fraction",
+                                                  "Share of logs in the test split.")] = None,
+    width: Annotated[int | None, option("width", "Camera image width (px).")] = None,
+    height: Annotated[int | None, option("height", "Camera image height (px).")] = None,
+    cameras: Annotated[str | None, option("cameras", "Comma-separated cameras to render.")] = None,
     no_cameras: Annotated[
-        bool, typer.Option("--no-cameras", help="Render no camera images.")
+        bool, typer.Option("--no-cameras", help="Render no camera images (--cameras '').")
     ] = False,
-    no_lidar: Annotated[
-        bool, typer.Option("--no-lidar", help="Write no LiDAR point clouds.")
-    ] = False,
-    preview: Annotated[int | None, typer.Option(help="Write this many scene previews.")] = None,
-    workers: Annotated[int | None, typer.Option(help="Worker processes (0: all cores).")] = None,
+    lidar: Annotated[bool | None, option("lidar", "Write LiDAR point clouds.",
+                                         "--lidar/--no-lidar")] = None,
+    preview: Annotated[int | None, option("preview", "Write this many scene previews.")] = None,
+    workers: Annotated[int | None, option("workers", "Worker processes (0: all cores).")] = None,
+    max_failure_rate: Annotated[float | None, option(
+        "max_failure_rate", "Fail the stage above this share of failed logs.")] = None,
 ) -> None:
     """Write a procedural world in the NAVSIM / OpenScene layout under <workspace>/raw."""
-    from flowdrive_pipeline.synth.generate import generate_world
     from flowdrive_pipeline.synth.previews import write_previews
 
-    overrides = {
-        "logs": logs,
-        "seed": seed,
-        "frames_per_log": frames_per_log,
-        "test_fraction": test_fraction,
-        "width": width,
-        "height": height,
-        "cameras": "" if no_cameras else cameras,
-        "lidar": False if no_lidar else None,
-        "preview": preview,
-        "workers": workers,
-    }
-    config = load_stage_config(SynthConfig, "synth", overrides)
+    if no_cameras:
+        cameras = ""
+    config = config_from_flags(SynthConfig, "synth", locals())
     ws = Workspace.at(workspace)
-    manifest = generate_world(ws, config)
+    manifest = run_synth(config, ws)
     counts = manifest.counts
     typer.echo(
         f"synth: {counts.get('logs', 0)} logs, {counts.get('navtrain', 0)} navtrain + "

@@ -1,32 +1,19 @@
-"""Write a synthetic world in the NAVSIM layout: maps, logs, sensor blobs, splits, manifest.
-
-    summary = generate_world(Workspace.at("data"), SynthConfig(logs=8, seed=0))
-
-Logs are work items on a process pool (`parallel.run_items`); each writes its sensor files, then
-its log pickle last, so an existing pickle marks a finished log and an interrupted run resumes.
-"""
+"""The synth stage's per-log work (`stage.run_synth` maps it over the logs): one log's
+simulation, sensor files and log pickle, the maps, and the split manifests."""
 
 from __future__ import annotations
 
-import shutil
 from dataclasses import dataclass
 from functools import cache
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from flowdrive_pipeline import atomic
-from flowdrive_pipeline.config import as_params
-from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
 from flowdrive_pipeline.navsim.gpkg import write_gpkg, write_map_root
 from flowdrive_pipeline.navsim.logs import read_log, write_log
 from flowdrive_pipeline.navsim.scene import MAP_LOCATIONS, NUM_FUTURE_FRAMES, NUM_HISTORY_FRAMES
 from flowdrive_pipeline.navsim.sensors import write_camera, write_pcd
 from flowdrive_pipeline.navsim.splits import SplitSpec, workspace_split_path, write_split
-from flowdrive_pipeline.parallel import check_failure_rate, run_items
-from flowdrive_pipeline.synth.config import SynthConfig
 from flowdrive_pipeline.synth.logs import LogIdentity, log_frames
 from flowdrive_pipeline.synth.map_layers import LOCATION_EPSG
 from flowdrive_pipeline.synth.rigs import default_camera_rigs
@@ -34,9 +21,6 @@ from flowdrive_pipeline.synth.roads import MAP_VERSION, build_network
 from flowdrive_pipeline.synth.world import SimRecord, simulate_log
 from flowdrive_pipeline.workspace import Workspace
 
-STAGE = "synth"
-BUILDER_VERSION = "1"  # bump when the generated world changes for the same parameters
-PENDING = ".synth_pending.json"
 SENSOR_RADIUS = 80.0  # m: agents rendered into cameras and LiDAR
 
 
@@ -50,31 +34,6 @@ class LogJob:
     height: int
     cameras: tuple[str, ...]
     lidar: bool
-
-
-def log_jobs(workspace: Workspace, config: SynthConfig) -> list[LogJob]:
-    """One job per log: maps round-robin over the locations, the last logs in `test`."""
-    n_test = int(round(config.logs * config.test_fraction))
-    if config.test_fraction > 0 and config.logs >= 2:
-        n_test = max(n_test, 1)
-    jobs = []
-    for k in range(config.logs):
-        split = "test" if k >= config.logs - n_test else "trainval"
-        location = MAP_LOCATIONS[k % len(MAP_LOCATIONS)]
-        ident = LogIdentity(f"synth-s{config.seed}-{k:04d}", location, config.seed, k)
-        jobs.append(
-            LogJob(
-                str(workspace.root),
-                split,
-                ident,
-                config.frames_per_log,
-                config.width,
-                config.height,
-                config.camera_list,
-                config.lidar,
-            )
-        )
-    return jobs
 
 
 def simulate_job(job: LogJob) -> SimRecord:
@@ -175,64 +134,3 @@ def write_splits(workspace: Workspace, summaries: list[dict[str, Any]]) -> dict[
     return counts
 
 
-def expected_manifest(config: SynthConfig) -> Manifest:
-    params = as_params(config)
-    for key in ("workers", "preview", "max_failure_rate"):  # do not change the world
-        params.pop(key)
-    return Manifest(STAGE, params, builder_version=BUILDER_VERSION)
-
-
-def _prepare(workspace: Workspace, expected: Manifest) -> None:
-    """Start clean unless an interrupted run with the same parameters can be resumed."""
-    pending = workspace.raw / PENDING
-    old = read_manifest(workspace.raw)
-    ours = (old is not None and old.stage == STAGE) or pending.exists()
-    if not ours and any((workspace.raw / sub).exists() for sub in ("navsim_logs", "sensor_blobs")):
-        raise DataError(
-            workspace.raw,
-            "holds NAVSIM data not written by `flowdrive synth`; "
-            "refusing to overwrite it (use another --workspace)",
-        )
-    resumable = pending.exists() and pending.read_text().strip() == expected.fingerprint
-    if old is not None or not resumable:
-        for sub in ("navsim_logs", "sensor_blobs", "splits", "previews"):
-            shutil.rmtree(workspace.raw / sub, ignore_errors=True)
-        (workspace.raw / "manifest.json").unlink(missing_ok=True)
-    atomic.write_text(pending, expected.fingerprint + "\n")
-
-
-def generate_world(workspace: Workspace, config: SynthConfig) -> Manifest:
-    """The whole world; skipped when `raw/manifest.json` was made with the same parameters."""
-    expected = expected_manifest(config)
-    if is_up_to_date(workspace.raw, expected):
-        return read_manifest(workspace.raw) or expected
-    _prepare(workspace, expected)
-    write_maps(workspace)
-    jobs = log_jobs(workspace, config)
-    summaries, failures = [], {}
-    for outcome in run_items(generate_log, jobs, workers=config.workers or None, desc="synth logs"):
-        if outcome.ok:
-            summaries.append(outcome.value)
-        else:
-            failures[outcome.item.ident.log_name] = outcome.error
-    check_failure_rate(STAGE, failures, len(jobs), config.max_failure_rate)
-    counts = write_splits(workspace, summaries)
-    expected.counts = {
-        "logs": len(summaries),
-        "frames": sum(len(s["tokens"]) for s in summaries),
-        "lane_changes": sum(s["lane_changes"] for s in summaries),
-        **counts,
-    }
-    expected.failures = failures
-    expected.extra = {
-        "map_version": MAP_VERSION,
-        "locations": list(MAP_LOCATIONS),
-        "moving_fraction": float(np.mean([s["moving"] for s in summaries] or [0.0])),
-    }
-    expected.write(workspace.raw)
-    (workspace.raw / PENDING).unlink(missing_ok=True)
-    return expected
-
-
-def remove_world(workspace: Workspace) -> None:
-    shutil.rmtree(Path(workspace.raw), ignore_errors=True)

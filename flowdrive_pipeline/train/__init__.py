@@ -1,5 +1,5 @@
-"""Training and prediction: `flowdrive train` / `flowdrive predict` (see `command.py`).
+"""Training: `flowdrive train` (`command.py`, `stage.run_train`).
 
-run_training(experiment, run_dir, train_set, val_set, anchors, resume=False)  # loop.py
-run_prediction(run_dir, dataset, PredictConfig(...), device)                  # predict.py
+run_train(experiment, Workspace.at("data"), run, resume=False)                 # stage.py
+run_training(experiment, run_dir, train_set, val_set, anchors, resume=False)   # loop.py
 """

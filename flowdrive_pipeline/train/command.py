@@ -13,14 +13,17 @@ from typing import Annotated
 import torch
 import typer
 
+from flowdrive_pipeline.cli_common import stage_options
+from flowdrive_pipeline.config import field_flags
 from flowdrive_pipeline.model import build_model, needs_anchors
 from flowdrive_pipeline.model.profile import count_parameters, example_batch, flops_per_sample
-from flowdrive_pipeline.train.config import ExperimentConfig, load_experiment
-from flowdrive_pipeline.train.stage import train_stage
+from flowdrive_pipeline.train.config import ExperimentConfig, TrainConfig, load_experiment
+from flowdrive_pipeline.train.stage import run_train
 from flowdrive_pipeline.workspace import Workspace
 
 ConfigOption = Annotated[Path, typer.Option("--config", help="manifests/experiments/<name>.toml")]
 Workspace_ = Annotated[Path, typer.Option("--workspace", "-w", help="Workspace root.")]
+option = stage_options("train")
 
 
 def _dry_run(config: ExperimentConfig) -> None:
@@ -48,29 +51,28 @@ def train(
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="Print params and FLOPs only.")
     ] = False,
-    epochs: Annotated[int | None, typer.Option("--epochs")] = None,
-    batch_size: Annotated[int | None, typer.Option("--batch-size")] = None,
-    max_train_samples: Annotated[int | None, typer.Option("--max-train-samples")] = None,
-    anchors_k: Annotated[int | None, typer.Option("--anchors-k")] = None,
-    fields: Annotated[
-        str | None,
-        typer.Option("--fields", help="Fields param-id to train on (default: the split's newest)."),
-    ] = None,
+    epochs: Annotated[int | None, option("epochs", "Training epochs.", "--epochs")] = None,
+    batch_size: Annotated[int | None, option("batch_size", "Samples per step.",
+                                             "--batch-size")] = None,
+    max_train_samples: Annotated[int | None, option(
+        "max_train_samples", "Train on at most this many samples (0: all).",
+        "--max-train-samples")] = None,
+    anchors_k: Annotated[int | None, option("anchors_k", "Anchors from data/anchors/k<K>/.",
+                                            "--anchors-k")] = None,
+    fields: Annotated[str | None, option(
+        "fields", "Fields param-id to train on (auto: the split's newest).", "--fields")] = None,
     workspace: Workspace_ = Path("data"),
 ) -> None:
-    """Train FlowDrive (or a baseline); checkpoints and metrics under data/runs/<run>/."""
-    overrides = {
-        "epochs": epochs,
-        "batch_size": batch_size,
-        "anchors_k": anchors_k,
-        "max_train_samples": max_train_samples,
-        "fields": fields,
-    }
-    experiment = load_experiment(config, overrides)
+    """Train FlowDrive (or a baseline); checkpoints and metrics under data/runs/<run>/.
+
+    A flag wins over the experiment's [train] table, which wins over stages/train.toml (the
+    defaults shown here).
+    """
+    experiment = load_experiment(config, field_flags(TrainConfig, locals()))
     if dry_run:
         _dry_run(experiment)
         return
-    result = train_stage(Workspace.at(workspace), experiment, run or experiment.name, resume)
+    result = run_train(experiment, Workspace.at(workspace), run or experiment.name, resume)
     if int(os.environ.get("RANK", "0")) != 0:
         return
     if result.skipped:

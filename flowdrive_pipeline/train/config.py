@@ -152,25 +152,3 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     raise ConfigError(f"cannot write {type(value).__name__} to TOML")
-
-
-@dataclass
-class PredictConfig:
-    """`flowdrive predict` settings (defaults: stages/predict.toml [params])."""
-
-    split: str = "navtest"
-    batch_size: int = 16
-    checkpoint: str = "last.pt"  # file under data/runs/<run>/checkpoints/
-    figures: int = 0  # PNGs for the first N scenes
-    submission: bool = False  # also write navsim's submission pickle
-    team_name: str = "flowdrive"
-    authors: str = "anonymous"
-    email: str = "none"
-    institution: str = "none"
-    country: str = "none"
-    seed: int = 0  # DDIM start noise
-    num_workers: int = 0
-
-    def validate(self) -> None:
-        if self.batch_size < 1 or self.figures < 0:
-            raise ConfigError("predict.batch_size must be >= 1 and figures >= 0")

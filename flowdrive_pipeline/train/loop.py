@@ -39,6 +39,7 @@ from flowdrive_pipeline.train.config import (
 )
 from flowdrive_pipeline.train.data import EpochSampler, InMemory, collate, to_device
 from flowdrive_pipeline.train.distributed import Distributed, autocast, setup_distributed
+from flowdrive_pipeline.workspace import RunFolder
 
 LAST = "last.pt"
 
@@ -132,7 +133,7 @@ class Trainer:
             dist.all_gather_object(states, rng_state())
         if self.dd.is_main:
             save_checkpoint(
-                self.run_dir / "checkpoints" / name,
+                RunFolder(self.run_dir).checkpoint(name),
                 model=self.model.state_dict(),
                 optimizer=self.optimizer.state_dict(),
                 scheduler=self.scheduler.state_dict(),
@@ -189,7 +190,7 @@ def build_trainer(
 ) -> Trainer:
     """Model, optimizer and scheduler; from the last checkpoint when resuming."""
     dd = setup_distributed()
-    last = run_dir / "checkpoints" / LAST
+    last = RunFolder(run_dir).checkpoint(LAST)
     ckpt = load_checkpoint(last, dd.device) if resume and last.exists() else None
     if ckpt is not None:  # the architecture comes from the checkpoint, never from today's file
         saved = experiment_from_dict(ckpt["config"], str(last))
@@ -213,7 +214,8 @@ def build_trainer(
         net = DistributedDataParallel(
             model, device_ids=[dd.device] if dd.device.type == "cuda" else None
         )
-    log = MetricsLog(run_dir / "metrics.jsonl", dd.is_main, step if ckpt is not None else None)
+    log = MetricsLog(RunFolder(run_dir).metrics_log, dd.is_main,
+                     step if ckpt is not None else None)
     return Trainer(config, run_dir, dd, model, net, optimizer, scheduler, log, step)
 
 
@@ -254,7 +256,7 @@ def _train(
         raise ConfigError(f"{len(train_set)} training samples < batch_size x ranks")
     tr = build_trainer(config, run_dir, anchors, per_epoch, resume)
     if tr.dd.is_main:
-        atomic.write_text(run_dir / "config.toml", to_toml(tr.config.to_dict()))
+        atomic.write_text(RunFolder(run_dir).config_toml, to_toml(tr.config.to_dict()))
     bar = tqdm(
         total=cfg.epochs * per_epoch,
         initial=tr.step,

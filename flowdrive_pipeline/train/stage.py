@@ -1,6 +1,6 @@
 """The train stage: datasets and inputs of an experiment, training, and the run's manifest.
 
-`train_stage` is what `flowdrive train` (and `flowdrive sweep`) call. A run whose manifest was
+`run_train` is what `flowdrive train` (and `flowdrive sweep`) call. A run whose manifest was
 made from the same request (the experiment as configured, plus the fingerprints of its cache,
 fields and anchors) is up to date and not trained again, unless `--resume` asks to continue.
 """
@@ -29,7 +29,7 @@ from flowdrive_pipeline.train.data import (
     spread_subset,
 )
 from flowdrive_pipeline.train.figures import BEV_EXTENT
-from flowdrive_pipeline.workspace import Workspace
+from flowdrive_pipeline.workspace import RunFolder, Workspace
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,7 +85,7 @@ def fit_flow_config(config: ExperimentConfig, train: Any) -> None:
     )
 
 
-def train_stage(ws: Workspace, config: ExperimentConfig, run: str, resume: bool) -> TrainResult:
+def run_train(config: ExperimentConfig, ws: Workspace, run: str, resume: bool) -> TrainResult:
     """Train `config` as run `run` (skipped when up to date); rank 0 writes the manifest."""
     from flowdrive_pipeline.train.loop import run_training
 
@@ -118,7 +118,7 @@ def field_extent(ws: Workspace, run_dir: Path) -> tuple[float, float, float, flo
     """The flow-field grid extent of the run's fields (for figures); the BEV extent if unknown."""
     import tomllib
 
-    path = run_dir / "config.toml"
+    path = RunFolder(run_dir).config_toml
     fields = (
         tomllib.loads(path.read_text()).get("train", {}).get("fields") if path.exists() else None
     )

@@ -4,8 +4,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from flowdrive_pipeline.anchors.command import AnchorsConfig, run_anchors
 from flowdrive_pipeline.anchors.kmeans import anchor_distances, fit_anchors
+from flowdrive_pipeline.anchors.stage import AnchorsConfig, run_anchors
 from flowdrive_pipeline.cache.store import CacheStore
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import Manifest, read_manifest

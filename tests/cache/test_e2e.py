@@ -39,12 +39,11 @@ def _run(*args: str) -> str:
 @pytest.fixture(scope="module")
 def world(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """1 log of 33 frames -> 20 navtrain scenes, small cameras."""
-    from flowdrive_pipeline.synth.config import SynthConfig
-    from flowdrive_pipeline.synth.generate import generate_world
+    from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 
     root = tmp_path_factory.mktemp("world") / "data"
-    generate_world(Workspace.at(root), SynthConfig(logs=1, frames_per_log=33, test_fraction=0.0,
-                                                   width=192, height=108, workers=1))
+    run_synth(SynthConfig(logs=1, frames_per_log=33, test_fraction=0.0, width=192, height=108,
+                          workers=1), Workspace.at(root))
     return root
 
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from flowdrive_pipeline.predict.stage import run_prediction
+from flowdrive_pipeline.predict.stage import PredictConfig, run_prediction
 from flowdrive_pipeline.predictions import read_predictions
-from flowdrive_pipeline.train.config import ExperimentConfig, PredictConfig, TrainConfig
+from flowdrive_pipeline.train.config import ExperimentConfig, TrainConfig
 from flowdrive_pipeline.train.figures import project_to_strip
 from flowdrive_pipeline.train.loop import run_training
 from tests.model.fakes import FakeCache, fake_anchors, micro_config

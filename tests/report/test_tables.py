@@ -6,7 +6,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from flowdrive_pipeline.report.report import write_report
+from flowdrive_pipeline.report.stage import write_report
 from flowdrive_pipeline.report.tables import METRICS, TableRow, TableSpec, run_scores
 from flowdrive_pipeline.workspace import Workspace
 

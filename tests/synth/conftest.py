@@ -6,8 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from flowdrive_pipeline.synth.config import SynthConfig
-from flowdrive_pipeline.synth.generate import generate_world
+from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 # 6 logs x 48 frames: 35 scenes per log, 210 scenes in all (>= 200 for the expert checks).
@@ -20,5 +19,5 @@ SCENES_PER_LOG = WORLD.frames_per_log - 13  # 4 history + 10 future frames, inte
 @pytest.fixture(scope="session")
 def metric_world(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
     workspace = Workspace.at(Path(tmp_path_factory.mktemp("synth_world")) / "data")
-    generate_world(workspace, WORLD)
+    run_synth(WORLD, workspace)
     return workspace

@@ -14,9 +14,9 @@ from flowdrive_pipeline.navsim.gpkg import map_gpkg_path, read_gpkg, read_map_ve
 from flowdrive_pipeline.navsim.logs import read_log
 from flowdrive_pipeline.navsim.scene import CAMERA_NAMES, MAP_LOCATIONS
 from flowdrive_pipeline.navsim.splits import load_scenes
-from flowdrive_pipeline.synth.config import SynthConfig
-from flowdrive_pipeline.synth.generate import generate_world, log_jobs, scene_tokens, simulate_job
+from flowdrive_pipeline.synth.generate import scene_tokens, simulate_job
 from flowdrive_pipeline.synth.roads import MAP_VERSION, build_network
+from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 from .conftest import SCENES_PER_LOG, WORLD
@@ -171,13 +171,13 @@ def test_a_log_does_not_depend_on_logs_simulated_before_it(tmp_path) -> None:
 def test_synth_is_idempotent_and_reruns_on_new_parameters(tmp_path) -> None:
     workspace = Workspace.at(tmp_path / "data")
     config = SynthConfig(logs=1, seed=1, frames_per_log=14, cameras="", lidar=False, workers=1)
-    made = generate_world(workspace, config)
+    made = run_synth(config, workspace)
     log = next(workspace.raw.glob("navsim_logs/*/*.pkl"))
     mtime = log.stat().st_mtime_ns
-    assert generate_world(workspace, config).fingerprint == made.fingerprint
+    assert run_synth(config, workspace).fingerprint == made.fingerprint
     assert log.stat().st_mtime_ns == mtime  # skipped
     config.seed = 2
-    generate_world(workspace, config)
+    run_synth(config, workspace)
     assert not log.exists()  # the old world is replaced, never mixed
     assert len(list(workspace.raw.glob("navsim_logs/*/*.pkl"))) == 1
 
@@ -188,7 +188,7 @@ def test_synth_never_overwrites_data_it_did_not_write(tmp_path) -> None:
     real_log.parent.mkdir(parents=True)
     real_log.write_bytes(b"real data")
     with pytest.raises(DataError, match="not written by `flowdrive synth`"):
-        generate_world(workspace, SynthConfig(logs=1, frames_per_log=14, cameras="", lidar=False))
+        run_synth(SynthConfig(logs=1, frames_per_log=14, cameras="", lidar=False), workspace)
     assert real_log.read_bytes() == b"real data"
 
 
@@ -208,7 +208,7 @@ def test_sensors_are_written_where_the_log_points(tmp_path) -> None:
         cameras="CAM_F0",
         test_fraction=0.0,
     )
-    generate_world(workspace, config)
+    run_synth(config, workspace)
     frame = read_log(next(workspace.logs_dir("trainval").glob("*.pkl")))[5]
     blobs = workspace.sensor_blobs_dir("trainval")
     assert read_camera(blobs / frame.cameras["CAM_F0"].data_path).shape == (36, 64, 3)

@@ -1,4 +1,4 @@
-"""`flowdrive report`: write every declared table as .md, .tex, .csv and a .png figure.
+"""The report stage: write every declared table as .md, .tex, .csv and a .png figure.
 
 flowdrive report                      # all tables of manifests/experiments/tables.toml
 flowdrive report --table main --name paper
@@ -46,10 +46,12 @@ def write_report(
     return [write_table(specs[t], workspace, out_dir) for t in chosen]
 
 
-def main(workspace: Workspace, name: str, tables: list[str] | None, split: str | None) -> None:
+def run_report(
+    workspace: Workspace, name: str, tables: list[str] | None, split: str | None
+) -> list[str]:
+    """The tables of manifests/experiments/tables.toml (every table's split overridden by
+    `split` when given) under data/reports/<name>/; returns their markdowns."""
     specs = load_table_specs()
     if split:
         specs = {k: replace(v, split=split) for k, v in specs.items()}
-    for markdown in write_report(workspace, name, tables, specs):
-        print(markdown)
-    print(f"written to {workspace.report_dir(name)}")
+    return write_report(workspace, name, tables, specs)

@@ -17,7 +17,7 @@ import pyarrow as pa
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.config import as_params
-from flowdrive_pipeline.errors import ConfigError, DataError
+from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import Manifest, file_hash, read_manifest, stable_hash
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metrics.epdms import (
@@ -28,25 +28,21 @@ from flowdrive_pipeline.metrics.epdms import (
     score_scenes,
 )
 from flowdrive_pipeline.metrics.scorer import ScenePrep
-from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate, run_items
 from flowdrive_pipeline.predictions import read_selected_lenient
+from flowdrive_pipeline.runner import RunnerConfig
 
 COLUMNS = ("token", "valid", "reason", *METRICS, "epdms")
 
 
 @dataclass
-class EvaluateConfig:
-    backend: str = "process"  # process | serial | ray
-    workers: int = 0  # 0 = all cores
-    ray_address: str = ""
-    human_filter: bool = True  # navsim pdm_scorer.yaml human_penalty_filter
+class EvaluateConfig(RunnerConfig):
+    """Defaults: stages/evaluate.toml [params] (runner fields: runner.RunnerConfig)."""
+
     max_failure_rate: float = 0.05  # scoring errors (not invalid predictions) tolerated
+    human_filter: bool = True  # navsim pdm_scorer.yaml human_penalty_filter
 
     def validate(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"evaluate: backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.workers < 0 or not 0.0 <= self.max_failure_rate <= 1.0:
-            raise ConfigError("evaluate: workers >= 0 and 0 <= max_failure_rate <= 1")
+        self.validate_runner("evaluate")
 
 
 class ScoreLog:
@@ -117,21 +113,14 @@ def score_predictions(
     rows += [_invalid_row(t, "missing prediction") for t in sorted(cached - set(good) - set(bad))]
     failures: dict[str, str] = {}
     items = _work_items(store, {t: p for t, p in good.items() if t in cached})
-    for outcome in run_items(
-        ScoreLog(cache_dir, config.human_filter),
-        items,
-        backend=config.backend,
-        workers=config.workers or None,
-        desc="evaluate",
-        ray_address=config.ray_address or None,
-    ):
+    for outcome in config.run(ScoreLog(cache_dir, config.human_filter), items, "evaluate"):
         if outcome.ok:
             rows.extend(outcome.value)
         else:
             for token in outcome.item[1]:
                 failures[token] = outcome.error
                 rows.append(_invalid_row(token, f"scoring failed: {outcome.error}"))
-    check_failure_rate("evaluate", failures, len(cached), config.max_failure_rate)
+    config.check_failures("evaluate", failures, len(cached))
     rows.sort(key=lambda r: r["token"])
     return rows, failures
 
@@ -203,7 +192,7 @@ def _cache_fingerprint(cache_dir: Path) -> str:
     return stable_hash([(p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in shards])
 
 
-def evaluate_predictions(
+def run_evaluate(
     cache_dir: Path, predictions: Path, eval_dir: Path, split: str, config: EvaluateConfig
 ) -> dict:
     """Score `predictions` against the cache and write the three outputs; returns the summary.
