@@ -18,6 +18,7 @@ from flowdrive_pipeline.metrics.scorer import ScenePrep, SubScores, score_states
 from flowdrive_pipeline.metrics.simulation import (
     initial_state_array,
     interpolate_poses,
+    resample_reference,
     simulate_lqr_bicycle,
     simulate_many,
 )
@@ -58,9 +59,10 @@ def _as_dict(sub: SubScores, sel: slice | np.ndarray) -> dict[str, np.ndarray]:
 def scene_references(cache: MetricCache, local_poses: np.ndarray) -> np.ndarray:
     """(K, 8, 3) agent poses -> (K + 2, 41, 3) global references: PDM-Closed, the K agents, and
     the logged human future (for the false-positive filter)."""
-    agent = interpolate_poses(local_poses, cache.ego_state[:3])
-    human = interpolate_poses(cache.human_trajectory[None], cache.ego_state[:3])
-    return np.concatenate([cache.pdm_trajectory[None], agent, human])
+    ego, t0 = cache.ego_state[:3], cache.timestamp
+    agent = interpolate_poses(local_poses, ego, timestamp_us=t0)
+    human = interpolate_poses(cache.human_trajectory[None], ego, timestamp_us=t0)
+    return np.concatenate([resample_reference(cache.pdm_trajectory, t0), agent, human])
 
 
 def score_simulated(

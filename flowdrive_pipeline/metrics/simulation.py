@@ -43,33 +43,89 @@ def initial_state_array(ego_state: np.ndarray) -> np.ndarray:
     return state
 
 
+def query_times_us(timestamp_us: int, num_steps: int = NUM_STEPS) -> np.ndarray:
+    """(num_steps + 1,) int µs at which navsim samples a trajectory for scoring.
+
+    pdm_score.py::get_trajectory_as_array: `arange(0, 4.0 + 0.1, 0.1) + t0_s`, then
+    `int(t * 1e6)`. With a real log timestamp (~1.6e15 µs) float seconds carry ~0.2 µs of
+    rounding, so a query can land 1 µs off the 0.1 s grid; reproduced here.
+    """
+    t0_s = timestamp_us * 1e-6  # nuplan TimePoint.time_s
+    times_s = np.arange(0.0, num_steps * DT + DT, DT) + t0_s
+    return np.asarray([int(t * 1e6) for t in times_s], np.int64)
+
+
+def pose_times_us(timestamp_us: int, num_poses: int, interval: float) -> np.ndarray:
+    """(num_poses + 1,) µs of the current state and the predicted poses (pdm_score.py
+    transform_trajectory: nuplan _get_fixed_timesteps, `arange(0, H, dt) + dt + t0_s`, then
+    `int(t * 1e6)` in _se2_vel_acc_to_ego_state)."""
+    steps = np.arange(0.0, num_poses * interval, interval) + interval
+    steps += timestamp_us * 1e-6
+    return np.asarray([timestamp_us] + [int(t * 1e6) for t in steps.tolist()], np.int64)
+
+
+def interp1d_linear(knots: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """scipy interp1d(kind='linear', axis=1)._call_linear: (K,) knots, (B, K, C) values,
+    (Q,) query -> (B, Q, C), with its arithmetic (slope * (x - x_lo) + y_lo)."""
+    x = knots.astype(np.float64)
+    q = query.astype(np.float64)
+    hi = np.clip(np.searchsorted(x, q), 1, len(x) - 1)
+    lo = hi - 1
+    slope = (values[:, hi] - values[:, lo]) / (x[hi] - x[lo])[None, :, None]
+    return slope * (q - x[lo])[None, :, None] + values[:, lo]
+
+
+def resample_poses(poses: np.ndarray, knots_us: np.ndarray, timestamp_us: int) -> np.ndarray:
+    """(B, K, 3) global poses at knots_us (K,) -> (B, 41, 3) at navsim's scoring times.
+
+    nuplan InterpolatedTrajectory: x, y linear in time; heading unwrapped, linear, then
+    principal_value. Query times are clipped to the trajectory's span.
+    """
+    query = np.clip(query_times_us(timestamp_us), knots_us[0], knots_us[-1])
+    xy = interp1d_linear(knots_us, poses[..., :2], query)
+    heading = interp1d_linear(knots_us, np.unwrap(poses[..., 2:], axis=1), query)
+    # nuplan principal_value: (angle - min) % 2pi + min, min = -pi
+    heading = (heading + np.pi) % (2.0 * np.pi) - np.pi
+    return np.concatenate([xy, heading], -1)
+
+
+def resample_reference(poses_10hz: np.ndarray, timestamp_us: int) -> np.ndarray:
+    """(41, 3) global poses at t0 + k * 0.1 s (the cached PDM-Closed trajectory, whose time
+    points navsim steps by 100000 µs) -> (1, 41, 3) at navsim's scoring sample times."""
+    knots = timestamp_us + np.arange(len(poses_10hz), dtype=np.int64) * int(DT * 1e6)
+    return resample_poses(poses_10hz[None].astype(np.float64), knots, timestamp_us)
+
+
 def interpolate_poses(
-    local_poses: np.ndarray, ego_pose: np.ndarray, interval: float = POSE_INTERVAL
+    local_poses: np.ndarray,
+    ego_pose: np.ndarray,
+    interval: float = POSE_INTERVAL,
+    timestamp_us: int = 0,
 ) -> np.ndarray:
     """(B, P, 3) ego-frame poses at interval..P*interval s -> (B, 41, 3) global poses at 10 Hz.
 
-    The initial pose (t = 0) is prepended (transform_trajectory), then nuPlan's
-    InterpolatedTrajectory: linear in x, y; heading unwrapped then linear. Times past the last
-    pose are clipped to it (get_trajectory_as_array).
+    navsim pdm_score.py: transform_trajectory prepends the current pose (t = 0), then
+    get_trajectory_as_array samples nuPlan's InterpolatedTrajectory at 0..4 s (clipped to the
+    last pose). Pass the scene's `timestamp_us` to reproduce navsim's µs rounding of the
+    sample times (a 1 µs shift moves a pose by up to ~1e-5 m).
     """
     batch, num = local_poses.shape[:2]
     poses = local_to_global(local_poses.astype(np.float64), ego_pose)  # (B, P, 3)
     poses = np.concatenate([np.broadcast_to(ego_pose, (batch, 1, 3)), poses], axis=1)  # (B, P+1, 3)
-    poses[..., 2] = np.unwrap(poses[..., 2], axis=1)
-    knots = np.arange(num + 1) * interval
-    times = np.minimum(np.arange(NUM_STEPS + 1) * DT, knots[-1])  # (41,)
-    hi = np.clip(np.searchsorted(knots, times, side="right"), 1, num)
-    lo = hi - 1
-    w = ((times - knots[lo]) / (knots[hi] - knots[lo]))[None, :, None]  # (1, 41, 1)
-    out = poses[:, lo] * (1.0 - w) + poses[:, hi] * w  # (B, 41, 3)
-    out[..., 2] = normalize_angle(out[..., 2])
-    return out
+    return resample_poses(poses, pose_times_us(timestamp_us, num, interval), timestamp_us)
 
 
 def _banded_difference(rows: int) -> np.ndarray:
+    """(rows, rows + 1) "banded difference matrix" exactly as navsim builds it.
+
+    batch_lqr_utils.py::_make_banded_difference_matrix writes `m[:, 1:] = eye` and then
+    `m[:, :-1] = -eye`; the second assignment overwrites the first on the shared columns, so
+    only the last row keeps its +1. The "jerk" penalty is therefore mostly a penalty on the
+    accelerations themselves; navsim's velocity fit (and so its LQR) depends on this.
+    """
     m = np.zeros((rows, rows + 1))
-    m[:, 1:] += np.eye(rows)
-    m[:, :-1] -= np.eye(rows)
+    m[:, 1:] = np.eye(rows)
+    m[:, :-1] = -np.eye(rows)
     return m
 
 
@@ -253,9 +309,11 @@ def simulate_lqr_bicycle(
     return states
 
 
-def simulate_trajectories(local_poses: np.ndarray, ego_state: np.ndarray) -> np.ndarray:
+def simulate_trajectories(
+    local_poses: np.ndarray, ego_state: np.ndarray, timestamp_us: int = 0
+) -> np.ndarray:
     """(B, 8, 3) ego-frame predicted poses + (7,) cached ego state -> (B, 41, 11) states."""
-    reference = interpolate_poses(local_poses, ego_state[:3])
+    reference = interpolate_poses(local_poses, ego_state[:3], timestamp_us=timestamp_us)
     return simulate_lqr_bicycle(reference, initial_state_array(ego_state))
 
 
