@@ -11,28 +11,30 @@ from typing import Annotated
 
 import typer
 
-from flowdrive_pipeline.cli_common import WorkersOption, WorkspaceOption
-from flowdrive_pipeline.config import load_stage_config
+from flowdrive_pipeline.cli_common import WorkspaceOption, runner_options, stage_options
+from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.workspace import Workspace
+
+option = stage_options("curate")
+Backend, Workers, RayAddress, MaxFailureRate = runner_options("curate")
 
 
 def curate(
     workspace: WorkspaceOption = Path("data"),
-    cv_threshold: Annotated[float | None, typer.Option(
-        help="Drop scenes constant velocity scores above this EPDMS.")] = None,
-    human_threshold: Annotated[float | None, typer.Option(
-        help="Drop scenes the human scores below this EPDMS.")] = None,
-    backend: Annotated[str | None, typer.Option(help="process, serial or ray.")] = None,
-    workers: WorkersOption = None,
+    cv_threshold: Annotated[float | None, option(
+        "cv_threshold", "Drop scenes constant velocity scores above this EPDMS.")] = None,
+    human_threshold: Annotated[float | None, option(
+        "human_threshold", "Drop scenes the human scores below this EPDMS.")] = None,
+    backend: Backend = None,
+    workers: Workers = None,
+    ray_address: RayAddress = None,
+    max_failure_rate: MaxFailureRate = None,
 ) -> None:
     """Score the uncurated scenes (metric cache only, no sensors) and write the curated splits."""
     from flowdrive_pipeline.curation.measures import format_measures
-    from flowdrive_pipeline.curation.stage import CurateConfig, curate_world
+    from flowdrive_pipeline.curation.stage import CurateConfig, run_curate
 
-    config = load_stage_config(CurateConfig, "curate", {
-        "cv_threshold": cv_threshold, "human_threshold": human_threshold,
-        "backend": backend, "workers": workers,
-    })
-    for result in curate_world(Workspace.at(workspace), config):
+    config = config_from_flags(CurateConfig, "curate", locals())
+    for result in run_curate(config, Workspace.at(workspace)):
         for line in format_measures(result.split, result.measures):
             typer.echo(line)

@@ -1,7 +1,7 @@
 """`flowdrive curate`: navtrain / navtest as curated scene filters over a synthetic world's
 uncurated lists, the way NAVSIM's navtrain / navtest keep only the challenging scenes.
 
-    results = curate_world(Workspace.at("data"), CurateConfig())
+    results = run_curate(CurateConfig(), Workspace.at("data"))
 
 For each curated split (`navtrain` from `navtrain_all`, `navtest` from `navtest_all`):
 1. the metric cache of the uncurated split, built from the logs and maps only (no sensors);
@@ -37,14 +37,14 @@ from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import write_agent_predictions
 from flowdrive_pipeline.metrics.epdms import METRICS
-from flowdrive_pipeline.metrics.evaluate import EvaluateConfig, score_predictions
+from flowdrive_pipeline.metrics.stage import EvaluateConfig, score_predictions
 from flowdrive_pipeline.navsim.splits import (
     SplitSpec,
     load_split,
     workspace_split_path,
     write_split,
 )
-from flowdrive_pipeline.parallel import BACKENDS
+from flowdrive_pipeline.runner import RunnerConfig
 from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "curate"
@@ -55,17 +55,17 @@ CV_SOLVES, HUMAN_FAILS, NOT_SCORED = "cv_solves", "human_fails", "not_scored"
 
 
 @dataclass
-class CurateConfig:
+class CurateConfig(RunnerConfig):
+    """Defaults: stages/curate.toml [params] (runner fields: runner.RunnerConfig)."""
+
     cv_threshold: float = 0.8  # drop scenes where constant velocity scores EPDMS above this
     human_threshold: float = 0.8  # drop scenes where the human scores EPDMS below this
-    backend: str = "process"  # process | serial | ray
-    workers: int = 0  # 0 = all cores
+    max_failure_rate: float = 1.0  # scenes that fail to cache or score are dropped, counted
 
     def validate(self) -> None:
+        self.validate_runner(STAGE)
         if not (0.0 <= self.cv_threshold <= 1.0 and 0.0 <= self.human_threshold <= 1.0):
             raise ConfigError("curate: thresholds must be in [0, 1]")
-        if self.backend not in BACKENDS or self.workers < 0:
-            raise ConfigError(f"curate: backend one of {BACKENDS}, workers >= 0")
 
 
 @dataclass
@@ -92,7 +92,8 @@ def agent_rows(workspace: Workspace, split: str, agent: str, config: CurateConfi
     """token -> evaluate row (9 sub-metrics, epdms, valid) of a baseline agent on `split`."""
     cache_dir = workspace.metric_cache_dir(split)
     evaluate = EvaluateConfig(backend=config.backend, workers=config.workers,
-                              human_filter=human_filter, max_failure_rate=1.0)
+                              ray_address=config.ray_address,
+                              max_failure_rate=config.max_failure_rate, human_filter=human_filter)
     with tempfile.TemporaryDirectory() as tmp:
         predictions = Path(tmp) / f"{agent}.parquet"
         write_agent_predictions(agent, MetricCacheStore(cache_dir).load_all(), predictions)
@@ -182,7 +183,7 @@ def curate_split(workspace: Workspace, name: str, source_name: str,
     source = uncurated_split(workspace, source_name)
     shutil.rmtree(workspace.metric_cache_dir(source_name), ignore_errors=True)
     build_split_metric_cache(workspace, source_name, config.backend, config.workers or None,
-                             max_failure_rate=1.0)
+                             max_failure_rate=config.max_failure_rate)
     rows = scene_rows(workspace, source, config)
     write_rows(curation_dir(workspace) / f"{name}.parquet", rows)
     kept = tuple(r["token"] for r in rows if r["kept"])
@@ -195,7 +196,7 @@ def curate_split(workspace: Workspace, name: str, source_name: str,
     return CurationResult(name, source_name, rows, measure_split(rows, read_tags(workspace)))
 
 
-def curate_world(workspace: Workspace, config: CurateConfig) -> list[CurationResult]:
+def run_curate(config: CurateConfig, workspace: Workspace) -> list[CurationResult]:
     """Every curated split; skipped (results read back) when up to date."""
     config.validate()
     expected = expected_manifest(workspace, config)

@@ -25,8 +25,7 @@ from flowdrive_pipeline.curation.stage import (
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.metrics.epdms import METRICS
 from flowdrive_pipeline.navsim.splits import load_split
-from flowdrive_pipeline.synth.config import SynthConfig
-from flowdrive_pipeline.synth.generate import generate_world
+from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 runner = CliRunner()
@@ -71,8 +70,9 @@ def test_table_counts_each_rule_and_measures_the_kept_scenes() -> None:
 @pytest.fixture(scope="module")
 def curated(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
     workspace = Workspace.at(Path(tmp_path_factory.mktemp("curate")) / "data")
-    generate_world(workspace, SynthConfig(logs=3, frames_per_log=18, test_fraction=0.34,
-                                          cameras="", lidar=False, workers=1))
+    config = SynthConfig(logs=3, frames_per_log=18, test_fraction=0.34, cameras="", lidar=False,
+                         workers=1)
+    run_synth(config, workspace)
     tags = pa.table({"token": load_split("navtest_all", workspace).tokens,
                      "tags": [["cruise"]] * 5})
     pq.write_table(tags, workspace.raw / "scenarios.parquet")

@@ -19,9 +19,8 @@ import pytest
 from PIL import Image
 
 from flowdrive_pipeline.navsim.scene import CAMERA_NAMES
-from flowdrive_pipeline.synth.config import SynthConfig
-from flowdrive_pipeline.synth.generate import generate_world
 from flowdrive_pipeline.synth.roads import build_network
+from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 # navsim dataclasses.py Scene.from_scene_dict_list / _build_ego_status / _build_annotations and
@@ -121,8 +120,7 @@ def check_frame(frame: dict, blobs: Path, sensor_names: set[str], map_ids: set[s
 def full_world(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
     """The defaults (all 8 cameras + LiDAR) at a tiny resolution: one log, one scene."""
     workspace = Workspace.at(Path(tmp_path_factory.mktemp("navsim_full")) / "data")
-    generate_world(workspace, SynthConfig(logs=1, frames_per_log=14, width=48, height=27,
-                                          workers=1))
+    run_synth(SynthConfig(logs=1, frames_per_log=14, width=48, height=27, workers=1), workspace)
     return workspace
 
 
@@ -140,8 +138,9 @@ def test_camera_subset_without_lidar_loads_with_a_config_naming_those_cameras(
     tmp_path: Path,
 ) -> None:
     workspace = Workspace.at(tmp_path / "data")
-    generate_world(workspace, SynthConfig(logs=1, frames_per_log=14, width=48, height=27,
-                                          cameras="CAM_F0,CAM_B0", lidar=False, workers=1))
+    config = SynthConfig(logs=1, frames_per_log=14, width=48, height=27,
+                         cameras="CAM_F0,CAM_B0", lidar=False, workers=1)
+    run_synth(config, workspace)
     assert check_navsim_reads(workspace, {"cam_f0", "cam_b0", "lidar_pc"}) == 14
     with pytest.raises(FileNotFoundError):  # an unrendered camera has no file
         check_navsim_reads(workspace, {"cam_l0"})
