@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # `make demo`: the whole pipeline on a fresh synthetic NAVSIM-format world.
-#   synth -> cache (navtrain, navtest) -> anchors -> fields -> baselines -> train -> predict
+#   synth -> curate -> cache (navtrain, navtest) -> anchors -> fields -> baselines -> train -> predict
 #   -> evaluate -> report
 # Every stage is skipped when its manifest says it is already up to date, so a rerun is cheap.
 # Size knobs (environment): DEMO_LOGS, DEMO_FRAMES, DEMO_EPOCHS.
@@ -17,6 +17,8 @@ step() { printf '\n== %s\n' "$*"; }
 
 step "synthetic world: $LOGS logs x $FRAMES frames"
 $FD synth -w "$WS" --logs "$LOGS" --frames-per-log "$FRAMES" --seed 0 --preview 2
+step "curate navtrain / navtest (drop scenes constant velocity solves or the human fails)"
+$FD curate -w "$WS"
 for split in navtrain navtest; do
   step "cache $split"
   $FD cache -w "$WS" --split "$split"
@@ -33,6 +35,7 @@ $FD show -w "$WS" --split navtest --out "$WS/raw/previews/$token.png" "$token"
 step "baselines: human and constant velocity"
 $FD evaluate -w "$WS" --agent human --split navtest
 $FD evaluate -w "$WS" --agent constant-velocity --split navtest
+$FD evaluate -w "$WS" --agent pdm-closed --split navtest
 for run in ego-mlp tiny; do
   step "train $run"
   $FD train -w "$WS" --config "manifests/experiments/$run.toml" --run "$run" "${epochs_flag[@]}"

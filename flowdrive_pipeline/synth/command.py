@@ -53,8 +53,13 @@ def synth(
     counts = manifest.counts
     typer.echo(
         f"synth: {counts.get('logs', 0)} logs, {counts.get('navtrain', 0)} navtrain + "
-        f"{counts.get('navtest', 0)} navtest scenes in {ws.raw}"
+        f"{counts.get('navtest', 0)} navtest scenes in {ws.raw} (uncurated: "
+        f"`flowdrive curate` filters them)"
     )
+    scenes = counts.get("navtrain", 0) + counts.get("navtest", 0)
+    if scenes:
+        typer.echo(f"  standstill starts (< 0.5 m/s): "
+                   f"{counts.get('standstill_scenes', 0) / scenes:.1%} of all scenes")
     if config.preview:
         for path in write_previews(ws, config.preview):
             typer.echo(f"preview: {path}")

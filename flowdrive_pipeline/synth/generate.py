@@ -23,6 +23,7 @@ from flowdrive_pipeline.synth.world import SimRecord, simulate_log
 from flowdrive_pipeline.workspace import Workspace
 
 SENSOR_RADIUS = 80.0  # m: agents rendered into cameras and LiDAR
+STANDSTILL_SPEED = 0.5  # m/s, as curation/measures.py
 
 
 @dataclass(frozen=True)
@@ -97,12 +98,14 @@ def generate_log(job: LogJob) -> dict[str, Any]:
     path = workspace.logs_dir(job.data_split) / f"{job.ident.log_name}.pkl"
     if path.exists():  # finished by an interrupted run with the same parameters
         done = read_log(path)
+        speeds = np.array([np.hypot(*f.ego.velocity) for f in done])
         return {
             "log": job.ident.log_name,
             "split": job.data_split,
             "tokens": [f.token for f in done],
             "lane_changes": 0,
-            "moving": float(np.mean([np.hypot(*f.ego.velocity) > 0.5 for f in done])),
+            "moving": float(np.mean(speeds > 0.5)),
+            "standstill_scenes": standstill_scenes(speeds),
         }
     record = simulate_job(job)
     network = build_network(job.ident.map_location)
@@ -115,7 +118,15 @@ def generate_log(job: LogJob) -> dict[str, Any]:
         "tokens": [f["token"] for f in frames],
         "lane_changes": record.lane_changes,
         "moving": float(np.mean(record.ego_speed > 0.5)),
+        "standstill_scenes": standstill_scenes(np.array([f["ego_dynamic_state"][0]
+                                                         for f in frames])),
     }
+
+
+def standstill_scenes(frame_speeds: np.ndarray) -> int:
+    """Scenes of a log (current frames, as `scene_tokens`) whose ego starts below 0.5 m/s."""
+    current = frame_speeds[NUM_HISTORY_FRAMES - 1 : len(frame_speeds) - NUM_FUTURE_FRAMES]
+    return int(np.sum(np.abs(current) < STANDSTILL_SPEED))
 
 
 def write_maps(workspace: Workspace) -> None:

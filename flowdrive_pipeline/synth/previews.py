@@ -13,15 +13,18 @@ from flowdrive_pipeline.navsim.sensors import read_camera
 from flowdrive_pipeline.navsim.splits import load_scenes, scene_index
 from flowdrive_pipeline.workspace import Workspace
 
+# The front strip (what TransFuser sees, where the signal heads ahead show); the other five
+# cameras only when none of these was rendered.
+PREVIEW_CAMERAS = ("CAM_L0", "CAM_F0", "CAM_R0")
+
 
 def scene_images(workspace: Workspace, scene: Scene) -> dict[str, np.ndarray]:
-    """The current frame's camera images that exist on disk."""
+    """The current frame's front camera images that exist on disk (else any that exist)."""
     blobs = workspace.sensor_blobs_dir(scene.data_split)
-    images = {}
-    for name, cam in scene.current.cameras.items():
-        if (blobs / cam.data_path).is_file():
-            images[name] = read_camera(blobs / cam.data_path)
-    return images
+    on_disk = {name: blobs / cam.data_path for name, cam in scene.current.cameras.items()
+               if (blobs / cam.data_path).is_file()}
+    front = {name: path for name, path in on_disk.items() if name in PREVIEW_CAMERAS}
+    return {name: read_camera(path) for name, path in (front or on_disk).items()}
 
 
 def render_preview(workspace: Workspace, scene: Scene, path: Path) -> Path:

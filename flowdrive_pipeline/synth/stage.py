@@ -162,6 +162,7 @@ def run_synth(config: SynthConfig, workspace: Workspace) -> Manifest:
         "logs": len(summaries),
         "frames": sum(len(s["tokens"]) for s in summaries),
         "lane_changes": sum(s["lane_changes"] for s in summaries),
+        "standstill_scenes": sum(s["standstill_scenes"] for s in summaries),
         **counts,
     }
     expected.failures = failures
