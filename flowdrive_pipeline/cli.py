@@ -30,6 +30,7 @@ app = typer.Typer(
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("synth", "flowdrive_pipeline.synth.command", "synth"),
     ("show", "flowdrive_pipeline.synth.command", "show"),
+    ("synth-followups", "flowdrive_pipeline.synth.followups_command", "synth_followups"),
     ("cache", "flowdrive_pipeline.cache.command", "cache"),
     ("anchors", "flowdrive_pipeline.anchors.command", "anchors"),
     ("fields", "flowdrive_pipeline.fields.command", "fields"),

@@ -5,6 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+# navsim's folders of synthetic follow-up scenes end so (`navhard_two_stage`, `warmup_two_stage`).
+TWO_STAGE_SUFFIX = "_two_stage"
+
 
 @dataclass(frozen=True)
 class Workspace:
@@ -26,8 +29,18 @@ class Workspace:
         return self.raw / "navsim_logs" / data_split
 
     def sensor_blobs_dir(self, data_split: str) -> Path:
-        """`sensor_blobs/<split>/`: camera `data_path` and `lidar_path` are relative to it."""
+        """`sensor_blobs/<split>/`: camera `data_path` and `lidar_path` are relative to it.
+
+        Synthetic (two-stage) scenes keep theirs beside their pickles, as navsim's
+        `synthetic_sensor_path`: `<name>_two_stage/sensor_blobs/`.
+        """
+        if data_split.endswith(TWO_STAGE_SUFFIX):
+            return self.raw / data_split / "sensor_blobs"
         return self.raw / "sensor_blobs" / data_split
+
+    def synthetic_scenes_dir(self, name: str) -> Path:
+        """navsim's `synthetic_scenes_path`: `<name>_two_stage/synthetic_scene_pickles/`."""
+        return self.raw / name / "synthetic_scene_pickles"
 
     @property
     def raw_maps(self) -> Path:

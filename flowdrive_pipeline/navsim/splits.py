@@ -13,6 +13,12 @@ The TOML format (documented in manifests/splits/README.md) mirrors navsim's `sce
     num_future_frames = 10
     frame_interval = 1           # or "none": non-overlapping scenes (navsim `null`)
     has_route = true
+
+A two-stage split (navsim `navhard_two_stage.yaml`) also names the folder of its synthetic
+follow-up scenes and navsim's `reactive_all_mapping` (now, prev, [[syn_now, syn_prev], ...]):
+
+    synthetic_scenes = "navhard_two_stage"   # raw/navhard_two_stage/synthetic_scene_pickles/
+    reactive_all_mapping = [["<now>", "<prev>", [["<syn_now>", "<syn_prev>"], ...]], ...]
 """
 
 from __future__ import annotations
@@ -32,7 +38,10 @@ from flowdrive_pipeline.navsim.scene import NUM_FUTURE_FRAMES, NUM_HISTORY_FRAME
 from flowdrive_pipeline.workspace import SPLITS_DIR, Workspace
 
 _KEYS = frozenset({"data_split", "logs", "tokens", "num_history_frames", "num_future_frames",
-                   "frame_interval", "has_route", "description"})
+                   "frame_interval", "has_route", "description", "synthetic_scenes",
+                   "reactive_all_mapping"})
+# navsim reactive_all_mapping: (now, prev, ((syn_now, syn_prev), ...)) per stage-1 group
+TwoStageGroup = tuple[str, str, tuple[tuple[str, str], ...]]
 
 
 @dataclass(frozen=True)
@@ -49,6 +58,18 @@ class SplitSpec:
     has_route: bool = True
     description: str = ""
     source: Path | None = None  # the TOML it was read from
+    synthetic_scenes: str | None = None  # folder of stage-2 scenes (two-stage splits only)
+    reactive_all_mapping: tuple[TwoStageGroup, ...] | None = None
+
+    @property
+    def is_two_stage(self) -> bool:
+        return self.reactive_all_mapping is not None
+
+    @property
+    def synthetic_tokens(self) -> tuple[str, ...]:
+        """Stage-2 tokens in mapping order (syn_now, syn_prev of each pair)."""
+        groups = self.reactive_all_mapping or ()
+        return tuple(t for _, _, pairs in groups for pair in pairs for t in pair)
 
 
 def workspace_split_path(workspace: Workspace, name: str) -> Path:
@@ -85,6 +106,21 @@ def _string_list(table: dict, key: str, path: Path) -> tuple[str, ...] | None:
     return tuple(value)
 
 
+def _mapping(value: object, path: Path) -> tuple[TwoStageGroup, ...] | None:
+    """navsim's reactive_all_mapping, checked: [now, prev, [[syn_now, syn_prev], ...]] each."""
+    if value is None:
+        return None
+    try:
+        groups = []
+        for now, prev, pairs in value:  # type: ignore[misc, union-attr]
+            checked = tuple((str(a), str(b)) for a, b in pairs)
+            groups.append((str(now), str(prev), checked))
+    except (TypeError, ValueError) as exc:
+        raise DataError(path, f"reactive_all_mapping: expected [now, prev, [[syn_now, syn_prev],"
+                              f" ...]] per group ({exc})") from None
+    return tuple(groups)
+
+
 def read_split(path: Path, name: str | None = None) -> SplitSpec:
     """Parse one split TOML."""
     path = Path(path)
@@ -107,6 +143,8 @@ def read_split(path: Path, name: str | None = None) -> SplitSpec:
             has_route=bool(table.get("has_route", True)),
             description=str(table.get("description", "")),
             source=path,
+            synthetic_scenes=table.get("synthetic_scenes"),
+            reactive_all_mapping=_mapping(table.get("reactive_all_mapping"), path),
         )
     except (TypeError, ValueError) as exc:
         raise DataError(path, f"bad value in [split] ({exc})") from None
@@ -139,6 +177,15 @@ def write_split(path: Path, spec: SplitSpec) -> None:
         lines.append(f"logs = {_toml_list(spec.logs)}")
     if spec.tokens is not None:
         lines.append(f"tokens = {_toml_list(spec.tokens)}")
+    if spec.synthetic_scenes is not None:
+        lines.append(f"synthetic_scenes = {json.dumps(spec.synthetic_scenes)}")
+    if spec.reactive_all_mapping is not None:
+        groups = "".join(
+            f"    [{json.dumps(now)}, {json.dumps(prev)}, "
+            f"[{', '.join(f'[{json.dumps(a)}, {json.dumps(b)}]' for a, b in pairs)}]],\n"
+            for now, prev, pairs in spec.reactive_all_mapping
+        )
+        lines.append(f"reactive_all_mapping = [\n{groups}]")
     write_text(path, "\n".join(lines) + "\n")
 
 
@@ -157,14 +204,29 @@ def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = T
             spec.has_route,
         ))
     if spec.tokens is None:
-        return scenes
+        return scenes + synthetic_scenes(workspace, spec)
     by_token = scene_index(scenes)
     missing = [t for t in spec.tokens if t not in by_token]
     if missing:
         raise DataError(spec.source or spec.name,
                         f"{len(missing)} tokens are not scenes of data split {spec.data_split!r}, "
                         f"e.g. {', '.join(missing[:3])}")
-    return [by_token[t] for t in dict.fromkeys(spec.tokens)]
+    return [by_token[t] for t in dict.fromkeys(spec.tokens)] + synthetic_scenes(workspace, spec)
+
+
+def synthetic_scenes(workspace: Workspace, spec: SplitSpec) -> list[Scene]:
+    """The stage-2 scenes of a two-stage split, from navsim's synthetic scene pickles."""
+    if not spec.is_two_stage:
+        return []
+    from flowdrive_pipeline.navsim.synthetic import read_synthetic_scene
+
+    if spec.synthetic_scenes is None:
+        raise DataError(spec.source or spec.name, "reactive_all_mapping needs synthetic_scenes")
+    folder = workspace.synthetic_scenes_dir(spec.synthetic_scenes)
+    return [
+        read_synthetic_scene(folder / f"{token}.pkl", spec.synthetic_scenes)
+        for token in dict.fromkeys(spec.synthetic_tokens)
+    ]
 
 
 def scene_index(scenes: Sequence[Scene]) -> dict[str, Scene]:

@@ -8,6 +8,7 @@ at each 2 Hz log frame, after `warmup_s` of unlogged driving so the traffic has 
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -190,58 +191,124 @@ def snapshot(
     return Snapshot(boxes, names, velocities, list(range(1, len(boxes) + 1)), lights)
 
 
+@dataclass
+class WorldState:
+    """Everything the 10 Hz loop changes. `fork_world` deep-copies it, so a follow-up scene
+    (synth/followups.py) can branch off the logged drive at any step."""
+
+    plans: list[SignalPlan]
+    fleet: tr.Fleet
+    peds: Pedestrians
+    statics: StaticObjects
+    expert: ex.Expert
+    table: tr.SegmentTable  # read-only, shared by forks
+    v0_cache: np.ndarray
+    rng: np.random.Generator
+
+
+def start_world(
+    network: RoadNetwork, rng: np.random.Generator, params: WorldParams = WorldParams()
+) -> WorldState:
+    plans = signal_plans([j.arms for j in network.junctions], rng)
+    fleet = spawn_fleet(network, params, rng)
+    peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
+    statics = place_static_objects(network, params.parked, params.static_objects, rng)
+    expert = ex.Expert(rng)
+    return WorldState(
+        plans,
+        fleet,
+        peds,
+        statics,
+        expert,
+        tr.SegmentTable(network),
+        np.full(len(fleet), np.nan),
+        rng,
+    )
+
+
+def fork_world(world: WorldState, network: RoadNetwork) -> WorldState:
+    """An independent copy (rng state included); the map and the segment table are shared."""
+    return copy.deepcopy(world, memo={id(network): network, id(world.table): world.table})
+
+
+def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Route choice, lane changes and IDM at step k -> (N, 3) poses and (N,) accelerations."""
+    fleet, expert, rng = world.fleet, world.expert, world.rng
+    t = k * tr.DT
+    ex.on_new_lane(expert, fleet, network)
+    ex.try_lane_change(expert, fleet, network)
+    for i in range(1, len(fleet)):
+        tr.extend_plan(fleet, i, network, rng)
+    tr.extend_plan(fleet, 0, network, rng)
+    poses = fleet_poses(fleet, world.table, expert)
+    walking = world.peds.poses()[world.peds.walking & (world.peds.crosswalk >= 0), :2]
+    acc = accelerations(fleet, network, expert, world.plans, walking, t, world.v0_cache, k, poses)
+    acc[0] = ex.smooth_acceleration(expert, acc[0], tr.DT)
+    acc = np.maximum(acc, -fleet.v / tr.DT)  # a vehicle stops, it does not reverse
+    return poses, acc
+
+
+def finish_step(
+    world: WorldState, network: RoadNetwork, k: int, poses: np.ndarray, acc: np.ndarray
+) -> None:
+    """Integrate vehicles and pedestrians over one step."""
+    fleet, expert = world.fleet, world.expert
+    fleet.a = acc
+    tr.advance(fleet, network)
+    if fleet.v[0] == 0.0:
+        expert.a_prev = max(expert.a_prev, 0.0)
+    ex.update_lane_change(expert, float(fleet.v[0]) * tr.DT)
+    tr.release_commitments(fleet, network)
+    step_pedestrians(world.peds, world.plans, k * tr.DT, tr.DT, poses[:, :2], world.rng)
+
+
+def advance_world(world: WorldState, network: RoadNetwork, k_from: int, k_to: int) -> None:
+    """Unrecorded steps k_from .. k_to - 1."""
+    for k in range(k_from, k_to):
+        poses, acc = plan_step(world, network, k)
+        finish_step(world, network, k, poses, acc)
+
+
+def record_world(
+    world: WorldState, network: RoadNetwork, k_from: int, num_frames: int, tail_s: float
+) -> SimRecord:
+    """Steps from k_from on, recorded: 2 Hz snapshots of `num_frames` frames, then `tail_s` of
+    unlogged driving for the route."""
+    fleet = world.fleet
+    logged = (num_frames - 1) * STEPS_PER_FRAME + 1
+    steps = logged + int(round(tail_s / tr.DT))
+    rec = SimRecord(
+        np.zeros((steps, 3)),
+        np.zeros(steps),
+        np.zeros(steps),
+        np.zeros(steps, dtype=np.int64),
+        [],
+        [],
+    )
+    for r in range(steps):
+        k = k_from + r
+        poses, acc = plan_step(world, network, k)
+        rec.ego_pose[r], rec.ego_speed[r], rec.ego_accel[r] = poses[0], fleet.v[0], acc[0]
+        rec.ego_group[r] = network.segments[int(fleet.seg[0])].group
+        if r < logged and r % STEPS_PER_FRAME == 0:
+            rec.ego_chain.append(tr.path_chain(fleet, 0, network))
+            rec.snapshots.append(
+                snapshot(fleet, poses, world.peds, world.statics, network, world.plans, k * tr.DT)
+            )
+        finish_step(world, network, k, poses, acc)
+    rec.lane_changes = world.expert.lane_changes
+    tr.extend_plan(fleet, 0, network, world.rng, lookahead=250.0)  # the route goes on past the log
+    rec.final_plan_groups = [network.segments[f].group for f in [int(fleet.seg[0]), *fleet.plan[0]]]
+    return rec
+
+
 def simulate_log(
     network: RoadNetwork,
     rng: np.random.Generator,
     num_frames: int,
     params: WorldParams = WorldParams(),
 ) -> SimRecord:
-    plans = signal_plans([j.arms for j in network.junctions], rng)
-    fleet = spawn_fleet(network, params, rng)
-    peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
-    statics = place_static_objects(network, params.parked, params.static_objects, rng)
-    expert = ex.Expert(rng)
-    table = tr.SegmentTable(network)
-    v0_cache = np.full(len(fleet), np.nan)
+    world = start_world(network, rng, params)
     warm = int(round(params.warmup_s / tr.DT))
-    logged = (num_frames - 1) * STEPS_PER_FRAME + 1
-    total = warm + logged + int(round(params.tail_s / tr.DT))
-    rec = SimRecord(
-        np.zeros((total - warm, 3)),
-        np.zeros(total - warm),
-        np.zeros(total - warm),
-        np.zeros(total - warm, dtype=np.int64),
-        [],
-        [],
-    )
-    for k in range(total):
-        t = k * tr.DT
-        ex.on_new_lane(expert, fleet, network)
-        ex.try_lane_change(expert, fleet, network)
-        for i in range(1, len(fleet)):
-            tr.extend_plan(fleet, i, network, rng)
-        tr.extend_plan(fleet, 0, network, rng)
-        poses = fleet_poses(fleet, table, expert)
-        walking = peds.poses()[peds.walking & (peds.crosswalk >= 0), :2]
-        acc = accelerations(fleet, network, expert, plans, walking, t, v0_cache, k, poses)
-        acc[0] = ex.smooth_acceleration(expert, acc[0], tr.DT)
-        acc = np.maximum(acc, -fleet.v / tr.DT)  # a vehicle stops, it does not reverse
-        if k >= warm:
-            r = k - warm
-            rec.ego_pose[r], rec.ego_speed[r], rec.ego_accel[r] = poses[0], fleet.v[0], acc[0]
-            rec.ego_group[r] = network.segments[int(fleet.seg[0])].group
-            if r < logged and r % STEPS_PER_FRAME == 0:
-                chain = tr.path_chain(fleet, 0, network)
-                rec.ego_chain.append(chain)
-                rec.snapshots.append(snapshot(fleet, poses, peds, statics, network, plans, t))
-        fleet.a = acc
-        tr.advance(fleet, network)
-        if fleet.v[0] == 0.0:
-            expert.a_prev = max(expert.a_prev, 0.0)
-        ex.update_lane_change(expert, float(fleet.v[0]) * tr.DT)
-        tr.release_commitments(fleet, network)
-        step_pedestrians(peds, plans, t, tr.DT, poses[:, :2], rng)
-    rec.lane_changes = expert.lane_changes
-    tr.extend_plan(fleet, 0, network, rng, lookahead=250.0)  # the route goes on past the log
-    rec.final_plan_groups = [network.segments[f].group for f in [int(fleet.seg[0]), *fleet.plan[0]]]
-    return rec
+    advance_world(world, network, 0, warm)
+    return record_world(world, network, warm, num_frames, params.tail_s)

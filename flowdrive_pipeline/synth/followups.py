@@ -1,0 +1,323 @@
+"""Stage-2 follow-up scenes of NAVSIM v2's two-stage protocol, rendered exactly from the world.
+
+    manifest = generate_followups(Workspace.at("data"), FollowupConfig(groups_per_log=2))
+
+navsim's `navhard_two_stage` pairs each stage-1 scene (a now/prev pair 0.5 s apart) with 5-20
+synthetic follow-ups that start where a plan could have taken the car 4 s later (and 3.5 s for
+the prev frame), from perturbed ego states: a lateral offset or another speed
+(navsim docs/metrics.md, reference navsim_v2_metrics.md §3). navsim ships them pre-rendered; we
+replay the log's world (same seed, so the same agents and lights) to 2 s after the "now" frame,
+fork it once per perturbation, move the ego off the expert's state there, and let the world run
+on: the expert drives back from the perturbed state (its continuation is the human trajectory),
+traffic reacts to the perturbed ego, cameras and LiDAR go through the world's renderers.
+
+One branch holds both scenes of a pair: frames t_now + 2.0 ... 8.0 s at 2 Hz; `syn_prev` is
+frames 0-11 (current frame 3.5 s), `syn_now` frames 1-12 (current frame 4.0 s), so the pair is
+0.5 s apart on one trajectory, as navsim's EC pairing needs. Written as navsim stores them
+(`<raw>/navhard_two_stage/synthetic_scene_pickles/<17-hex token>.pkl`, sensors in
+`<raw>/navhard_two_stage/sensor_blobs/`) plus the split `raw/splits/navhard.toml` with navsim's
+`reactive_all_mapping`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flowdrive_pipeline import atomic
+from flowdrive_pipeline.config import as_params
+from flowdrive_pipeline.errors import ConfigError, DataError
+from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
+from flowdrive_pipeline.navsim.logs import read_log
+from flowdrive_pipeline.navsim.splits import SplitSpec, load_split, workspace_split_path
+from flowdrive_pipeline.navsim.splits import write_split as write_split_toml
+from flowdrive_pipeline.parallel import check_failure_rate, run_items
+from flowdrive_pipeline.synth import traffic as tr
+from flowdrive_pipeline.synth.config import SynthConfig
+from flowdrive_pipeline.synth.generate import LogJob, log_jobs, write_sensors
+from flowdrive_pipeline.synth.logs import annotations, camera_entries, log_frames
+from flowdrive_pipeline.synth.rigs import default_camera_rigs
+from flowdrive_pipeline.synth.roads import build_network
+from flowdrive_pipeline.synth.synthetic_pickles import scene_pickle
+from flowdrive_pipeline.synth.world import (
+    STEPS_PER_FRAME,
+    WorldParams,
+    WorldState,
+    advance_world,
+    fork_world,
+    record_world,
+    start_world,
+)
+from flowdrive_pipeline.workspace import Workspace
+
+STAGE = "synth-followups"
+BUILDER_VERSION = "1"
+SYNTHETIC_NAME = "navhard_two_stage"  # navsim's folder of synthetic scenes and their sensors
+FORK_OFFSET_S = 2.0  # branch start after "now": the first history frame of syn_prev (3.5 s)
+BRANCH_FRAMES = 13  # t_now + 2.0 .. 8.0 s: syn_now's 4 history + 8 future frames, syn_prev's
+SENSOR_FRAMES = 5  # branch frames with sensors: the history frames of both scenes (2.0-4.0 s)
+NUM_HISTORY, NUM_FUTURE = 4, 8  # navhard_two_stage scene filter
+RECOVERY_MIN_M, RECOVERY_TIME_S = 40.0, 6.0  # the expert steers back over max(40 m, 6 s)
+
+
+@dataclass
+class FollowupConfig:
+    split: str = "navhard"  # split manifest written to raw/splits/<split>.toml
+    source_split: str = "navtest"  # stage-1 scenes are drawn from this split
+    groups_per_log: int = 2  # stage-1 now/prev groups per log (evenly spaced over the log)
+    lateral_offsets: str = "-1.0,-0.5,0.0,0.5,1.0"  # m, left positive
+    speed_factors: str = "0.8,1.0,1.2"  # x the expert's speed at the branch start
+    workers: int = 0  # worker processes (0: all cores)
+    max_failure_rate: float = 0.0  # share of logs that may fail
+
+    @property
+    def perturbations(self) -> tuple[tuple[float, float], ...]:
+        """(lateral offset, speed factor) of every follow-up of a group."""
+        lateral = [float(v) for v in self.lateral_offsets.split(",") if v.strip()]
+        speed = [float(v) for v in self.speed_factors.split(",") if v.strip()]
+        return tuple((d, s) for d in lateral for s in speed)
+
+    def validate(self) -> None:
+        try:
+            count = len(self.perturbations)
+        except ValueError as exc:
+            raise ConfigError(f"synth-followups: offsets/factors must be numbers ({exc})") from None
+        if not 5 <= count <= 20:  # navhard: 5-20 follow-ups per group
+            raise ConfigError(f"synth-followups: {count} follow-ups per group, need 5-20")
+        if any(s < 0 for _, s in self.perturbations) or self.groups_per_log < 1:
+            raise ConfigError("synth-followups: speed factors >= 0 and groups_per_log >= 1")
+        if self.workers < 0 or not 0.0 <= self.max_failure_rate <= 1.0:
+            raise ConfigError("synth-followups: workers >= 0, 0 <= max_failure_rate <= 1")
+
+
+@dataclass(frozen=True)
+class Group:
+    now_index: int  # frame index of the stage-1 "now" frame in its log
+    now_token: str
+    prev_token: str
+    now_timestamp: int  # µs
+    log_tokens: tuple[str, ...]  # every frame token of the log (corresponding original scenes)
+
+
+@dataclass(frozen=True)
+class FollowupJob:
+    log: LogJob
+    groups: tuple[Group, ...]
+    perturbations: tuple[tuple[float, float], ...]
+
+
+def synthetic_token(*parts: object) -> str:
+    """17-hex token: navsim tells synthetic scenes by this length (metric_cache_processor.py)."""
+    return hashlib.sha256("/".join(map(str, parts)).encode()).hexdigest()[:17]
+
+
+def perturb_ego(world: WorldState, lateral: float, speed_factor: float) -> None:
+    """Move the expert ego `lateral` m sideways and scale its speed; it then steers back to its
+    lane like the end of a lane change (expert.py's quintic profile) over a long distance."""
+    fleet, expert = world.fleet, world.expert
+    offset, _ = expert.lateral()
+    fleet.v[0] = float(fleet.v[0]) * speed_factor
+    if lateral == 0.0:
+        return
+    expert.lc_offset = offset + lateral
+    expert.lc_travel = 0.0
+    expert.lc_length = max(RECOVERY_MIN_M, RECOVERY_TIME_S * float(fleet.v[0]))
+    if expert.lc_old_lane < 0:
+        expert.lc_old_lane = int(fleet.seg[0])
+
+
+def _retoken(
+    frames: list[dict[str, Any]], record: Any, job: LogJob, group: Group, branch: int
+) -> None:
+    """Give the branch frames 17-hex tokens, times after the group's now frame, and sensor
+    paths (history frames only) under the synthetic sensor folder."""
+    log = job.ident.log_name
+    rigs = default_camera_rigs(job.width, job.height)
+    tokens = [synthetic_token(log, group.now_token, branch, j) for j in range(len(frames))]
+    for j, frame in enumerate(frames):
+        frame["token"] = tokens[j]
+        frame["timestamp"] = group.now_timestamp + int(round((FORK_OFFSET_S + 0.5 * j) * 1e6))
+        frame["sample_prev"] = tokens[j - 1] if j else None
+        frame["sample_next"] = tokens[j + 1] if j + 1 < len(tokens) else None
+        frame["cams"] = camera_entries(log, tokens[j], rigs)
+        sensors = job.lidar and j < SENSOR_FRAMES
+        frame["lidar_path"] = f"{log}/MergedPointCloud/{tokens[j]}.pcd" if sensors else None
+        pose = record.ego_pose[j * STEPS_PER_FRAME]
+        frame["anns"] = annotations(record.snapshots[j], pose, tokens[j], log)
+
+
+def _original_token(group: Group, seconds_after_now: float) -> str | None:
+    index = group.now_index + int(round(seconds_after_now / 0.5))
+    return group.log_tokens[index] if index < len(group.log_tokens) else None
+
+
+def write_branch(
+    job: FollowupJob, group: Group, world: WorldState, fork_step: int, branch: int
+) -> tuple[str, str]:
+    """Simulate (from `fork_step` on), render and write one perturbed branch; returns the
+    (syn_now, syn_prev) tokens."""
+    workspace = Workspace.at(job.log.root)
+    network = build_network(job.log.ident.map_location)
+    record = record_world(world, network, fork_step, BRANCH_FRAMES, WorldParams().tail_s)
+    rigs = default_camera_rigs(job.log.width, job.log.height)
+    frames = log_frames(record, network, job.log.ident, rigs, job.log.lidar)
+    _retoken(frames, record, job.log, group, branch)
+    sensor_job = dataclasses.replace(job.log, data_split=SYNTHETIC_NAME)
+    head = dataclasses.replace(record, snapshots=record.snapshots[:SENSOR_FRAMES])
+    write_sensors(sensor_job, head, frames[:SENSOR_FRAMES])
+    out = workspace.synthetic_scenes_dir(SYNTHETIC_NAME)
+    scenes = {}
+    for name, first, stage_one, after in (
+        ("prev", 0, group.prev_token, 3.5),
+        ("now", 1, group.now_token, 4.0),
+    ):
+        window = frames[first : first + NUM_HISTORY + NUM_FUTURE]
+        token = window[NUM_HISTORY - 1]["token"]
+        payload = scene_pickle(
+            window, NUM_HISTORY, job.log.cameras, _original_token(group, after), stage_one
+        )
+        atomic.write_bytes(out / f"{token}.pkl", payload)
+        scenes[name] = token
+    return scenes["now"], scenes["prev"]
+
+
+def generate_log_followups(job: FollowupJob) -> dict[str, Any]:
+    """All groups of one log: one replay of its world, one fork per perturbation."""
+    started = time.perf_counter()
+    network = build_network(job.log.ident.map_location)
+    rng = np.random.default_rng([job.log.ident.seed, job.log.ident.index])  # generate.simulate_job
+    world = start_world(network, rng)
+    step = 0
+    warm = int(round(WorldParams().warmup_s / tr.DT))
+    mapping = []
+    for group in job.groups:
+        fork_step = warm + group.now_index * STEPS_PER_FRAME + int(round(FORK_OFFSET_S / tr.DT))
+        advance_world(world, network, step, fork_step)
+        step = fork_step
+        pairs = []
+        for branch, (lateral, speed) in enumerate(job.perturbations):
+            fork = fork_world(world, network)
+            perturb_ego(fork, lateral, speed)
+            pairs.append(list(write_branch(job, group, fork, fork_step, branch)))
+        mapping.append([group.now_token, group.prev_token, pairs])
+    return {
+        "log": job.log.ident.log_name,
+        "mapping": mapping,
+        "seconds": time.perf_counter() - started,
+    }
+
+
+def world_config(workspace: Workspace) -> SynthConfig:
+    """The SynthConfig the world in `raw/` was made with (its manifest's parameters)."""
+    manifest = read_manifest(workspace.raw)
+    if manifest is None or manifest.stage != "synth":
+        raise DataError(workspace.raw, "no world written by `flowdrive synth` here: run it first")
+    known = {f.name for f in dataclasses.fields(SynthConfig)}
+    return SynthConfig(**{k: v for k, v in manifest.params.items() if k in known})
+
+
+def select_groups(tokens: tuple[str, ...], log_tokens: tuple[str, ...], count: int) -> list[int]:
+    """Frame indices of up to `count` stage-1 "now" frames, evenly spread over the log: the
+    frame and its predecessor (0.5 s earlier) must both be scenes of the source split, and the
+    log must hold the 8 future frames of navhard's scene filter."""
+    listed = set(tokens)
+    candidates = [
+        f
+        for f in range(1, len(log_tokens) - NUM_FUTURE)
+        if log_tokens[f] in listed and log_tokens[f - 1] in listed
+    ]
+    if not candidates:
+        return []
+    picks = np.linspace(0, len(candidates) - 1, min(count, len(candidates)))
+    return sorted({candidates[int(round(p))] for p in picks})
+
+
+def followup_jobs(workspace: Workspace, config: FollowupConfig) -> list[FollowupJob]:
+    """One job per log of the source split that has at least one group."""
+    source = load_split(config.source_split, workspace)
+    world = world_config(workspace)
+    jobs = []
+    for log_job in log_jobs(workspace, world):
+        if log_job.data_split != source.data_split:
+            continue
+        if source.logs is not None and log_job.ident.log_name not in source.logs:
+            continue
+        path = workspace.logs_dir(log_job.data_split) / f"{log_job.ident.log_name}.pkl"
+        frames = read_log(path)
+        log_tokens = tuple(f.token for f in frames)
+        groups = tuple(
+            Group(f, log_tokens[f], log_tokens[f - 1], frames[f].timestamp, log_tokens)
+            for f in select_groups(source.tokens or log_tokens, log_tokens, config.groups_per_log)
+        )
+        if groups:
+            jobs.append(FollowupJob(log_job, groups, config.perturbations))
+    return jobs
+
+
+def expected_manifest(workspace: Workspace, config: FollowupConfig) -> Manifest:
+    params = as_params(config)
+    for key in ("workers", "max_failure_rate"):  # do not change the scenes
+        params.pop(key)
+    world = read_manifest(workspace.raw)
+    inputs = {"world": world.fingerprint if world is not None else "missing"}
+    return Manifest(STAGE, params, inputs=inputs, builder_version=BUILDER_VERSION)
+
+
+def write_two_stage_split(
+    workspace: Workspace, config: FollowupConfig, mapping: list[list[Any]]
+) -> SplitSpec:
+    """raw/splits/<split>.toml: the stage-1 now/prev tokens and navsim's mapping."""
+    source = load_split(config.source_split, workspace)
+    groups = tuple((now, prev, tuple(tuple(p) for p in pairs)) for now, prev, pairs in mapping)
+    stage_one = tuple(t for now, prev, _ in groups for t in (now, prev))
+    spec = SplitSpec(
+        config.split,
+        source.data_split,
+        tokens=stage_one,
+        num_history_frames=NUM_HISTORY,
+        num_future_frames=NUM_FUTURE,
+        description=(
+            f"two-stage {config.split}-like split: {len(groups)} groups, {len(stage_one)} "
+            f"stage-1 and {2 * sum(len(p) for _, _, p in groups)} stage-2 scenes"
+        ),
+        synthetic_scenes=SYNTHETIC_NAME,
+        reactive_all_mapping=groups,
+    )
+    write_split_toml(workspace_split_path(workspace, config.split), spec)
+    return spec
+
+
+def generate_followups(workspace: Workspace, config: FollowupConfig) -> Manifest:
+    """Every log's follow-ups and the split; skipped when made with the same parameters from
+    the same world."""
+    folder = workspace.raw / SYNTHETIC_NAME
+    expected = expected_manifest(workspace, config)
+    if is_up_to_date(folder, expected):
+        return read_manifest(folder) or expected
+    jobs = followup_jobs(workspace, config)
+    if not jobs:
+        raise DataError(workspace.raw, f"no stage-1 groups in split {config.source_split!r}")
+    mapping, failures, seconds = [], {}, 0.0
+    desc = "synth follow-ups"
+    for outcome in run_items(generate_log_followups, jobs, workers=config.workers or None,
+                             desc=desc):  # fmt: skip
+        if outcome.ok:
+            mapping.extend(outcome.value["mapping"])
+            seconds += outcome.value["seconds"]
+        else:
+            failures[outcome.item.log.ident.log_name] = outcome.error
+    check_failure_rate(STAGE, failures, len(jobs), config.max_failure_rate)
+    mapping.sort(key=lambda g: g[0])
+    spec = write_two_stage_split(workspace, config, mapping)
+    stage_two = len(spec.synthetic_tokens)
+    expected.counts = {"groups": len(mapping), "stage_one": 2 * len(mapping),
+                       "stage_two": stage_two}  # fmt: skip
+    expected.failures = failures
+    expected.extra = {"seconds_per_stage_two_scene": seconds / max(stage_two, 1)}
+    expected.write(folder)
+    return expected
