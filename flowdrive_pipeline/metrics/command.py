@@ -20,6 +20,11 @@ from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import AGENTS, write_agent_predictions
 from flowdrive_pipeline.metrics.evaluate import EvaluateConfig, evaluate_predictions
+from flowdrive_pipeline.metrics.two_stage_evaluate import (
+    describe,
+    evaluate_two_stage,
+    two_stage_split,
+)
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
 from flowdrive_pipeline.workspace import Workspace
 
@@ -84,6 +89,11 @@ def evaluate(
         typer.echo(f"metric cache {split}: {count} scenes -> {ws.metric_cache_dir(split)}")
     path = resolve_predictions(ws, split, predictions, run, agent)
     eval_dir = path.parent.parent / "eval"
+    two_stage = two_stage_split(ws, split)
+    if two_stage is not None:  # navhard-like: stage 1 x weighted stage 2, reactive traffic
+        summary = evaluate_two_stage(ws, two_stage, path, eval_dir, config)
+        typer.echo(describe(summary, split, eval_dir))
+        return
     summary = evaluate_predictions(ws.metric_cache_dir(split), path, eval_dir, split, config)
     if summary.get("skipped"):
         typer.echo(f"evaluate {split}: up to date ({eval_dir}), EPDMS {summary['epdms']:.4f}")

@@ -1,0 +1,95 @@
+"""Stage-2 follow-ups from the world: the navhard split, navsim's pickles, exact continuation."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.navsim.logs import read_log
+from flowdrive_pipeline.navsim.splits import load_scenes, load_split
+from flowdrive_pipeline.navsim.synthetic import is_synthetic_token
+from flowdrive_pipeline.synth.config import SynthConfig
+from flowdrive_pipeline.synth.followups import FollowupConfig, generate_followups, select_groups
+from flowdrive_pipeline.synth.generate import generate_world
+from flowdrive_pipeline.workspace import Workspace
+
+# lateral x speed, 6 follow-ups; the unperturbed one is branch 3 (lateral 0, speed 1.0)
+CONFIG = FollowupConfig(
+    source_split="navtrain", lateral_offsets="-1.0,0.0,1.0", speed_factors="0.8,1.0", workers=1
+)
+UNPERTURBED = 3
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
+    ws = Workspace.at(tmp_path_factory.mktemp("followups") / "data")
+    synth = SynthConfig(logs=1, seed=2, frames_per_log=20, test_fraction=0.0, cameras="CAM_F0",
+                        width=64, height=36, lidar=False, workers=1)  # fmt: skip
+    generate_world(ws, synth)
+    generate_followups(ws, FollowupConfig(**{**CONFIG.__dict__, "groups_per_log": 1}))
+    return ws
+
+
+def test_split_holds_navsims_mapping_and_17_hex_follow_ups(world: Workspace) -> None:
+    spec = load_split("navhard", world)
+    assert spec.is_two_stage and len(spec.reactive_all_mapping) == 1
+    now, prev, pairs = spec.reactive_all_mapping[0]
+    assert spec.tokens == (now, prev) and len(pairs) == 6
+    assert all(is_synthetic_token(t) for pair in pairs for t in pair)
+    path = world.synthetic_scenes_dir("navhard_two_stage") / f"{pairs[0][0]}.pkl"
+    data = pickle.loads(path.read_bytes())
+    assert set(data) == {"scene_metadata", "frames", "extended_traffic_light_data",
+                         "extended_detections_tracks"}  # fmt: skip
+    assert data["scene_metadata"]["corresponding_original_initial_token"] == now
+    assert len(data["extended_detections_tracks"]) == 8
+
+
+def test_unperturbed_follow_up_continues_the_log_exactly(world: Workspace) -> None:
+    spec = load_split("navhard", world)
+    now, prev, pairs = spec.reactive_all_mapping[0]
+    scenes = {s.token: s for s in load_scenes(world, "navhard", progress=False)}
+    syn_now, syn_prev = pairs[UNPERTURBED]
+    log = read_log(world.logs_dir("trainval") / f"{scenes[now].log_name}.pkl")
+    f_now = [f.token for f in log].index(now)
+    follow = scenes[syn_now]
+    assert follow.previous_token == syn_prev and follow.frames[2].token == syn_prev
+    for k, frame in enumerate(follow.frames):  # history starts 2.5 s after now
+        if f_now + 5 + k < len(log):
+            original = log[f_now + 5 + k]
+            np.testing.assert_allclose(frame.ego.pose, original.ego.pose, atol=1e-9)
+            np.testing.assert_allclose(frame.annotations.boxes, original.annotations.boxes)
+    assert set(follow.current.cameras) == {"CAM_F0"} and not follow.frames[-1].cameras
+
+
+def test_perturbed_starts_are_offset_sideways_and_in_speed(world: Workspace) -> None:
+    spec = load_split("navhard", world)
+    _, _, pairs = spec.reactive_all_mapping[0]
+    scenes = {s.token: s for s in load_scenes(world, "navhard", progress=False)}
+    base = scenes[pairs[UNPERTURBED][0]].current.ego
+    left = scenes[pairs[5][0]].current.ego  # lateral +1.0, speed 1.0
+    heading = base.pose[2]
+    lateral = -np.sin(heading) * (left.pose[0] - base.pose[0]) + np.cos(heading) * (
+        left.pose[1] - base.pose[1]
+    )
+    assert 0.5 < lateral < 1.0  # the expert has begun steering back
+    slow = scenes[pairs[2][0]].current.ego  # lateral 0, speed 0.8
+    if base.velocity[0] > 1.0:
+        ahead = np.cos(heading) * (slow.pose[0] - base.pose[0]) + np.sin(heading) * (
+            slow.pose[1] - base.pose[1]
+        )
+        assert ahead < 0.0
+
+
+def test_groups_need_a_predecessor_scene_and_eight_future_frames() -> None:
+    log = tuple(f"t{i}" for i in range(20))
+    listed = log[3:10]
+    assert select_groups(listed, log, 3) == [4, 6, 9]
+    assert select_groups(("t5",), log, 2) == []
+
+
+def test_follow_up_count_must_be_navhards() -> None:
+    with pytest.raises(ConfigError, match="5-20"):
+        FollowupConfig(lateral_offsets="0.0", speed_factors="1.0,1.2").validate()
