@@ -11,9 +11,8 @@ from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.navsim.logs import read_log
 from flowdrive_pipeline.navsim.splits import load_scenes, load_split
 from flowdrive_pipeline.navsim.synthetic import is_synthetic_token
-from flowdrive_pipeline.synth.config import SynthConfig
 from flowdrive_pipeline.synth.followups import FollowupConfig, generate_followups, select_groups
-from flowdrive_pipeline.synth.generate import generate_world
+from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 # lateral x speed, 6 follow-ups; the unperturbed one is branch 3 (lateral 0, speed 1.0)
@@ -28,7 +27,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
     ws = Workspace.at(tmp_path_factory.mktemp("followups") / "data")
     synth = SynthConfig(logs=1, seed=2, frames_per_log=20, test_fraction=0.0, cameras="CAM_F0",
                         width=64, height=36, lidar=False, workers=1)  # fmt: skip
-    generate_world(ws, synth)
+    run_synth(synth, ws)
     generate_followups(ws, FollowupConfig(**{**CONFIG.__dict__, "groups_per_log": 1}))
     return ws
 
