@@ -26,7 +26,7 @@ from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, is_up_to_date, 
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
-from flowdrive_pipeline.workspace import Workspace
+from flowdrive_pipeline.workspace import TWO_STAGE_SUFFIX, Workspace
 
 # Entries of the cache folder this stage owns (deleted when the work starts afresh).
 OWNED = (FEATURES, TARGETS, "metric", SCENES, MANIFEST_NAME)
@@ -80,11 +80,17 @@ def inputs_fingerprint(workspace: Workspace, scenes: list[Scene]) -> dict[str, s
     maps = sorted({s.map_name for s in scenes})
     map_files = [p for m in maps for p in sorted((workspace.raw_maps / m).glob("*/map.gpkg"))]
     map_stats = [_stat(p) for p in map_files]
-    return {
+    inputs = {
         "scenes": stable_hash([s.token for s in scenes]),
         "logs": stable_hash(log_stats),
         "maps": stable_hash(map_stats),
     }
+    synthetic = [s for s in scenes if s.data_split.endswith(TWO_STAGE_SUFFIX)]
+    if synthetic:  # two-stage follow-ups live in one pickle each, not in a log
+        pickles = [workspace.synthetic_scenes_dir(s.data_split) / f"{s.token}.pkl"
+                   for s in synthetic]  # fmt: skip
+        inputs["synthetic_scenes"] = stable_hash([_stat(p) for p in pickles])
+    return inputs
 
 
 def expected_manifest(config: CacheConfig, workspace: Workspace, scenes: list[Scene]) -> Manifest:

@@ -23,6 +23,7 @@ from tqdm import tqdm
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model
+from flowdrive_pipeline.navsim.synthetic import is_synthetic_token
 from flowdrive_pipeline.predictions import write_predictions
 from flowdrive_pipeline.train.checkpoint import load_checkpoint
 from flowdrive_pipeline.train.config import ExperimentConfig, experiment_from_dict
@@ -121,11 +122,16 @@ def submission(tokens: list[str], poses: np.ndarray, cfg: PredictConfig) -> dict
         "email": cfg.email,
         "institution": cfg.institution,
         "country / region": cfg.country,
+        # navsim run_create_submission_pickle.py: synthetic (17-hex) scenes are stage two
         "first_stage_predictions": [
-            {tok: np.asarray(p, np.float32) for tok, p in zip(tokens, poses, strict=True)}
+            {t: np.asarray(p, np.float32) for t, p in zip(tokens, poses, strict=True)
+             if not is_synthetic_token(t)}
         ],
-        "second_stage_predictions": [],
-    }
+        "second_stage_predictions": [
+            {t: np.asarray(p, np.float32) for t, p in zip(tokens, poses, strict=True)
+             if is_synthetic_token(t)}
+        ],
+    }  # fmt: skip
 
 
 def run_prediction(

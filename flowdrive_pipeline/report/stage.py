@@ -20,6 +20,7 @@ from flowdrive_pipeline.report.tables import (
     to_latex,
     to_markdown,
 )
+from flowdrive_pipeline.report.two_stage import TWO_STAGE_SPLIT, write_two_stage_table
 from flowdrive_pipeline.workspace import Workspace
 
 
@@ -54,4 +55,12 @@ def run_report(
     specs = load_table_specs()
     if split:
         specs = {k: replace(v, split=split) for k, v in specs.items()}
-    return write_report(workspace, name, tables, specs)
+    markdowns = write_report(workspace, name, tables, specs)
+    if "main" in specs:  # the methods of Table 1, two-stage (navhard) beside one-stage
+        main = specs["main"]
+        runs = [(row.run, row.label) for row in main.rows]
+        extra = write_two_stage_table(
+            workspace, workspace.report_dir(name), runs, main.split, TWO_STAGE_SPLIT
+        )
+        markdowns += [extra] if extra else []
+    return markdowns
