@@ -5,6 +5,7 @@ from __future__ import annotations
 import pickle
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from flowdrive_pipeline.errors import ConfigError
@@ -92,3 +93,33 @@ def test_groups_need_a_predecessor_scene_and_eight_future_frames() -> None:
 def test_follow_up_count_must_be_navhards() -> None:
     with pytest.raises(ConfigError, match="5-20"):
         FollowupConfig(lateral_offsets="0.0", speed_factors="1.0,1.2").validate()
+
+
+def test_two_stage_evaluation_of_the_human_weights_its_own_continuation(world: Workspace) -> None:
+    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+    from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
+    from flowdrive_pipeline.metrics.agents import write_agent_predictions
+    from flowdrive_pipeline.metrics.stage import EvaluateConfig
+    from flowdrive_pipeline.metrics.two_stage_evaluate import evaluate_two_stage
+
+    build_split_metric_cache(world, "navhard", "serial", 1)
+    caches = MetricCacheStore(world.metric_cache_dir("navhard")).load_all()
+    assert len(caches) == 2 + 12
+    predictions = world.run("human").predictions("navhard")
+    write_agent_predictions("human", caches, predictions)
+    eval_dir = world.run("human").eval_dir
+    summary = evaluate_two_stage(
+        world, load_split("navhard", world), predictions, eval_dir, EvaluateConfig(backend="serial")
+    )
+    assert summary["num_valid_groups"] == 1 and 0.0 <= summary["epdms"] <= 1.0
+    rows = pq.read_table(eval_dir / "navhard.parquet").to_pylist()
+    _, _, pairs = load_split("navhard", world).reactive_all_mapping[0]
+    weight = {r["token"]: r["weight"] for r in rows}
+    # the human ends where the unperturbed follow-up starts: it takes (nearly) all the weight
+    assert weight[pairs[UNPERTURBED][0]] > 0.9
+    header = (eval_dir / "navhard.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["token", "valid", "no_at_fault_collisions_stage_one"]
+    assert header[-1] == "score" and len(header) == 2 + 18 + 1
+    summary_rows = (eval_dir / "navhard_summary.csv").read_text().splitlines()
+    assert summary_rows[-1].startswith("extended_pdm_score_combined,True")
+    assert float(summary_rows[-1].split(",")[-1]) == pytest.approx(summary["epdms"])
