@@ -19,7 +19,7 @@ from flowdrive_pipeline.navsim.map_api import MapAPI
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.workspace import Workspace
 
-BUILDER_VERSION = "cache-1"  # bump when any feature/target definition changes
+BUILDER_VERSION = "cache-1"  # bump when a feature/target definition changes (metric cache: its own)
 CAMERAS = ("CAM_L0", "CAM_F0", "CAM_R0")
 
 _MAPS: dict[tuple[str, str], MapAPI] = {}  # per-process map cache: (workspace, map) -> MapAPI

@@ -23,6 +23,7 @@ from flowdrive_pipeline.cache.store import FEATURES, SCENES, TARGETS, CacheStore
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, is_up_to_date, stable_hash
+from flowdrive_pipeline.metric_cache import METRIC_CACHE_VERSION
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
@@ -89,8 +90,10 @@ def inputs_fingerprint(workspace: Workspace, scenes: list[Scene]) -> dict[str, s
 
 def expected_manifest(config: CacheConfig, workspace: Workspace, scenes: list[Scene]) -> Manifest:
     params = {k: v for k, v in as_params(config).items() if k not in RUNTIME_PARAMS}
+    # the features' version, and the metric cache's when this stage builds it
+    version = BUILDER_VERSION + (f"+{METRIC_CACHE_VERSION}" if config.metric_cache else "")
     return Manifest(stage="cache", params=params, inputs=inputs_fingerprint(workspace, scenes),
-                    builder_version=BUILDER_VERSION)
+                    builder_version=version)
 
 
 def run_cache(

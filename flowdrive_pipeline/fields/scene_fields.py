@@ -38,6 +38,11 @@ from flowdrive_pipeline.navsim.map_api import MapAPI
 from flowdrive_pipeline.navsim.route import baseline_paths, route_lane_ids
 from flowdrive_pipeline.navsim.scene import Annotations, Scene
 
+# Bump when what `scene_fields` stores changes for the same parameters (eq. 2 / eq. 3 terms,
+# agents, route path, normalisation): fields folders of another version are rebuilt. Then run
+# scripts/regen_golden.py (tests/golden/ holds a scene's fields of this version).
+FIELDS_VERSION = "fields-1"
+
 
 @dataclass(frozen=True)
 class FieldParams:

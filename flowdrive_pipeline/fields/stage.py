@@ -18,7 +18,7 @@ from flowdrive_pipeline.cache.store import require_cache
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.fields.potentials import FieldGrid
-from flowdrive_pipeline.fields.scene_fields import FieldParams, scene_fields
+from flowdrive_pipeline.fields.scene_fields import FIELDS_VERSION, FieldParams, scene_fields
 from flowdrive_pipeline.manifest import (
     MANIFEST_NAME,
     Manifest,
@@ -37,7 +37,6 @@ from flowdrive_pipeline.storage.rows import (
 )
 from flowdrive_pipeline.workspace import Workspace
 
-BUILDER_VERSION = "fields-1"
 FIELDS_STORE = "fields.zarr"
 RUNTIME_PARAMS = (*RUNNER_PARAMS, "flush_every")
 
@@ -134,7 +133,7 @@ def run_fields(config: FieldsConfig, workspace: Workspace, *, scenes: list[Scene
     param_id = fields_param_id(config)
     folder = workspace.fields_dir(param_id)
     expected = Manifest(stage="fields", params=config.work_params(), inputs={"cache": cache_fp},
-                        builder_version=BUILDER_VERSION)
+                        builder_version=FIELDS_VERSION)
     if is_up_to_date(folder, expected):
         return FieldsResult(param_id, expected, skipped=True)
     scenes = scenes if scenes is not None else cached_scenes(workspace, config.split)

@@ -1,0 +1,6 @@
+"""The per-scene metric cache (what EPDMS scoring reads) and the PDM-Closed reference in it."""
+
+# Bump when what `builder.build_metric_cache` (or the PDM-Closed reference in pdm_closed.py, or
+# the route logic it uses) produces changes for the same scene: caches of another version are
+# rebuilt, and evaluations on them redone. Then run scripts/regen_golden.py.
+METRIC_CACHE_VERSION = "metric-1"

@@ -23,6 +23,7 @@ from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metrics.epdms import (
     METRICS,
     NAVSIM_COLUMNS,
+    SCORER_VERSION,
     epdms,
     extended_comfort,
     score_scenes,
@@ -177,8 +178,6 @@ def write_outputs(rows: list[dict], summary: dict, eval_dir: Path, split: str) -
         eval_dir / f"{split}_summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n"
     )
 
-
-SCORER_VERSION = "1"  # bump when a metric definition or the simulation changes
 
 
 def _cache_fingerprint(cache_dir: Path) -> str:
