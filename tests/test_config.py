@@ -23,6 +23,8 @@ from flowdrive_pipeline.metrics.stage import EvaluateConfig
 from flowdrive_pipeline.predict.command import predict
 from flowdrive_pipeline.predict.stage import PredictConfig
 from flowdrive_pipeline.synth.command import synth
+from flowdrive_pipeline.synth.followups import FollowupConfig
+from flowdrive_pipeline.synth.followups_command import synth_followups
 from flowdrive_pipeline.synth.stage import SynthConfig
 from flowdrive_pipeline.train.command import train
 from flowdrive_pipeline.train.config import TrainConfig
@@ -31,6 +33,7 @@ from flowdrive_pipeline.workspace import STAGES_DIR
 # stages/<stage>.toml -> (its config dataclass, the commands whose flags set it)
 STAGES: dict[str, tuple[type, tuple[Callable[..., Any], ...]]] = {
     "synth": (SynthConfig, (synth,)),
+    "synth-followups": (FollowupConfig, (synth_followups,)),
     "cache": (CacheConfig, (cache,)),
     "anchors": (AnchorsConfig, (anchors,)),
     "fields": (FieldsConfig, (fields,)),

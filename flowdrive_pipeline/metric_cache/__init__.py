@@ -3,4 +3,4 @@
 # Bump when what `builder.build_metric_cache` (or the PDM-Closed reference in pdm_closed.py, or
 # the route logic it uses) produces changes for the same scene: caches of another version are
 # rebuilt, and evaluations on them redone. Then run scripts/regen_golden.py.
-METRIC_CACHE_VERSION = "metric-1"
+METRIC_CACHE_VERSION = "metric-2"  # 2: PDM-Closed simulated as navsim does, to 1e-13 m (7033d67)

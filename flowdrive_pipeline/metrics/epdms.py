@@ -25,7 +25,7 @@ from flowdrive_pipeline.metrics.simulation import (
 
 # Bump when a sub-metric, the aggregation or the simulation changes what a trajectory scores
 # (evaluations made by another version are never reused); then run scripts/regen_golden.py.
-SCORER_VERSION = "1"
+SCORER_VERSION = "2"  # 2: the simulation reproduces navsim to 1e-13 m (7033d67)
 METRICS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")
 MULTIPLIERS = ("nc", "dac", "ddc", "tlc")
 WEIGHTS = {"ep": 5.0, "ttc": 5.0, "lk": 2.0, "hc": 2.0, "ec": 2.0}  # pdm_scorer.yaml

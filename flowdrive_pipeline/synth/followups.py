@@ -38,11 +38,11 @@ from flowdrive_pipeline.navsim.splits import SplitSpec, load_split, workspace_sp
 from flowdrive_pipeline.navsim.splits import write_split as write_split_toml
 from flowdrive_pipeline.parallel import check_failure_rate, run_items
 from flowdrive_pipeline.synth import traffic as tr
-from flowdrive_pipeline.synth.config import SynthConfig
-from flowdrive_pipeline.synth.generate import LogJob, log_jobs, write_sensors
+from flowdrive_pipeline.synth.generate import LogJob, write_sensors
 from flowdrive_pipeline.synth.logs import annotations, camera_entries, log_frames
 from flowdrive_pipeline.synth.rigs import default_camera_rigs
 from flowdrive_pipeline.synth.roads import build_network
+from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs
 from flowdrive_pipeline.synth.synthetic_pickles import scene_pickle
 from flowdrive_pipeline.synth.world import (
     STEPS_PER_FRAME,

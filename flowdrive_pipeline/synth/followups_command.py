@@ -11,39 +11,31 @@ from typing import Annotated
 
 import typer
 
-from flowdrive_pipeline.cli_common import WorkersOption, WorkspaceOption
-from flowdrive_pipeline.config import load_stage_config
+from flowdrive_pipeline.cli_common import WorkspaceOption, stage_options
+from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.synth.followups import FollowupConfig, generate_followups
 from flowdrive_pipeline.workspace import Workspace
+
+option = stage_options("synth-followups")
 
 
 def synth_followups(
     workspace: WorkspaceOption = Path("data"),
-    split: Annotated[str | None, typer.Option(help="Name of the two-stage split written.")] = None,
-    source_split: Annotated[
-        str | None, typer.Option(help="Split whose scenes become stage 1.")
-    ] = None,
-    groups_per_log: Annotated[
-        int | None, typer.Option(help="Stage-1 now/prev groups per log.")
-    ] = None,
-    lateral_offsets: Annotated[
-        str | None, typer.Option(help="Comma-separated lateral offsets (m, left +).")
-    ] = None,
-    speed_factors: Annotated[
-        str | None, typer.Option(help="Comma-separated speed factors.")
-    ] = None,
-    workers: WorkersOption = None,
+    split: Annotated[str | None, option("split", "Name of the two-stage split written.")] = None,
+    source_split: Annotated[str | None, option(
+        "source_split", "Split whose scenes become stage 1.")] = None,
+    groups_per_log: Annotated[int | None, option(
+        "groups_per_log", "Stage-1 now/prev groups per log.")] = None,
+    lateral_offsets: Annotated[str | None, option(
+        "lateral_offsets", "Comma-separated lateral offsets (m, left +).")] = None,
+    speed_factors: Annotated[str | None, option(
+        "speed_factors", "Comma-separated speed factors.")] = None,
+    workers: Annotated[int | None, option("workers", "Worker processes (0: all cores).")] = None,
+    max_failure_rate: Annotated[float | None, option(
+        "max_failure_rate", "Fail the stage above this share of failed logs.")] = None,
 ) -> None:
     """Render stage-2 follow-up scenes from the world and write the two-stage split."""
-    overrides = {
-        "split": split,
-        "source_split": source_split,
-        "groups_per_log": groups_per_log,
-        "lateral_offsets": lateral_offsets,
-        "speed_factors": speed_factors,
-        "workers": workers,
-    }
-    config = load_stage_config(FollowupConfig, "synth-followups", overrides)
+    config = config_from_flags(FollowupConfig, "synth-followups", locals())
     ws = Workspace.at(workspace)
     manifest = generate_followups(ws, config)
     counts = manifest.counts
