@@ -20,6 +20,7 @@ from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import AGENTS, write_agent_predictions
 from flowdrive_pipeline.metrics.stage import EvaluateConfig, run_evaluate
+from flowdrive_pipeline.metrics.submetrics import METRICS
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
 from flowdrive_pipeline.workspace import RunFolder, Workspace
 
@@ -91,7 +92,7 @@ def evaluate(
         "  "
         + "  ".join(
             f"{k.upper()} {means[k]:.3f}"
-            for k in ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")
+            for k in METRICS
         )
     )
     if summary["num_invalid"]:

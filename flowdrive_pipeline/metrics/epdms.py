@@ -22,27 +22,17 @@ from flowdrive_pipeline.metrics.simulation import (
     simulate_lqr_bicycle,
     simulate_many,
 )
+from flowdrive_pipeline.metrics.submetrics import (
+    FILTERED,
+    FROM_STATES,
+    MULTIPLIERS,
+    SUB_METRICS,
+)
 
 # Bump when a sub-metric, the aggregation or the simulation changes what a trajectory scores
 # (evaluations made by another version are never reused); then run scripts/regen_golden.py.
 SCORER_VERSION = "2"  # 2: the simulation reproduces navsim to 1e-13 m (7033d67)
-METRICS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")
-MULTIPLIERS = ("nc", "dac", "ddc", "tlc")
-WEIGHTS = {"ep": 5.0, "ttc": 5.0, "lk": 2.0, "hc": 2.0, "ec": 2.0}  # pdm_scorer.yaml
 PROGRESS_DISTANCE_THRESHOLD = 5.0  # m
-FILTERED = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc")  # PDMResults columns
-# navsim's CSV column names (§5), in METRICS order
-NAVSIM_COLUMNS = {
-    "nc": "no_at_fault_collisions",
-    "dac": "drivable_area_compliance",
-    "ddc": "driving_direction_compliance",
-    "tlc": "traffic_light_compliance",
-    "ep": "ego_progress",
-    "ttc": "time_to_collision_within_bound",
-    "lk": "lane_keeping",
-    "hc": "history_comfort",
-    "ec": "two_frame_extended_comfort",
-}
 
 
 @dataclass
@@ -54,9 +44,8 @@ class TrajectoryScores:
 
 
 def _as_dict(sub: SubScores, sel: slice | np.ndarray) -> dict[str, np.ndarray]:
-    return {
-        name: getattr(sub, name)[sel] for name in ("nc", "dac", "ddc", "tlc", "ttc", "lk", "hc")
-    }
+    """The sub-metrics `score_states` computes (all but EP and EC) of the selected proposals."""
+    return {name: getattr(sub, name)[sel] for name in FROM_STATES}
 
 
 def scene_references(cache: MetricCache, local_poses: np.ndarray) -> np.ndarray:
@@ -90,7 +79,7 @@ def score_simulated(
         )
     if human_filter:
         human = _as_dict(sub, slice(-1, None))
-        human["hc"], human["ep"] = np.ones(1), np.ones(1)
+        human["hc"], human["ep"] = np.ones(1), np.ones(1)  # a lone proposal, no history
         for name in FILTERED:
             if human[name][0] == 0.0:
                 metrics[name] = np.ones_like(metrics[name])
@@ -122,13 +111,20 @@ def score_scenes(
 
 
 def epdms(metrics: dict[str, np.ndarray]) -> np.ndarray:
-    """NC·DAC·DDC·TLC × (5·EP + 5·TTC + 2·LK + 2·HC + 2·EC) / 16; a NaN EC has weight 0 (/14)."""
+    """prod(multipliers) x weighted mean of the weighted metrics (submetrics.SUB_METRICS):
+    NC·DAC·DDC·TLC × (5·EP + 5·TTC + 2·LK + 2·HC + 2·EC) / 16; a NaN EC has weight 0 (/14)."""
     mult = np.prod([metrics[name] for name in MULTIPLIERS], axis=0)
-    ec = metrics["ec"]
-    has_ec = ~np.isnan(ec)
-    total = sum(WEIGHTS[name] * metrics[name] for name in ("ep", "ttc", "lk", "hc"))
-    total = total + np.where(has_ec, WEIGHTS["ec"] * np.nan_to_num(ec), 0.0)
-    denom = sum(WEIGHTS.values()) - np.where(has_ec, 0.0, WEIGHTS["ec"])
+    total, denom = 0.0, 0.0
+    for metric in SUB_METRICS:
+        if metric.role != "weighted":
+            continue
+        value = metrics[metric.name]
+        if metric.nan_drops_weight:
+            defined = ~np.isnan(value)
+            total = total + np.where(defined, metric.weight * np.nan_to_num(value), 0.0)
+            denom = denom + np.where(defined, metric.weight, 0.0)
+        else:
+            total, denom = total + metric.weight * value, denom + metric.weight
     return mult * total / denom
 
 

@@ -20,6 +20,7 @@ from flowdrive_pipeline.metric_cache.cache import INTERSECTION, NUM_AGENT_TYPES,
 from flowdrive_pipeline.metrics import geometry_ops as G
 from flowdrive_pipeline.metrics.comfort import history_comfort
 from flowdrive_pipeline.metrics.simulation import HEADING, VEL_X, VEL_Y
+from flowdrive_pipeline.metrics.submetrics import MULTIPLIERS
 
 STOPPED_EGO_SPEED = 5e-2  # get_collision_type stopped_speed_threshold
 STOPPED_TRACK_SPEED = 5e-2  # nuplan is_track_stopped
@@ -388,7 +389,8 @@ class SubScores:
 
     @property
     def multiplier(self) -> np.ndarray:
-        return self.nc * self.dac * self.ddc * self.tlc
+        """The product of the multiplier metrics (submetrics.MULTIPLIERS), the EP weighting."""
+        return np.prod([getattr(self, name) for name in MULTIPLIERS], axis=0)
 
 
 def score_states(

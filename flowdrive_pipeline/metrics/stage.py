@@ -20,19 +20,19 @@ from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import Manifest, file_hash, read_manifest, stable_hash
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
-from flowdrive_pipeline.metrics.epdms import (
+from flowdrive_pipeline.metrics.epdms import SCORER_VERSION, epdms, extended_comfort, score_scenes
+from flowdrive_pipeline.metrics.scorer import ScenePrep
+from flowdrive_pipeline.metrics.submetrics import (
     METRICS,
     NAVSIM_COLUMNS,
-    SCORER_VERSION,
-    epdms,
-    extended_comfort,
-    score_scenes,
+    SCORE,
+    SCORE_NAVSIM_COLUMN,
+    SCORED,
 )
-from flowdrive_pipeline.metrics.scorer import ScenePrep
 from flowdrive_pipeline.predictions import read_selected_lenient
 from flowdrive_pipeline.runner import RunnerConfig
 
-COLUMNS = ("token", "valid", "reason", *METRICS, "epdms")
+COLUMNS = ("token", "valid", "reason", *SCORED)
 
 
 @dataclass
@@ -70,14 +70,14 @@ class ScoreLog:
             )
             row = {"token": token, "valid": True, "reason": ""}
             row.update({k: float(metrics[k][0]) for k in METRICS})
-            row["epdms"] = float(epdms(metrics)[0])
+            row[SCORE] = float(epdms(metrics)[0])
             rows.append(row)
         return rows
 
 
 def _invalid_row(token: str, reason: str) -> dict:
     row = {"token": token, "valid": False, "reason": reason}
-    row.update({k: float("nan") for k in (*METRICS, "epdms")})
+    row.update({k: float("nan") for k in SCORED})
     return row
 
 
@@ -129,7 +129,7 @@ def score_predictions(
 def summarise(rows: list[dict]) -> dict:
     """Means of every metric over valid rows (navsim's average_all_frames skips NaN), counts."""
     valid = [r for r in rows if r["valid"]]
-    means = {k: _nanmean([r[k] for r in valid]) for k in (*METRICS, "epdms")}
+    means = {k: _nanmean([r[k] for r in valid]) for k in SCORED}
     total = len(rows)
     return {
         "epdms": means["epdms"],
@@ -167,11 +167,11 @@ def write_outputs(rows: list[dict], summary: dict, eval_dir: Path, split: str) -
     table = pa.table({k: pa.array(v, types.get(k, pa.float64())) for k, v in columns.items()})
     atomic.write_parquet(eval_dir / f"{split}.parquet", table)
     # navsim's one-stage columns (§5); its unnamed index column and summary row are left out
-    header = ["token", "valid", *(NAVSIM_COLUMNS[m] for m in METRICS), "score"]
+    header = ["token", "valid", *(NAVSIM_COLUMNS[m] for m in METRICS), SCORE_NAVSIM_COLUMN]
     lines = [",".join(header)]
     for r in rows:
         values = [r["token"], str(bool(r["valid"]))]
-        values += ["" if np.isnan(r[m]) else repr(float(r[m])) for m in (*METRICS, "epdms")]
+        values += ["" if np.isnan(r[m]) else repr(float(r[m])) for m in SCORED]
         lines.append(",".join(values))
     atomic.write_text(eval_dir / f"{split}.csv", "\n".join(lines) + "\n")
     atomic.write_text(

@@ -17,9 +17,10 @@ import pyarrow as pa
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
-from flowdrive_pipeline.metrics.epdms import METRICS, epdms, score_trajectories
+from flowdrive_pipeline.metrics.epdms import epdms, score_trajectories
 from flowdrive_pipeline.metrics.scorer import ScenePrep
 from flowdrive_pipeline.metrics.stage import EvaluateConfig
+from flowdrive_pipeline.metrics.submetrics import SCORE, SCORED, TWO_FRAME
 
 
 def load_vocabulary(path: Path) -> np.ndarray:
@@ -54,8 +55,9 @@ class ScoreVocab:
             cache, ScenePrep.from_cache(cache), self.vocab, self.human_filter
         )
         metrics = dict(scores.metrics)
-        metrics["ec"] = np.full(len(self.vocab), np.nan)
-        metrics["epdms"] = epdms(metrics)
+        for name in TWO_FRAME:  # a vocabulary proposal has no previous frame
+            metrics[name] = np.full(len(self.vocab), np.nan)
+        metrics[SCORE] = epdms(metrics)
         return metrics
 
 
@@ -82,7 +84,7 @@ def score_vocabulary(cache_dir: Path, anchors: Path, out: Path, config: Evaluate
         "token": pa.array(np.repeat(np.asarray(done, dtype=object), k), pa.string()),
         "proposal": pa.array(np.tile(np.arange(k, dtype=np.int32), len(done))),
     }
-    for name in (*METRICS, "epdms"):
+    for name in SCORED:
         values = np.concatenate([parts[t][name] for t in done]) if done else np.zeros(0)
         columns[name] = pa.array(values.astype(np.float32))
     atomic.write_parquet(out, pa.table(columns))

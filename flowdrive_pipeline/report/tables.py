@@ -17,13 +17,11 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from flowdrive_pipeline.errors import ConfigError, DataError
+from flowdrive_pipeline.metrics.submetrics import HEADERS, SCORED
 from flowdrive_pipeline.workspace import EXPERIMENTS_DIR, Workspace
 
-METRICS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec", "epdms")
-HEADERS = {
-    "nc": "NC", "dac": "DAC", "ddc": "DDC", "tlc": "TL", "ep": "EP", "ttc": "TTC",
-    "lk": "LK", "hc": "HC", "ec": "EC", "epdms": "EPDMS",
-}  # fmt: skip
+# the columns of every table: the sub-metrics and EPDMS, with their headers (one registry)
+METRICS: tuple[str, ...] = SCORED
 
 
 @dataclass(frozen=True)
