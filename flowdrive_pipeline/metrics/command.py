@@ -18,10 +18,11 @@ from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
-from flowdrive_pipeline.metrics.agents import AGENTS, write_agent_predictions
+from flowdrive_pipeline.metrics.agents import write_agent_predictions
 from flowdrive_pipeline.metrics.stage import EvaluateConfig, run_evaluate
 from flowdrive_pipeline.metrics.submetrics import METRICS
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
+from flowdrive_pipeline.planners import RULE_BASED
 from flowdrive_pipeline.workspace import RunFolder, Workspace
 
 option = stage_options("evaluate")
@@ -39,8 +40,6 @@ def resolve_predictions(
         return Path(predictions)
     if run is not None:
         return ws.run(run).predictions(split)
-    if agent not in AGENTS:
-        raise ConfigError(f"evaluate: --agent must be one of {', '.join(AGENTS)}")
     path = ws.run(agent).predictions(split)
     write_agent_predictions(agent, MetricCacheStore(ws.metric_cache_dir(split)).load_all(), path)
     return path
@@ -54,7 +53,7 @@ def evaluate(
         str | None, typer.Option(help="Score data/runs/<run>/predictions/<split>.parquet.")
     ] = None,
     agent: Annotated[
-        str | None, typer.Option(help="Baseline agent: human | constant-velocity.")
+        str | None, typer.Option(help=f"Baseline agent: {' | '.join(RULE_BASED)}.")
     ] = None,
     backend: Backend = None,
     workers: Workers = None,

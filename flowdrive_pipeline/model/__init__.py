@@ -1,4 +1,5 @@
-"""FlowDrive and baseline planners (torch), built from a `ModelConfig`.
+"""FlowDrive and baseline planners (torch), built from a `ModelConfig` whose `kind` names a
+learned planner of the registry (flowdrive_pipeline/planners.py).
 
 model = build_model(cfg, anchors)          # anchors (K, 8, 2) float32, metres
 out = model(batch); losses = model.compute_loss(out, batch)
@@ -10,29 +11,26 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from flowdrive_pipeline.model.baselines import EgoStatusMLP, TransFuserPlanner
 from flowdrive_pipeline.model.config import ModelConfig
-from flowdrive_pipeline.model.flowdrive import FlowDriveModel
+from flowdrive_pipeline.planners import build_planner, planner_entry
 
 
 def build_model(cfg: ModelConfig, anchors: torch.Tensor | None = None) -> nn.Module:
-    """The planner named by `cfg.kind`; FlowDrive needs the K-Means anchors (K, 8, 2)."""
+    """The learned planner named by `cfg.kind`; FlowDrive needs the K-Means anchors (K, 8, 2)."""
     cfg.validate()
-    if cfg.kind == "ego-mlp":
-        return EgoStatusMLP(cfg)
-    if cfg.kind == "transfuser":
-        return TransFuserPlanner(cfg)
+    if not needs_anchors(cfg):
+        return build_planner(cfg.kind, cfg)  # type: ignore[return-value]
     if anchors is None:
-        raise ValueError("FlowDrive needs anchors (K, 8, 2)")
-    return FlowDriveModel(cfg, torch.as_tensor(anchors))
+        raise ValueError(f"{cfg.kind} needs anchors (K, 8, 2)")
+    return build_planner(cfg.kind, cfg, torch.as_tensor(anchors))  # type: ignore[return-value]
 
 
 def needs_anchors(cfg: ModelConfig) -> bool:
-    return cfg.kind == "flowdrive"
+    return planner_entry(cfg.kind).needs_anchors
 
 
 def needs_fields(cfg: ModelConfig) -> bool:
-    return cfg.kind == "flowdrive" and cfg.flow.enabled
+    return planner_entry(cfg.kind).uses_fields and cfg.flow.enabled
 
 
 __all__ = ["ModelConfig", "build_model", "needs_anchors", "needs_fields"]

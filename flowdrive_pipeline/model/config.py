@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any, get_type_hints
 
 from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.planners import LEARNED
 
-MODEL_KINDS = ("flowdrive", "transfuser", "ego-mlp")
 NUM_POSES = 8  # 4 s at 0.5 s (NAVSIM trajectory sampling)
 STATUS_DIM = 8  # driving command 4 + velocity 2 + acceleration 2 (navsim TransFuser status)
 
@@ -101,15 +101,15 @@ class LossWeights:
 
 @dataclass
 class ModelConfig:
-    kind: str = "flowdrive"  # flowdrive | transfuser | ego-mlp
+    kind: str = "flowdrive"  # a learned planner (planners.LEARNED): flowdrive, transfuser, ego-mlp
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     flow: FlowConfig = field(default_factory=FlowConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     loss: LossWeights = field(default_factory=LossWeights)
 
     def validate(self) -> None:
-        if self.kind not in MODEL_KINDS:
-            raise ConfigError(f"model.kind {self.kind!r} is not one of {MODEL_KINDS}")
+        if self.kind not in LEARNED:
+            raise ConfigError(f"model.kind {self.kind!r} is not one of {LEARNED}")
         p = self.perception
         if len(p.widths) != 4 or len(p.image_depths) != 4 or len(p.lidar_depths) != 4:
             raise ConfigError("perception.widths/image_depths/lidar_depths need 4 stages")

@@ -80,6 +80,7 @@ def proposals(cache: MetricCache) -> dict[str, np.ndarray]:
     return {
         "human": agent_poses("human", cache),
         "constant-velocity": agent_poses("constant-velocity", cache),
+        "pdm-closed": agent_poses("pdm-closed", cache),
         "stop": np.stack([np.minimum(9.0 * t - 4.5 * t**2, 4.5), zeros, zeros], 1),
         "lane-change-left": np.stack([9.0 * t, 3.5 * np.clip(t / 3, 0, 1), zeros], 1),
         "off-road": np.stack([9.0 * t, -1.5 * t, np.full(8, -0.16)], 1),

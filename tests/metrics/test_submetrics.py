@@ -22,7 +22,7 @@ def test_registry_is_navsims_epdms() -> None:
     assert METRICS == ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")
     assert MULTIPLIERS == ("nc", "dac", "ddc", "tlc")
     assert WEIGHTS == {"ep": 5.0, "ttc": 5.0, "lk": 2.0, "hc": 2.0, "ec": 2.0}
-    assert FILTERED == METRICS[:-1]
+    assert METRICS[:-1] == FILTERED
     assert len(set(NAVSIM_COLUMNS.values())) == len(METRICS)
     assert HEADERS["tlc"] == "TL" and HEADERS["epdms"] == "EPDMS"
 
