@@ -4,72 +4,39 @@ navsim `metric_cache_processor.py::_load_route_dicts` (on-route lanes = interior
 route roadblocks and lane connectors of the route roadblock connectors) and
 `abstract_pdm_planner.py::_get_starting_lane` / `_get_discrete_centerline` (a lane-graph search
 from the starting lane over the route, search depth 30 roadblocks, baseline paths concatenated).
-Uses `navsim/route.py` when the data layer provides it.
+The map queries (route lanes, baselines, the lane graph) are navsim/route.py's; this module adds
+PDM-Closed's search on them.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import shapely
 
 from flowdrive_pipeline.geometry import normalize_angle
-from flowdrive_pipeline.navsim.map_api import BASELINE_PATHS, LANE_CONNECTORS, LANES, MapAPI
+from flowdrive_pipeline.navsim.map_api import MapAPI
+from flowdrive_pipeline.navsim.route import baseline_coordinates, lane_successors
+from flowdrive_pipeline.navsim.route import route_lane_ids as shared_route_lane_ids
 
 SEARCH_DEPTH = 30  # roadblocks (abstract_pdm_planner.py)
 HEADING_TOLERANCE = np.pi / 4
 
 
 def route_lane_ids(map_api: MapAPI, roadblock_ids: tuple[int, ...]) -> np.ndarray:
-    """(R,) lane + lane-connector ids whose roadblock / roadblock connector is on the route."""
-    try:  # the data layer's implementation, when present
-        from flowdrive_pipeline.navsim.route import route_lane_ids as shared
-    except ImportError:
-        shared = None
-    if shared is not None:
-        return np.asarray(sorted(int(i) for i in shared(map_api, roadblock_ids)), np.int64)
-    blocks = np.asarray(roadblock_ids, np.int64)
-    lanes = map_api.layer(LANES)
-    connectors = map_api.layer(LANE_CONNECTORS)
-    ids = []
-    if len(lanes):
-        ids.append(lanes.fid[np.isin(lanes.column("lane_group_fid").astype(np.int64), blocks)])
-    if len(connectors):
-        ids.append(
-            connectors.fid[
-                np.isin(connectors.column("lane_group_connector_fid").astype(np.int64), blocks)
-            ]
-        )
-    return np.unique(np.concatenate(ids)) if ids else np.zeros(0, np.int64)
+    """(R,) sorted lane + lane-connector ids whose roadblock / roadblock connector is on the
+    route (navsim/route.py's, in the metric cache's sorted order)."""
+    return np.asarray(sorted(int(i) for i in shared_route_lane_ids(map_api, roadblock_ids)),
+                      np.int64)
 
 
 def _baselines(map_api: MapAPI) -> dict[int, np.ndarray]:
-    """lane / connector id -> (P, 2) baseline vertices."""
-    layer = map_api.layer(BASELINE_PATHS)
-    out: dict[int, np.ndarray] = {}
-    for column in ("lane_fid", "lane_connector_fid"):
-        if column not in layer.attributes:
-            continue
-        for owner, geom in zip(layer.column(column), layer.geometry, strict=True):
-            if owner is not None and not (isinstance(owner, float) and np.isnan(owner)):
-                out[int(owner)] = shapely.get_coordinates(geom)
-    return out
+    """lane / connector id -> (P, 2) baseline vertices (navsim/route.py, built once per map)."""
+    return baseline_coordinates(map_api)
 
 
 def _successors(map_api: MapAPI, on_route: set[int]) -> dict[int, list[int]]:
     """Lane graph restricted to the route: lane -> its connectors -> their entry lanes."""
-    connectors = map_api.layer(LANE_CONNECTORS)
-    graph: dict[int, list[int]] = {i: [] for i in on_route}
-    if not len(connectors):
-        return graph
-    exits = connectors.column("exit_lane_fid").astype(np.int64)
-    entries = connectors.column("entry_lane_fid").astype(np.int64)
-    for cid, exit_lane, entry_lane in zip(connectors.fid, exits, entries, strict=True):
-        cid = int(cid)
-        if cid in on_route and int(exit_lane) in on_route:
-            graph[int(exit_lane)].append(cid)
-        if cid in on_route and int(entry_lane) in on_route:
-            graph[cid].append(int(entry_lane))
-    return graph
+    successors = lane_successors(map_api)
+    return {i: [s for s in successors.get(i, ()) if s in on_route] for i in on_route}
 
 
 def starting_lane(

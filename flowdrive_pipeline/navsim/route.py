@@ -164,3 +164,18 @@ def roadblock_successors(map_api: MapAPI) -> dict[int, tuple[int, ...]]:
 def connector_stop_lines(map_api: MapAPI) -> dict[int, tuple[int, ...]]:
     """connector -> stop polygon ids, from the comma-separated `traffic_light_stop_line_fids`."""
     return map_api.derived("connector_stop_lines", _connector_stop_lines)
+
+
+def _baseline_coordinates(map_api: MapAPI) -> dict[int, np.ndarray]:
+    layer = map_api.layer(m.BASELINE_PATHS)
+    out: dict[int, np.ndarray] = {}
+    for column in ("lane_fid", "lane_connector_fid"):
+        for fid, row in layer.row_of(column).items():
+            out[fid] = shapely.get_coordinates(layer.geometry[row])
+    return out
+
+
+def baseline_coordinates(map_api: MapAPI) -> dict[int, np.ndarray]:
+    """lane / connector id -> (P, 2) vertices of its baseline path, for every baseline of the
+    map. Built once per map; do not mutate."""
+    return map_api.derived("baseline_coordinates", _baseline_coordinates)

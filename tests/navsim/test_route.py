@@ -7,6 +7,7 @@ import shapely
 from flowdrive_pipeline.navsim.map_api import MapAPI
 from flowdrive_pipeline.navsim.route import (
     DEFAULT_SPEED_LIMIT_MPS,
+    baseline_coordinates,
     baseline_path,
     connector_stop_lines,
     is_lane_connector,
@@ -68,3 +69,13 @@ def test_text_id_columns_are_compared_as_integers(tiny_map: MapAPI) -> None:
     lanes.attributes["lane_group_fid"] = np.array(["10", "11", None], dtype=object)
     assert lanes.id_column("lane_group_fid").tolist() == [10, 11, -1]
     assert route_lane_ids(tiny_map, [11]).tolist() == [2]
+
+
+def test_baseline_coordinates_of_every_lane_and_connector(tiny_map: MapAPI) -> None:
+    coords = baseline_coordinates(tiny_map)
+    assert coords is baseline_coordinates(tiny_map)  # built once per map
+    for fid, points in coords.items():
+        np.testing.assert_array_equal(points, shapely.get_coordinates(baseline_path(tiny_map, fid)))
+    ids = route_lane_ids(tiny_map, [int(i) for i in tiny_map.layer("lanes_polygons").id_column(
+        "lane_group_fid")])
+    assert set(ids.tolist()) <= set(coords)
