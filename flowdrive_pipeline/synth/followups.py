@@ -41,9 +41,9 @@ from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.generate import LogJob, write_sensors
 from flowdrive_pipeline.synth.logs import annotations, camera_entries, log_frames
 from flowdrive_pipeline.synth.rigs import default_camera_rigs
-from flowdrive_pipeline.synth.roads import build_network
 from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs
 from flowdrive_pipeline.synth.synthetic_pickles import scene_pickle
+from flowdrive_pipeline.synth.town import build_network
 from flowdrive_pipeline.synth.world import (
     STEPS_PER_FRAME,
     WorldParams,

@@ -17,7 +17,8 @@ from flowdrive_pipeline.navsim.splits import SplitSpec, workspace_split_path, wr
 from flowdrive_pipeline.synth.logs import LogIdentity, log_frames
 from flowdrive_pipeline.synth.map_layers import LOCATION_EPSG
 from flowdrive_pipeline.synth.rigs import default_camera_rigs
-from flowdrive_pipeline.synth.roads import MAP_VERSION, build_network
+from flowdrive_pipeline.synth.roads import MAP_VERSION
+from flowdrive_pipeline.synth.town import build_network
 from flowdrive_pipeline.synth.world import SimRecord, simulate_log
 from flowdrive_pipeline.workspace import Workspace
 

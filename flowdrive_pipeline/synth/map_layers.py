@@ -18,7 +18,7 @@ from flowdrive_pipeline.synth import roads as R
 from flowdrive_pipeline.synth.polyline import Polyline, offset, resample
 
 if TYPE_CHECKING:
-    from flowdrive_pipeline.synth.roads import Junction, RoadNetwork, _Ids
+    from flowdrive_pipeline.synth.roads import FidAllocator, Junction, RoadNetwork
 
 STOP_LINE_TRAFFIC_LIGHT = 2  # nuPlan StopLineType.TRAFFIC_LIGHT
 # EPSG of the real nuPlan maps (nuplan_maps.md "The meta table").
@@ -84,7 +84,7 @@ def junction_polygon(junction: Junction, half: float, kerb: float) -> shapely.Ge
 
 
 def build_layers(
-    network: RoadNetwork, groups: dict[tuple[int, int], list[int]], ids: _Ids
+    network: RoadNetwork, groups: dict[tuple[int, int], list[int]], ids: FidAllocator
 ) -> MapAPI:
     """Every GPKG layer of the network (sets lane / connector polygons on its segments)."""
     b = {name: _LayerBuilder(name) for name in layers.MAP_LAYERS}
@@ -101,7 +101,7 @@ def build_layers(
 
 
 def _add_junction(
-    network: RoadNetwork, junction: Junction, b: dict[str, _LayerBuilder], ids: _Ids
+    network: RoadNetwork, junction: Junction, b: dict[str, _LayerBuilder], ids: FidAllocator
 ) -> None:
     """Intersection polygon, sidewalk corner plazas and one crosswalk per arm."""
     junction.fid = ids()
@@ -133,7 +133,7 @@ def _add_roadblock(
     lane_fids: list[int],
     b: dict[str, _LayerBuilder],
     stop_fid: dict[int, int],
-    ids: _Ids,
+    ids: FidAllocator,
 ) -> None:
     """Roadblock polygon, boundaries, lanes with baselines and stop lines, parking strip and
     sidewalk of one road direction."""
@@ -197,7 +197,7 @@ def _add_connector_layers(
     groups: dict[tuple[int, int], list[int]],
     b: dict[str, _LayerBuilder],
     stop_fid: dict[int, int],
-    ids: _Ids,
+    ids: FidAllocator,
 ) -> None:
     for (from_group, to_group), conn_fids in groups.items():
         polygons = []

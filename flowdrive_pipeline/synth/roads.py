@@ -15,7 +15,6 @@ last `STOP_SETBACK` m of every incoming lane.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cache
 
 import numpy as np
 
@@ -100,7 +99,7 @@ class RoadNetwork:
     crosswalk_lines: list[tuple[int, int, Polyline]] = field(default_factory=list)  # (j, arm, line)
     parking_lines: list[Polyline] = field(default_factory=list)  # parking-strip centres
     parking_lot: np.ndarray | None = None  # (4,) minx, miny, maxx, maxy of the carpark lot
-    map_api: object = None  # MapAPI, filled by map_layers.build_layers
+    map_api: object = None  # MapAPI, filled by town.build_network (map_layers.build_layers)
     conflicts: dict[int, set[int]] = field(default_factory=dict)  # connector -> crossing ones
 
     @property
@@ -160,7 +159,7 @@ def road_centre(c0: np.ndarray, arm0: int, c1: np.ndarray, arm1: int) -> np.ndar
     return resample(np.concatenate([straight(p0, q0)[:-1], curve[:-1], straight(q1, p1)]))
 
 
-class _Ids:
+class FidAllocator:
     """Integer ids, unique across every layer of a map (lanes and connectors disjoint)."""
 
     def __init__(self) -> None:
@@ -171,7 +170,7 @@ class _Ids:
         return self.next
 
 
-def add_lanes(network: RoadNetwork, ids: _Ids) -> None:
+def add_lanes(network: RoadNetwork, ids: FidAllocator) -> None:
     """Per road and direction: a roadblock of parallel lanes ending at both junction boxes."""
     for road in network.roads:
         for forward in (True, False):
@@ -211,7 +210,7 @@ def turn_of(arm_in: int, arm_out: int) -> str:
     return {0: "straight", 1: "left", -1: "right"}.get(round(delta / (np.pi / 2.0)), "uturn")
 
 
-def add_connectors(network: RoadNetwork, ids: _Ids) -> dict[tuple[int, int], list[int]]:
+def add_connectors(network: RoadNetwork, ids: FidAllocator) -> dict[tuple[int, int], list[int]]:
     """Lane connectors per junction: straight lane k -> k, left from the inner lane, right from
     the outer lane. Returns (incoming roadblock, outgoing roadblock) -> connector fids."""
     groups: dict[tuple[int, int], list[int]] = {}
@@ -254,27 +253,6 @@ def add_connectors(network: RoadNetwork, ids: _Ids) -> dict[tuple[int, int], lis
         for fid in fids:
             network.segments[fid].group = group
     return groups
-
-
-@cache
-def build_network(location: str) -> RoadNetwork:
-    """The town of a nuPlan location (deterministic; cached per process)."""
-    from flowdrive_pipeline.synth.map_layers import build_layers
-
-    if location not in LAYOUTS:
-        raise ValueError(f"no synthetic town for map location {location!r}")
-    nx, ny, spacing = LAYOUTS[location]
-    junctions, roads = grid_layout(nx, ny, spacing)
-    network = RoadNetwork(location, junctions, roads)
-    # a carpark lot inside the block north-east of the first junction, far from every road
-    cx, cy = 1.5 * spacing, 0.5 * spacing
-    network.parking_lot = np.array([cx - 15.0, cy - 10.0, cx + 15.0, cy + 10.0])
-    ids = _Ids()
-    add_lanes(network, ids)
-    groups = add_connectors(network, ids)
-    network.map_api = build_layers(network, groups, ids)
-    network.conflicts = connector_conflicts(network)
-    return network
 
 
 def connector_conflicts(network: RoadNetwork) -> dict[int, set[int]]:

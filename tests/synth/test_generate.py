@@ -15,8 +15,9 @@ from flowdrive_pipeline.navsim.logs import read_log
 from flowdrive_pipeline.navsim.scene import CAMERA_NAMES, MAP_LOCATIONS
 from flowdrive_pipeline.navsim.splits import load_scenes
 from flowdrive_pipeline.synth.generate import scene_tokens, simulate_job
-from flowdrive_pipeline.synth.roads import MAP_VERSION, build_network
+from flowdrive_pipeline.synth.roads import MAP_VERSION
 from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs, run_synth
+from flowdrive_pipeline.synth.town import build_network
 from flowdrive_pipeline.workspace import Workspace
 
 from .conftest import SCENES_PER_LOG, WORLD

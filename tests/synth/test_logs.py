@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 
 from flowdrive_pipeline.synth.logs import driving_command, token
-from flowdrive_pipeline.synth.roads import build_network
+from flowdrive_pipeline.synth.town import build_network
 
 
 def test_tokens_are_16_hex_and_deterministic() -> None:

@@ -8,7 +8,8 @@ import shapely
 
 from flowdrive_pipeline.navsim import map_api as m
 from flowdrive_pipeline.navsim.scene import MAP_LOCATIONS
-from flowdrive_pipeline.synth.roads import LAYOUTS, build_network, turn_of
+from flowdrive_pipeline.synth.roads import LAYOUTS, turn_of
+from flowdrive_pipeline.synth.town import build_network
 
 
 def test_every_navsim_location_has_a_town() -> None:

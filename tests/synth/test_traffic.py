@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flowdrive_pipeline.synth import traffic as tr
-from flowdrive_pipeline.synth.roads import build_network
+from flowdrive_pipeline.synth.town import build_network
 
 
 def test_idm_free_road_and_standstill() -> None:
