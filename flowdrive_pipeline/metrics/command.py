@@ -27,6 +27,8 @@ from flowdrive_pipeline.workspace import RunFolder, Workspace
 
 option = stage_options("evaluate")
 Backend, Workers, RayAddress, MaxFailureRate = runner_options("evaluate")
+HumanFilter = Annotated[bool | None, option("human_filter", "navsim's human false-positive filter.",
+                                            "--human-filter/--no-human-filter")]
 
 
 def resolve_predictions(
@@ -66,9 +68,7 @@ def evaluate(
             help="If the split has no metric cache yet, build it from raw/ first (no features).",
         ),
     ] = False,
-    human_filter: Annotated[bool | None, option(
-        "human_filter", "navsim's human false-positive filter.",
-        "--human-filter/--no-human-filter")] = None,
+    human_filter: HumanFilter = None,
 ) -> None:
     """EPDMS per token (9 sub-metrics) -> eval/<split>.parquet, .csv, _summary.json."""
     ws = Workspace.at(workspace)
@@ -115,9 +115,7 @@ def score_vocab(
     workers: Workers = None,
     ray_address: RayAddress = None,
     max_failure_rate: MaxFailureRate = None,
-    human_filter: Annotated[bool | None, option(
-        "human_filter", "navsim's human false-positive filter.",
-        "--human-filter/--no-human-filter")] = None,
+    human_filter: HumanFilter = None,
 ) -> None:
     """Score every vocabulary trajectory in every cached scene (distillation targets)."""
     ws = Workspace.at(workspace)
