@@ -20,12 +20,12 @@ from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import write_agent_predictions
 from flowdrive_pipeline.metrics.stage import EvaluateConfig, run_evaluate
+from flowdrive_pipeline.metrics.submetrics import METRICS
 from flowdrive_pipeline.metrics.two_stage_evaluate import (
     describe,
     evaluate_two_stage,
     two_stage_split,
 )
-from flowdrive_pipeline.metrics.submetrics import METRICS
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
 from flowdrive_pipeline.planners import RULE_BASED
 from flowdrive_pipeline.workspace import RunFolder, Workspace

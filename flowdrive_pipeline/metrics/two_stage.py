@@ -28,8 +28,6 @@ import numpy as np
 from flowdrive_pipeline.geometry import local_to_global
 from flowdrive_pipeline.metric_cache.cache import MetricCache
 from flowdrive_pipeline.metrics.epdms import (
-    FILTERED,
-    METRICS,
     epdms,
     extended_comfort,
     scene_references,
@@ -38,6 +36,7 @@ from flowdrive_pipeline.metrics.epdms import (
 from flowdrive_pipeline.metrics.reactive_traffic import reactive_cache
 from flowdrive_pipeline.metrics.scorer import ScenePrep
 from flowdrive_pipeline.metrics.simulation import initial_state_array, simulate_lqr_bicycle
+from flowdrive_pipeline.metrics.submetrics import FILTERED, METRICS
 from flowdrive_pipeline.navsim.map_api import MapAPI
 
 SIGMA_SQUARED = 0.1  # m², scene_aggregator.py SceneAggregator.sigma_squared

@@ -28,8 +28,8 @@ from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import file_hash, stable_hash
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
-from flowdrive_pipeline.metrics.epdms import METRICS, NAVSIM_COLUMNS
 from flowdrive_pipeline.metrics.stage import EvaluateConfig, _cache_fingerprint
+from flowdrive_pipeline.metrics.submetrics import METRICS, NAVSIM_COLUMNS
 from flowdrive_pipeline.metrics.two_stage import (
     SCORE_COLUMNS,
     GroupScore,
