@@ -22,6 +22,7 @@ from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
 from flowdrive_pipeline.navsim.gpkg import write_gpkg, write_map_root
 from flowdrive_pipeline.navsim.logs import read_log, write_log
+from flowdrive_pipeline.navsim.scenarios import write_scenario_tags
 from flowdrive_pipeline.navsim.scene import MAP_LOCATIONS, NUM_FUTURE_FRAMES, NUM_HISTORY_FRAMES
 from flowdrive_pipeline.navsim.sensors import write_camera, write_pcd
 from flowdrive_pipeline.navsim.splits import SplitSpec, workspace_split_path, write_split
@@ -31,6 +32,7 @@ from flowdrive_pipeline.synth.logs import LogIdentity, log_frames
 from flowdrive_pipeline.synth.map_layers import LOCATION_EPSG
 from flowdrive_pipeline.synth.rigs import default_camera_rigs
 from flowdrive_pipeline.synth.roads import MAP_VERSION, build_network
+from flowdrive_pipeline.synth.tags import TAGS, log_scene_tags
 from flowdrive_pipeline.synth.world import SimRecord, simulate_log
 from flowdrive_pipeline.workspace import Workspace
 
@@ -125,6 +127,7 @@ def generate_log(job: LogJob) -> dict[str, Any]:
             "log": job.ident.log_name,
             "split": job.data_split,
             "tokens": [f.token for f in done],
+            "scene_tags": log_scene_tags(done, build_network(job.ident.map_location)),
             "lane_changes": 0,
             "moving": float(np.mean([np.hypot(*f.ego.velocity) > 0.5 for f in done])),
         }
@@ -139,6 +142,8 @@ def generate_log(job: LogJob) -> dict[str, Any]:
         "log": job.ident.log_name,
         "split": job.data_split,
         "tokens": [f["token"] for f in frames],
+        # tags from the log as written and read back: what the data shows, not what was meant
+        "scene_tags": log_scene_tags(read_log(path), network),
         "lane_changes": record.lane_changes,
         "moving": float(np.mean(record.ego_speed > 0.5)),
     }
@@ -173,6 +178,18 @@ def write_splits(workspace: Workspace, summaries: list[dict[str, Any]]) -> dict[
         write_split(workspace_split_path(workspace, name), spec)
         counts[name] = len(tokens)
     return counts
+
+
+def tag_counts(summaries: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Scenes per scenario tag, per data split (`trainval`, `test`), and scenes per split."""
+    out: dict[str, dict[str, int]] = {}
+    for s in summaries:
+        counts = out.setdefault(s["split"], {"scenes": 0, **dict.fromkeys(TAGS, 0)})
+        for tags in s["scene_tags"].values():
+            counts["scenes"] += 1
+            for tag in tags:
+                counts[tag] += 1
+    return out
 
 
 def expected_manifest(config: SynthConfig) -> Manifest:
@@ -217,6 +234,8 @@ def generate_world(workspace: Workspace, config: SynthConfig) -> Manifest:
             failures[outcome.item.ident.log_name] = outcome.error
     check_failure_rate(STAGE, failures, len(jobs), config.max_failure_rate)
     counts = write_splits(workspace, summaries)
+    scene_tags = {tok: tags for s in summaries for tok, tags in s["scene_tags"].items()}
+    write_scenario_tags(workspace, scene_tags)
     expected.counts = {
         "logs": len(summaries),
         "frames": sum(len(s["tokens"]) for s in summaries),
@@ -228,6 +247,7 @@ def generate_world(workspace: Workspace, config: SynthConfig) -> Manifest:
         "map_version": MAP_VERSION,
         "locations": list(MAP_LOCATIONS),
         "moving_fraction": float(np.mean([s["moving"] for s in summaries] or [0.0])),
+        "scenario_tags": tag_counts(summaries),
     }
     expected.write(workspace.raw)
     (workspace.raw / PENDING).unlink(missing_ok=True)
