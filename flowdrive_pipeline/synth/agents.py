@@ -17,6 +17,9 @@ from flowdrive_pipeline.synth.roads import RoadNetwork
 from flowdrive_pipeline.synth.signals import SignalPlan
 
 PEDESTRIAN_SIZE = (0.7, 0.7, 1.75)  # length, width, height (m)
+WALKER = -1  # `Pedestrians.crosswalk` codes below 0: sidewalk walker,
+JAYWALKER = -2  # a mid-block crosser (synth/scenarios.py decides when it walks),
+CROSSED = -3  # a jaywalker standing on the far side
 CAR_SIZE = (4.6, 1.9, 1.6)
 STATIC_SIZES = {"traffic_cone": (0.4, 0.4, 0.7), "barrier": (0.6, 2.0, 1.0)}
 
@@ -24,7 +27,7 @@ STATIC_SIZES = {"traffic_cone": (0.4, 0.4, 0.7), "barrier": (0.6, 2.0, 1.0)}
 @dataclass
 class Pedestrians:
     lines: list[Polyline]  # walking line of each pedestrian
-    crosswalk: np.ndarray  # (P,) junction index of a crosser, -1 for a walker
+    crosswalk: np.ndarray  # (P,) junction index of a crosser, or WALKER / JAYWALKER / CROSSED
     s: np.ndarray  # (P,) station on the line
     direction: np.ndarray  # (P,) +1 / -1
     speed: np.ndarray  # (P,) walking speed
@@ -42,6 +45,17 @@ class Pedestrians:
             if self.direction[k] < 0:
                 out[k, 2] += np.pi
         return out
+
+    def add(self, line: Polyline, code: int, speed: float) -> int:
+        """Append a pedestrian standing at the start of `line`; its index."""
+        self.lines.append(line)
+        self.crosswalk = np.append(self.crosswalk, code)
+        self.s = np.append(self.s, 0.0)
+        self.direction = np.append(self.direction, 1.0)
+        self.speed = np.append(self.speed, speed)
+        self.walking = np.append(self.walking, False)
+        self.wait = np.append(self.wait, 0.0)
+        return len(self) - 1
 
     def velocities(self) -> np.ndarray:
         """(P, 2) global velocity."""
@@ -67,7 +81,7 @@ def spawn_pedestrians(
     direction = np.where(rng.random(n) < 0.5, 1.0, -1.0)
     direction[n_walkers:] = np.where(s[n_walkers:] > 0, -1.0, 1.0)
     junction = np.concatenate(
-        [np.full(n_walkers, -1), [network.crosswalk_lines[i][0] for i in cross_idx]]
+        [np.full(n_walkers, WALKER), [network.crosswalk_lines[i][0] for i in cross_idx]]
     )
     walking = np.arange(n) < n_walkers
     return Pedestrians(
@@ -94,6 +108,11 @@ def step_pedestrians(
     for k in range(len(peds)):
         length = peds.lines[k].length
         at_end = peds.s[k] >= length or peds.s[k] <= 0.0
+        if peds.crosswalk[k] < WALKER:  # jaywalkers: stop on the far side
+            if at_end and peds.walking[k]:
+                peds.s[k] = float(np.clip(peds.s[k], 0.0, length))
+                peds.walking[k], peds.crosswalk[k] = False, CROSSED
+            continue
         if peds.crosswalk[k] < 0:
             if at_end:
                 peds.direction[k] *= -1.0
@@ -126,6 +145,12 @@ def _vehicle_on(line: Polyline, vehicle_xy: np.ndarray) -> bool:
 class StaticObjects:
     boxes: np.ndarray  # (M, 7) global x, y, z, l, w, h, yaw
     names: tuple[str, ...]
+
+    def plus(self, boxes: np.ndarray, names: list[str]) -> StaticObjects:
+        """These objects and more (appended: indices, so track ids, stay stable)."""
+        return StaticObjects(
+            np.concatenate([self.boxes, np.asarray(boxes).reshape(-1, 7)]), (*self.names, *names)
+        )
 
 
 def place_static_objects(

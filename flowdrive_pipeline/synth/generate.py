@@ -37,7 +37,7 @@ from flowdrive_pipeline.synth.world import SimRecord, simulate_log
 from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
-BUILDER_VERSION = "1"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "2"  # bump when the generated world changes for the same parameters
 PENDING = ".synth_pending.json"
 SENSOR_RADIUS = 80.0  # m: agents rendered into cameras and LiDAR
 

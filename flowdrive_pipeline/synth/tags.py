@@ -9,7 +9,7 @@ The window is the scene's current frame and the 8 frames after it (4 s, the scor
 
 Interactive tags (something the planner must react to):
   cut_in               a moving vehicle enters the ego's lane from a neighbouring lane, ahead of
-                       the ego (rear axle to its centre 4-30 m) while the ego keeps its lane
+                       the ego (rear axle to its centre 4-40 m) while the ego keeps its lane
   lead_brake           the vehicle ahead in the ego's lane (within 45 m) slows by >= 3 m/s^2
                        between two frames
   jaywalker            a pedestrian inside a driving lane outside any crosswalk, 0-50 m ahead
@@ -18,10 +18,11 @@ Interactive tags (something the planner must react to):
   blocked_lane         a cone / barrier, or a vehicle standing the whole window with no vehicle
                        or pedestrian just ahead of it and >= 20 m before its lane's end, inside a
                        lane of the ego's route 0-60 m ahead
-  unprotected_left     the ego drives a left-turn connector while a vehicle of the opposite
-                       approach (green with it) comes within 70 m of the junction or is in it
+  unprotected_left     the ego drives a left-turn connector while the opposite approach is not
+                       red and one of its vehicles is in the junction or coming (moving, within
+                       120 m of the junction centre)
   carpark_exit         a vehicle moves out of a carpark area (parking strip or lot) into a lane
-                       within 40 m of the ego
+                       within 50 m of the ego
 Manoeuvre tags: `turn` (the ego drives a left or right turn connector), `lane_change` (the ego's
 centre moves into a neighbouring lane of its roadblock). When none applies: `stop` (the ego
 moves < 2 m in the window) or `cruise`.
@@ -53,6 +54,9 @@ INTERACTIVE_TAGS = (
 MANOEUVRE_TAGS = ("turn", "lane_change")
 TAGS = (*INTERACTIVE_TAGS, *MANOEUVRE_TAGS, "cruise", "stop")
 HARD_BRAKE = 3.0  # m/s^2 between two 2 Hz frames
+CUT_IN_REACH = 40.0  # m, rear axle to the cutting vehicle's centre
+EXIT_REACH = 50.0  # m from the ego where a car leaving a carpark counts
+ONCOMING_REACH = 120.0  # m from the junction centre: oncoming traffic the left turn crosses
 MOVING = 1.0  # m/s
 SENSOR_HEIGHT_OFFSET = 1.5  # m forward of the rear axle: roof LiDAR / front camera, as seen in 2-D
 
@@ -185,6 +189,7 @@ class EgoTrack:
     lane: np.ndarray  # (T,) lane fid under the box centre, -1 none
     group: np.ndarray  # (T,) roadblock / connector group the route starts with
     route: list[set[int]]  # (T,) route roadblock ids of each frame
+    red: list[set[int]]  # (T,) lane connectors whose light is red
 
 
 def collect_ego(frames: Sequence[Frame], index: MapIndex) -> EgoTrack:
@@ -194,7 +199,8 @@ def collect_ego(frames: Sequence[Frame], index: MapIndex) -> EgoTrack:
     )
     routes = [{int(r) for r in f.roadblock_ids} for f in frames]
     group = np.array([int(f.roadblock_ids[0]) if f.roadblock_ids else -1 for f in frames])
-    return EgoTrack(pose, index.lane_of(centre), group, routes)
+    red = [{int(c) for c, is_red in f.traffic_lights if is_red} for f in frames]
+    return EgoTrack(pose, index.lane_of(centre), group, routes, red)
 
 
 @dataclass
@@ -242,7 +248,7 @@ def _cut_in(view: LogView, window: range) -> bool:
             & (tr.lane[t1] == ego.lane[t1])
             & (ego.lane[t1] >= 0)
             & (x[t1] > 4.0)
-            & (x[t1] < 30.0)
+            & (x[t1] < CUT_IN_REACH)
             & (tr.speed[t1] > MOVING)
         )
         for t0 in window:
@@ -342,18 +348,20 @@ def _unprotected_left(view: LogView, window: range) -> bool:
         if conn.turn != "left":
             continue
         junction = view.network.junctions[conn.junction]
-        opposite = (conn.arm + 2) % 4
-        lanes = junction.incoming.get(opposite, [])
+        lanes = junction.incoming.get((conn.arm + 2) % 4, [])
         if not lanes:
             continue
+        opposite = [c for f in lanes for c in view.network.segments[f].successors]
         facing = conn.arm * np.pi / 2.0  # heading of traffic coming from the opposite arm
         for t in window:
-            approaching = np.isin(tr.lane[t], lanes) & (tr.speed[t] > MOVING)
-            near = np.linalg.norm(tr.xy[t] - junction.centre, axis=1) < 70.0 + 15.0
+            if all(c in view.ego.red[t] for c in opposite):
+                continue  # the opposite approach has red: a protected turn
+            coming = np.isin(tr.lane[t], lanes) & (tr.speed[t] > MOVING)
+            near = np.linalg.norm(tr.xy[t] - junction.centre, axis=1) < ONCOMING_REACH
             in_box = np.all(np.abs(tr.xy[t] - junction.centre) < 15.0, axis=1) & (
                 np.cos(tr.yaw[t] - facing) > 0.8
             )
-            if (view.is_vehicle & ((approaching & near) | in_box)).any():
+            if (view.is_vehicle & ((coming & near) | in_box)).any():
                 return True
     return False
 
@@ -363,7 +371,7 @@ def _carpark_exit(view: LogView, window: range) -> bool:
     w = list(window)
     was_parked = np.zeros(len(tr.ids), dtype=bool)
     for t in w:
-        near = np.linalg.norm(tr.xy[t] - view.ego.pose[t, :2], axis=1) < 40.0
+        near = np.linalg.norm(tr.xy[t] - view.ego.pose[t, :2], axis=1) < EXIT_REACH
         out = view.is_vehicle & (tr.lane[t] >= 0) & ~tr.in_carpark[t] & near
         if (out & was_parked).any():
             return True

@@ -18,12 +18,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flowdrive_pipeline.synth.roads import STOP_SETBACK, RoadNetwork
+from flowdrive_pipeline.synth.roads import LANE_WIDTH, STOP_SETBACK, RoadNetwork
 from flowdrive_pipeline.synth.signals import SignalPlan
 
 DT = 0.1  # s, simulation step (10 Hz as navsim's scoring simulation)
 LOOKAHEAD = 80.0  # m of planned path kept ahead of every vehicle
 FAR = 1e3  # "no obstacle" gap
+# A lane changer still blocks its old lane until it has covered this share of the lateral move
+# (3.5 m lanes: 0.7 leaves ~2.45 m between centres, two half-widths and a margin).
+OLD_LANE_RELEASE = 0.7
+HANG_BACK = 7.0  # m, extra standstill gap behind a vehicle that will not move (room to pull out)
 
 
 @dataclass(frozen=True)
@@ -58,17 +62,67 @@ class Fleet:
     committed: np.ndarray | None = None  # (N,) junction a vehicle committed to enter, -1 none
     commit_arm: np.ndarray | None = None  # (N,) the approach arm it enters from
     commit_conn: np.ndarray | None = None  # (N,) the connector it enters by
+    # lateral manoeuvres (lane changes, pulling out of a parking strip): quintic in distance
+    lat0: np.ndarray | None = None  # (N,) offset from the lane centre at the start (m, left +)
+    lat_travel: np.ndarray | None = None  # (N,) distance driven since the start
+    lat_length: np.ndarray | None = None  # (N,) distance over which the offset goes to 0
+    old_lane: np.ndarray | None = None  # (N,) lane being left, -1 none
+    # scenario state (synth/scenarios.py)
+    hold_until: np.ndarray | None = None  # (N,) stands still until this time (s)
+    brake: np.ndarray | None = None  # (N,) forced deceleration (m/s^2) while brake_until > t
+    brake_until: np.ndarray | None = None  # (N,)
+    blocker: np.ndarray | None = None  # (N,) never moves (broken-down car, cone zone)
+    parked: np.ndarray | None = None  # (N,) in a parking strip, not yet on its lane
+    kind: np.ndarray | None = None  # (N,) 0 car, 1 cone zone (logged as cones)
+    v0_scale: np.ndarray | None = None  # (N,) desired speed / speed limit
+
+    _DEFAULTS = {
+        "committed": (-1, np.int64),
+        "commit_arm": (-1, np.int64),
+        "commit_conn": (-1, np.int64),
+        "lat0": (0.0, np.float64),
+        "lat_travel": (0.0, np.float64),
+        "lat_length": (1.0, np.float64),
+        "old_lane": (-1, np.int64),
+        "hold_until": (-np.inf, np.float64),
+        "brake": (0.0, np.float64),
+        "brake_until": (-np.inf, np.float64),
+        "blocker": (False, bool),
+        "parked": (False, bool),
+        "kind": (0, np.int64),
+        "v0_scale": (1.0, np.float64),
+    }
 
     def __post_init__(self) -> None:
-        if self.committed is None:
-            self.committed = np.full(len(self.seg), -1, dtype=np.int64)
-        if self.commit_arm is None:
-            self.commit_arm = np.full(len(self.seg), -1, dtype=np.int64)
-        if self.commit_conn is None:
-            self.commit_conn = np.full(len(self.seg), -1, dtype=np.int64)
+        for name, (value, dtype) in self._DEFAULTS.items():
+            if getattr(self, name) is None:
+                setattr(self, name, np.full(len(self.seg), value, dtype=dtype))
 
     def __len__(self) -> int:
         return len(self.seg)
+
+    def append(
+        self, seg: int, s: float, v: float, dims: tuple[float, float, float], **state: object
+    ) -> int:
+        """Add a vehicle (box centre reference) with optional per-vehicle state; its index."""
+        row = {
+            "seg": seg,
+            "s": s,
+            "v": v,
+            "a": 0.0,
+            "length": dims[0],
+            "width": dims[1],
+            "height": dims[2],
+            "front": dims[0] / 2.0,
+            "rear": dims[0] / 2.0,
+        }
+        for name in (*row, *self._DEFAULTS):
+            if name not in row:
+                row[name] = state.get(name, self._DEFAULTS[name][0])
+            column = getattr(self, name)
+            setattr(self, name, np.append(column, np.array([row[name]], dtype=column.dtype)))
+        self.plan.append(list(state.get("plan", [])))  # type: ignore[arg-type]
+        return len(self) - 1
 
 
 class SegmentTable:
@@ -100,6 +154,61 @@ class SegmentTable:
             1.0,
         )[:, None]
         return self.values[k] * (1.0 - w) + self.values[k + 1] * w
+
+
+def quintic_progress(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(share of the lateral move done, its derivative in tau) for tau in [0, 1]."""
+    tau = np.clip(tau, 0.0, 1.0)
+    q = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    dq = 30 * tau**2 - 60 * tau**3 + 30 * tau**4
+    return q, dq
+
+
+def lateral_offsets(fleet: Fleet) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) lateral offsets from the lane centre (m, left +) and d offset / d station."""
+    q, dq = quintic_progress(fleet.lat_travel / fleet.lat_length)
+    return fleet.lat0 * (1.0 - q), -fleet.lat0 * dq / fleet.lat_length
+
+
+def update_lateral(fleet: Fleet, dt: float = DT) -> None:
+    """Advance every lateral manoeuvre by the distance driven; finished ones end."""
+    moving = fleet.lat0 != 0.0
+    fleet.lat_travel = np.where(moving, fleet.lat_travel + fleet.v * dt, 0.0)
+    done = moving & (fleet.lat_travel >= fleet.lat_length)
+    fleet.lat0[done] = 0.0
+    fleet.old_lane[done] = -1
+
+
+def station_on(network: RoadNetwork, s: float, from_lane: int, to_lane: int) -> float:
+    """The station on a parallel lane of the same roadblock (lengths differ on curves)."""
+    return s * network.segments[to_lane].line.length / network.segments[from_lane].line.length
+
+
+def start_lane_change(
+    fleet: Fleet, i: int, target: int, network: RoadNetwork, length: float
+) -> None:
+    """Vehicle i moves onto the neighbouring lane `target` now, offset back to where it is."""
+    lane = network.segments[int(fleet.seg[i])]
+    fleet.lat0[i] = LANE_WIDTH if target == lane.right else -LANE_WIDTH
+    fleet.lat_travel[i], fleet.lat_length[i], fleet.old_lane[i] = 0.0, length, lane.fid
+    fleet.s[i] = station_on(network, float(fleet.s[i]), lane.fid, target)
+    fleet.seg[i] = target
+    fleet.plan[i] = []
+
+
+def occupancy(fleet: Fleet, network: RoadNetwork) -> dict[int, list[tuple[int, float]]]:
+    """segment fid -> (vehicle, station) of every vehicle on it, lane changers also on their old
+    lane until OLD_LANE_RELEASE of the move; vehicles still in a parking strip are on none."""
+    q, _ = quintic_progress(fleet.lat_travel / fleet.lat_length)
+    out: dict[int, list[tuple[int, float]]] = {}
+    for j, (f, sj) in enumerate(zip(fleet.seg.tolist(), fleet.s.tolist(), strict=True)):
+        if fleet.parked[j]:
+            continue
+        out.setdefault(f, []).append((j, sj))
+        old = int(fleet.old_lane[j])
+        if old >= 0 and q[j] < OLD_LANE_RELEASE:
+            out.setdefault(old, []).append((j, station_on(network, sj, f, old)))
+    return out
 
 
 def path_chain(fleet: Fleet, i: int, network: RoadNetwork) -> list[tuple[int, float]]:
@@ -205,31 +314,70 @@ def travel_time(distance: float, v0: float, a: float, v_max: float) -> float:
 
 
 def leader_gaps(
-    fleet: Fleet, chains: list[list[tuple[int, float]]], only: int | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) bumper-to-bumper gap to the nearest vehicle ahead on each chain, and its speed
-    (just for vehicle `only` when given)."""
+    fleet: Fleet,
+    chains: list[list[tuple[int, float]]],
+    occupied: dict[int, list[tuple[int, float]]],
+    only: int | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N,) bumper-to-bumper gap to the nearest vehicle ahead on each chain, its speed and its
+    index (-1 none); just for vehicle `only` when given."""
     gap = np.full(len(fleet), FAR)
     speed = np.zeros(len(fleet))
-    on_segment: dict[int, list[int]] = {}
-    for j, f in enumerate(fleet.seg.tolist()):
-        on_segment.setdefault(f, []).append(j)
+    leader = np.full(len(fleet), -1, dtype=np.int64)
     for i, chain in enumerate(chains):
         if only is not None and i != only:
             continue
         for fid, off in chain:
             best = FAR
-            for j in on_segment.get(fid, ()):
-                along = off + fleet.s[j]
+            for j, sj in occupied.get(fid, ()):
+                along = off + sj
                 if j == i or along <= 0.0:
                     continue
                 g = along - fleet.rear[j] - fleet.front[i]
                 if g < gap[i]:
-                    gap[i], speed[i] = g, fleet.v[j]
+                    gap[i], speed[i], leader[i] = g, fleet.v[j], j
                 best = min(best, g)
             if best < FAR:
                 break  # the nearest segment with a vehicle holds the leader
-    return gap, speed
+    return gap, speed, leader
+
+
+def lane_change_gaps(
+    fleet: Fleet,
+    i: int,
+    target: int,
+    network: RoadNetwork,
+    occupied: dict[int, list[tuple[int, float]]],
+) -> tuple[float, float, float, int]:
+    """Room on lane `target` for vehicle i moved there: (gap ahead, gap behind, speed of the
+    vehicle behind, its index -1 none); vehicles on connectors into the lane count too."""
+    s_t = station_on(network, float(fleet.s[i]), int(fleet.seg[i]), target)
+    ahead, behind, v_behind, j_behind = FAR, FAR, 0.0, -1
+    entries = [(j, sj) for j, sj in occupied.get(target, ())]
+    for pred in network.segments[target].predecessors:
+        length = network.segments[pred].line.length
+        entries += [(j, sj - length) for j, sj in occupied.get(pred, ())]
+    for j, sj in entries:
+        if j == i:
+            continue
+        if sj >= s_t:
+            ahead = min(ahead, sj - fleet.rear[j] - (s_t + fleet.front[i]))
+        else:
+            g = (s_t - fleet.rear[i]) - (sj + fleet.front[j])
+            if g < behind:
+                behind, v_behind, j_behind = g, float(fleet.v[j]), j
+    return ahead, behind, v_behind, j_behind
+
+
+def lane_change_safe(
+    fleet: Fleet, i: int, target: int, network: RoadNetwork, occupied: dict
+) -> bool:
+    """Gaps on the target lane a driver accepts: 1 s ahead, 1.5 s behind plus the closing speed."""
+    v = float(fleet.v[i])
+    ahead, behind, v_b, _ = lane_change_gaps(fleet, i, target, network, occupied)
+    return ahead >= max(8.0, 1.0 * v + 3.0) and behind >= max(
+        10.0, 1.5 * v_b + 3.0 + 2.0 * max(v_b - v, 0.0)
+    )
 
 
 @dataclass

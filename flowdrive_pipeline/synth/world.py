@@ -16,6 +16,8 @@ from flowdrive_pipeline.synth import expert as ex
 from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.agents import (
     PEDESTRIAN_SIZE,
+    STATIC_SIZES,
+    WALKER,
     Pedestrians,
     StaticObjects,
     place_static_objects,
@@ -23,6 +25,13 @@ from flowdrive_pipeline.synth.agents import (
     step_pedestrians,
 )
 from flowdrive_pipeline.synth.roads import RoadNetwork
+from flowdrive_pipeline.synth.scenarios import (
+    ScenarioRates,
+    SimState,
+    blocked_lanes,
+    direct_scenarios,
+    traffic_lane_changes,
+)
 from flowdrive_pipeline.synth.signals import SignalPlan, signal_plans
 
 STEPS_PER_FRAME = 5  # 10 Hz simulation, 2 Hz log
@@ -61,6 +70,8 @@ class SimRecord:
     snapshots: list[Snapshot] = field(default_factory=list)
     lane_changes: int = 0
     final_plan_groups: list[int] = field(default_factory=list)  # the ego's plan at the end
+    scenario_events: dict[str, int] = field(default_factory=dict)  # set up, by kind:outcome
+    timeline: list[tuple[float, str]] = field(default_factory=list)  # (sim time s, event)
 
 
 def spawn_fleet(network: RoadNetwork, params: WorldParams, rng: np.random.Generator) -> tr.Fleet:
@@ -102,53 +113,101 @@ def spawn_fleet(network: RoadNetwork, params: WorldParams, rng: np.random.Genera
     )
 
 
-def fleet_poses(fleet: tr.Fleet, table: tr.SegmentTable, expert: ex.Expert) -> np.ndarray:
-    """(N, 3) reference poses (traffic: box centre, ego: rear axle with lane-change offset)."""
+def fleet_poses(fleet: tr.Fleet, table: tr.SegmentTable) -> np.ndarray:
+    """(N, 3) reference poses (traffic: box centre, ego: rear axle), lateral offsets applied."""
     poses = table.poses(fleet.seg, fleet.s)
-    d, slope = expert.lateral()
-    if d != 0.0:
-        h = poses[0, 2]
-        poses[0, :2] += d * np.array([-np.sin(h), np.cos(h)])
-        poses[0, 2] = h + np.arctan(slope)
+    d, slope = tr.lateral_offsets(fleet)
+    h = poses[:, 2].copy()
+    poses[:, 0] -= d * np.sin(h)
+    poses[:, 1] += d * np.cos(h)
+    poses[:, 2] = h + np.arctan(slope)
     return poses
+
+
+def immovable(fleet: tr.Fleet, t: float) -> np.ndarray:
+    """(N,) vehicles that will not move soon: blockers, and cars held for > 3 s more."""
+    return fleet.blocker | (fleet.hold_until > t + 3.0)
+
+
+def old_lane_gaps(
+    fleet: tr.Fleet, occupied: dict, gaps: np.ndarray, lead_v: np.ndarray, lead: np.ndarray
+) -> None:
+    """A lane changer keeps the leader of the lane it leaves in view while it would still
+    overlap it on reaching it (predicted share of the lateral move < OLD_LANE_RELEASE)."""
+    for i in np.flatnonzero(fleet.old_lane >= 0):
+        old = [(int(fleet.old_lane[i]), -float(fleet.s[i]))]  # stations map ~1:1 on parallel lanes
+        chains = [old if j == i else [] for j in range(len(fleet))]
+        g, v, j = tr.leader_gaps(fleet, chains, occupied, only=int(i))
+        if g[i] >= gaps[i] or j[i] < 0:
+            continue
+        q, _ = tr.quintic_progress((fleet.lat_travel[i] + g[i]) / fleet.lat_length[i])
+        if q < tr.OLD_LANE_RELEASE:
+            gaps[i], lead_v[i], lead[i] = g[i], v[i], j[i]
 
 
 def accelerations(
     fleet: tr.Fleet,
     network: RoadNetwork,
-    expert: ex.Expert,
     plans: list[SignalPlan],
     peds_xy: np.ndarray,
     t: float,
     v0_cache: np.ndarray,
     step: int,
     poses: np.ndarray,
-) -> np.ndarray:
-    """IDM accelerations of every vehicle; traffic refreshes its desired speed every 5th step."""
+    occupied: dict,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """IDM accelerations of every vehicle (traffic refreshes its desired speed every 5th
+    step), with each vehicle's leader gap and index."""
     chains = [tr.path_chain(fleet, i, network) for i in range(len(fleet))]
-    gaps, lead_v = tr.leader_gaps(fleet, chains)
-    if expert.changing:  # keep the leader of the lane being left in view
-        old = [(expert.lc_old_lane, -float(fleet.s[0]))]
-        g_old, v_old = tr.leader_gaps(fleet, [old] + chains[1:], only=0)
-        if g_old[0] < gaps[0]:
-            gaps[0], lead_v[0] = g_old[0], v_old[0]
+    gaps, lead_v, lead = tr.leader_gaps(fleet, chains, occupied)
+    old_lane_gaps(fleet, occupied, gaps, lead_v, lead)
+    still = immovable(fleet, t)
     acc = np.zeros(len(fleet))
     near_peds = np.linalg.norm(poses[:, None, :2] - peds_xy[None], axis=-1) < 45.0  # (N, P)
     for i, chain in enumerate(chains):
         p = ex.EGO_DRIVER if i == 0 else tr.TRAFFIC_DRIVER
+        if fleet.parked[i] or fleet.blocker[i] or fleet.hold_until[i] > t:
+            acc[i] = -p.b_max  # standing (clamped at zero speed below)
+            continue
         v = float(fleet.v[i])
+        gap = gaps[i] - (tr.HANG_BACK if lead[i] >= 0 and still[lead[i]] else 0.0)
         view = tr.next_junction(fleet, i, chain, network, p)
         stop = tr.signal_gap(fleet, i, view, gaps[i] + fleet.front[i], plans, t, p, network)
         ped = tr.pedestrian_gap(
             chain, network, peds_xy[near_peds[i]], fleet.width[i] / 2, fleet.front[i]
         )
         if i == 0 or (step + i) % 5 == 0 or np.isnan(v0_cache[i]):
-            v0_cache[i] = tr.desired_speed(chain, network, p)
+            v0_cache[i] = tr.desired_speed(chain, network, p) * fleet.v0_scale[i]
         v0 = v0_cache[i]
-        a = tr.idm_acceleration(v, v0, gaps[i], v - lead_v[i], p)
+        a = tr.idm_acceleration(v, v0, gap, v - lead_v[i], p)
         a = min(a, tr.idm_acceleration(v, v0, min(stop, ped), v, p))
-        acc[i] = max(a, -p.b_max)
-    return acc
+        b_max = p.b_max
+        if fleet.brake_until[i] > t:  # a scripted hard stop (synth/scenarios.py lead_brake)
+            b_max = max(b_max, float(fleet.brake[i]))
+            a = min(a, -float(fleet.brake[i]))
+        acc[i] = max(a, -b_max)
+    return acc, gaps, lead
+
+
+PEDESTRIAN_TRACKS = 100_001  # track ids: vehicles 1.., pedestrians, statics, cones of zones
+STATIC_TRACKS = 200_001
+CONE_TRACKS = 300_001
+
+
+def cone_zone_boxes(pose: np.ndarray, length: float, width: float) -> np.ndarray:
+    """(11, 7) a lane closure: a barrier across its upstream end, cones along both edges."""
+    h = pose[2]
+    along, across = np.array([np.cos(h), np.sin(h)]), np.array([-np.sin(h), np.cos(h)])
+    rows = []
+    for x in np.linspace(-length / 2 + 1.0, length / 2, 5):
+        for y in (-width / 2 + 0.2, width / 2 - 0.2):
+            xy = pose[:2] + x * along + y * across
+            rows.append(
+                [*xy, STATIC_SIZES["traffic_cone"][2] / 2, *STATIC_SIZES["traffic_cone"], h]
+            )
+    xy = pose[:2] - (length / 2 - 0.3) * along
+    rows.append([*xy, STATIC_SIZES["barrier"][2] / 2, *STATIC_SIZES["barrier"], h])
+    return np.array(rows)
 
 
 def snapshot(
@@ -160,18 +219,18 @@ def snapshot(
     plans: list[SignalPlan],
     t: float,
 ) -> Snapshot:
-    n_veh = len(fleet) - 1
+    cars = np.flatnonzero(fleet.kind == 0)[1:]  # the ego (0) is no agent
     veh = np.column_stack(
         [
-            poses[1:, :2],
-            fleet.height[1:] / 2,
-            fleet.length[1:],
-            fleet.width[1:],
-            fleet.height[1:],
-            poses[1:, 2],
+            poses[cars, :2],
+            fleet.height[cars] / 2,
+            fleet.length[cars],
+            fleet.width[cars],
+            fleet.height[cars],
+            poses[cars, 2],
         ]
     )
-    veh_vel = fleet.v[1:, None] * np.stack([np.cos(poses[1:, 2]), np.sin(poses[1:, 2])], -1)
+    veh_vel = fleet.v[cars, None] * np.stack([np.cos(poses[cars, 2]), np.sin(poses[cars, 2])], -1)
     pp = peds.poses()
     ped = np.column_stack(
         [
@@ -181,13 +240,30 @@ def snapshot(
             pp[:, 2],
         ]
     )
-    boxes = np.concatenate([veh, ped.reshape(-1, 7), statics.boxes])
+    zones = [
+        cone_zone_boxes(poses[i], fleet.length[i], fleet.width[i])
+        for i in np.flatnonzero(fleet.kind == 1)
+    ]
+    zone_boxes = np.concatenate(zones) if zones else np.zeros((0, 7))
+    zone_names = [("traffic_cone" if b[3] < 0.5 else "barrier") for b in zone_boxes]
+    zone_ids = [CONE_TRACKS + 16 * i + m for i, z in enumerate(zones) for m in range(len(z))]
+    boxes = np.concatenate([veh, ped.reshape(-1, 7), statics.boxes, zone_boxes])
     velocities = np.concatenate(
-        [veh_vel, peds.velocities().reshape(-1, 2), np.zeros((len(statics.boxes), 2))]
+        [
+            veh_vel,
+            peds.velocities().reshape(-1, 2),
+            np.zeros((len(statics.boxes) + len(zone_boxes), 2)),
+        ]
     )
-    names = ["vehicle"] * n_veh + ["pedestrian"] * len(pp) + list(statics.names)
+    names = ["vehicle"] * len(cars) + ["pedestrian"] * len(pp) + list(statics.names) + zone_names
+    track_ids = (
+        [int(i) for i in cars]
+        + [PEDESTRIAN_TRACKS + k for k in range(len(pp))]
+        + [STATIC_TRACKS + k for k in range(len(statics.boxes))]
+        + zone_ids
+    )
     lights = [(c.fid, plans[c.junction].is_red(c.arm, t)) for c in network.connectors]
-    return Snapshot(boxes, names, velocities, list(range(1, len(boxes) + 1)), lights)
+    return Snapshot(boxes, names, velocities, track_ids, lights)
 
 
 def simulate_log(
@@ -195,15 +271,26 @@ def simulate_log(
     rng: np.random.Generator,
     num_frames: int,
     params: WorldParams = WorldParams(),
+    rates: ScenarioRates = ScenarioRates(),
 ) -> SimRecord:
     plans = signal_plans([j.arms for j in network.junctions], rng)
     fleet = spawn_fleet(network, params, rng)
     peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
     statics = place_static_objects(network, params.parked, params.static_objects, rng)
-    expert = ex.Expert(rng)
+    expert = ex.Expert(rng, left_weight=rates.left_weight)
+    sim = SimState(
+        network,
+        fleet,
+        peds,
+        statics,
+        expert,
+        plans,
+        rates,
+        np.random.default_rng(rng.integers(2**63)),
+    )
     table = tr.SegmentTable(network)
-    v0_cache = np.full(len(fleet), np.nan)
     warm = int(round(params.warmup_s / tr.DT))
+    sim.active_from = warm * tr.DT + 3.0  # after the first scene's history (1.5 s) and then some
     logged = (num_frames - 1) * STEPS_PER_FRAME + 1
     total = warm + logged + int(round(params.tail_s / tr.DT))
     rec = SimRecord(
@@ -214,16 +301,31 @@ def simulate_log(
         [],
         [],
     )
+    v0_cache = np.full(len(fleet), np.nan)
     for k in range(total):
         t = k * tr.DT
-        ex.on_new_lane(expert, fleet, network)
-        ex.try_lane_change(expert, fleet, network)
-        for i in range(1, len(fleet)):
-            tr.extend_plan(fleet, i, network, rng)
-        tr.extend_plan(fleet, 0, network, rng)
-        poses = fleet_poses(fleet, table, expert)
-        walking = peds.poses()[peds.walking & (peds.crosswalk >= 0), :2]
-        acc = accelerations(fleet, network, expert, plans, walking, t, v0_cache, k, poses)
+        sim.t = t
+        occupied = tr.occupancy(sim.fleet, network)
+        blocked = blocked_lanes(sim)
+        ex.on_new_lane(expert, sim.fleet, network, blocked)
+        ex.avoid_blockage(expert, sim.fleet, network, blocked)
+        for i in range(len(sim.fleet)):
+            tr.extend_plan(sim.fleet, i, network, rng)
+        poses = fleet_poses(sim.fleet, table)
+        direct_scenarios(sim, poses, occupied)
+        fleet = sim.fleet
+        if len(v0_cache) < len(fleet):
+            v0_cache = np.concatenate([v0_cache, np.full(len(fleet) - len(v0_cache), np.nan)])
+        occupied = tr.occupancy(fleet, network)
+        poses = fleet_poses(fleet, table)
+        peds = sim.peds
+        walking = peds.poses()[peds.walking & (peds.crosswalk != WALKER), :2]
+        acc, gaps, lead = accelerations(
+            fleet, network, plans, walking, t, v0_cache, k, poses, occupied
+        )
+        blockage = gaps[0] if lead[0] >= 0 and immovable(fleet, t)[lead[0]] else tr.FAR
+        ex.try_lane_change(expert, fleet, network, occupied, blockage)
+        traffic_lane_changes(sim, occupied, gaps, lead)
         acc[0] = ex.smooth_acceleration(expert, acc[0], tr.DT)
         acc = np.maximum(acc, -fleet.v / tr.DT)  # a vehicle stops, it does not reverse
         if k >= warm:
@@ -233,15 +335,19 @@ def simulate_log(
             if r < logged and r % STEPS_PER_FRAME == 0:
                 chain = tr.path_chain(fleet, 0, network)
                 rec.ego_chain.append(chain)
-                rec.snapshots.append(snapshot(fleet, poses, peds, statics, network, plans, t))
+                rec.snapshots.append(snapshot(fleet, poses, peds, sim.statics, network, plans, t))
         fleet.a = acc
         tr.advance(fleet, network)
         if fleet.v[0] == 0.0:
             expert.a_prev = max(expert.a_prev, 0.0)
-        ex.update_lane_change(expert, float(fleet.v[0]) * tr.DT)
+        tr.update_lateral(fleet)
         tr.release_commitments(fleet, network)
         step_pedestrians(peds, plans, t, tr.DT, poses[:, :2], rng)
     rec.lane_changes = expert.lane_changes
-    tr.extend_plan(fleet, 0, network, rng, lookahead=250.0)  # the route goes on past the log
-    rec.final_plan_groups = [network.segments[f].group for f in [int(fleet.seg[0]), *fleet.plan[0]]]
+    rec.scenario_events = dict(sim.events)
+    rec.timeline = sim.timeline
+    tr.extend_plan(sim.fleet, 0, network, rng, lookahead=250.0)  # the route goes on past the log
+    rec.final_plan_groups = [
+        network.segments[f].group for f in [int(sim.fleet.seg[0]), *sim.fleet.plan[0]]
+    ]
     return rec

@@ -46,10 +46,11 @@ def test_leader_gap_along_lane_and_onto_next_segment() -> None:
     fleet = _fleet(network, [lane.fid, lane.fid, conn.fid], [10.0, 30.0, 5.0], [5.0, 3.0, 2.0])
     fleet.plan = [[conn.fid], [conn.fid], []]
     chains = [tr.path_chain(fleet, i, network) for i in range(3)]
-    gap, speed = tr.leader_gaps(fleet, chains)
+    gap, speed, leader = tr.leader_gaps(fleet, chains, tr.occupancy(fleet, network))
     assert gap[0] == pytest.approx(30.0 - 10.0 - 4.0) and speed[0] == 3.0  # bumper to bumper
     assert gap[1] == pytest.approx(lane.line.length - 30.0 + 5.0 - 4.0) and speed[1] == 2.0
     assert gap[2] == tr.FAR
+    assert leader.tolist() == [1, 2, -1]
 
 
 def test_red_light_stops_a_vehicle_at_the_stop_line() -> None:
