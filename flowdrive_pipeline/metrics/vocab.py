@@ -17,10 +17,10 @@ import pyarrow as pa
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
-from flowdrive_pipeline.metrics.epdms import METRICS, epdms, score_trajectories
-from flowdrive_pipeline.metrics.evaluate import EvaluateConfig
+from flowdrive_pipeline.metrics.epdms import epdms, score_trajectories
 from flowdrive_pipeline.metrics.scorer import ScenePrep
-from flowdrive_pipeline.parallel import check_failure_rate, run_items
+from flowdrive_pipeline.metrics.stage import EvaluateConfig
+from flowdrive_pipeline.metrics.submetrics import SCORE, SCORED, TWO_FRAME
 
 
 def load_vocabulary(path: Path) -> np.ndarray:
@@ -55,8 +55,9 @@ class ScoreVocab:
             cache, ScenePrep.from_cache(cache), self.vocab, self.human_filter
         )
         metrics = dict(scores.metrics)
-        metrics["ec"] = np.full(len(self.vocab), np.nan)
-        metrics["epdms"] = epdms(metrics)
+        for name in TWO_FRAME:  # a vocabulary proposal has no previous frame
+            metrics[name] = np.full(len(self.vocab), np.nan)
+        metrics[SCORE] = epdms(metrics)
         return metrics
 
 
@@ -70,26 +71,20 @@ def score_vocabulary(cache_dir: Path, anchors: Path, out: Path, config: Evaluate
         )
     parts: dict[str, dict[str, np.ndarray]] = {}
     failures: dict[str, str] = {}
-    for outcome in run_items(
-        ScoreVocab(cache_dir, vocab, config.human_filter),
-        tokens,
-        backend=config.backend,
-        workers=config.workers or None,
-        desc="score-vocab",
-        ray_address=config.ray_address or None,
-    ):
+    for outcome in config.run(ScoreVocab(cache_dir, vocab, config.human_filter), tokens,
+                              "score-vocab"):
         if outcome.ok:
             parts[outcome.item] = outcome.value
         else:
             failures[outcome.item] = outcome.error
-    check_failure_rate("score-vocab", failures, len(tokens), config.max_failure_rate)
+    config.check_failures("score-vocab", failures, len(tokens))
     done = sorted(parts)
     k = len(vocab)
     columns = {
         "token": pa.array(np.repeat(np.asarray(done, dtype=object), k), pa.string()),
         "proposal": pa.array(np.tile(np.arange(k, dtype=np.int32), len(done))),
     }
-    for name in (*METRICS, "epdms"):
+    for name in SCORED:
         values = np.concatenate([parts[t][name] for t in done]) if done else np.zeros(0)
         columns[name] = pa.array(values.astype(np.float32))
     atomic.write_parquet(out, pa.table(columns))

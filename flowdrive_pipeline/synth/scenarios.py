@@ -67,6 +67,16 @@ class ScenarioRates:
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes: float = 0.5  # per traffic vehicle and minute
 
+    def validate(self) -> None:
+        from flowdrive_pipeline.errors import ConfigError
+
+        for name, value in vars(self).items():
+            if value < 0:
+                raise ConfigError(f"synth scenario rate {name} must be >= 0, got {value}")
+        for name in ("occluded_share", "oncoming_share"):
+            if getattr(self, name) > 1.0:
+                raise ConfigError(f"synth {name} must be in [0, 1], got {getattr(self, name)}")
+
 
 @dataclass
 class Jaywalker:

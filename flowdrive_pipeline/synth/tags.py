@@ -419,3 +419,19 @@ def log_scene_tags(frames: Sequence[Frame], network: RoadNetwork) -> dict[str, l
     view = LogView.of(frames, network)
     last = len(frames) - NUM_FUTURE_FRAMES
     return {frames[c].token: scene_tags(view, c) for c in range(NUM_HISTORY_FRAMES - 1, last)}
+
+
+def tag_counts(summaries: Sequence[dict]) -> dict[str, dict[str, int]]:
+    """Scenes per tag and per data split (`trainval`, `test`), from per-log summaries with
+    `split` and `scene_tags`; `scenes` counts all, `interactive` those with such a tag."""
+    out: dict[str, dict[str, int]] = {}
+    for summary in summaries:
+        counts = out.setdefault(
+            summary["split"], {"scenes": 0, "interactive": 0, **dict.fromkeys(TAGS, 0)}
+        )
+        for tags in summary["scene_tags"].values():
+            counts["scenes"] += 1
+            counts["interactive"] += any(t in INTERACTIVE_TAGS for t in tags)
+            for tag in tags:
+                counts[tag] += 1
+    return out

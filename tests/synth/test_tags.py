@@ -9,8 +9,8 @@ from flowdrive_pipeline.geometry import global_to_local
 from flowdrive_pipeline.navsim.scenarios import read_scenario_tags, write_scenario_tags
 from flowdrive_pipeline.navsim.scene import Annotations, EgoStatus, Frame
 from flowdrive_pipeline.navsim.splits import load_split
-from flowdrive_pipeline.synth.roads import build_network
 from flowdrive_pipeline.synth.tags import TAGS, LogView, log_scene_tags, scene_tags
+from flowdrive_pipeline.synth.town import build_network
 from flowdrive_pipeline.workspace import Workspace
 
 NETWORK = build_network("sg-one-north")

@@ -1,4 +1,4 @@
-"""`flowdrive report`: write every declared table as .md, .tex, .csv and a .png figure.
+"""The report stage: write every declared table as .md, .tex, .csv and a .png figure.
 
 flowdrive report                      # all tables of manifests/experiments/tables.toml
 flowdrive report --table main --name paper
@@ -20,6 +20,7 @@ from flowdrive_pipeline.report.tables import (
     to_latex,
     to_markdown,
 )
+from flowdrive_pipeline.report.two_stage import TWO_STAGE_SPLIT, write_two_stage_table
 from flowdrive_pipeline.workspace import Workspace
 
 
@@ -46,10 +47,20 @@ def write_report(
     return [write_table(specs[t], workspace, out_dir) for t in chosen]
 
 
-def main(workspace: Workspace, name: str, tables: list[str] | None, split: str | None) -> None:
+def run_report(
+    workspace: Workspace, name: str, tables: list[str] | None, split: str | None
+) -> list[str]:
+    """The tables of manifests/experiments/tables.toml (every table's split overridden by
+    `split` when given) under data/reports/<name>/; returns their markdowns."""
     specs = load_table_specs()
     if split:
         specs = {k: replace(v, split=split) for k, v in specs.items()}
-    for markdown in write_report(workspace, name, tables, specs):
-        print(markdown)
-    print(f"written to {workspace.report_dir(name)}")
+    markdowns = write_report(workspace, name, tables, specs)
+    if "main" in specs:  # the methods of Table 1, two-stage (navhard) beside one-stage
+        main = specs["main"]
+        runs = [(row.run, row.label) for row in main.rows]
+        extra = write_two_stage_table(
+            workspace, workspace.report_dir(name), runs, main.split, TWO_STAGE_SPLIT
+        )
+        markdowns += [extra] if extra else []
+    return markdowns
