@@ -10,6 +10,7 @@ log and an interrupted run resumes.
 from __future__ import annotations
 
 import shutil
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from flowdrive_pipeline import atomic
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
+from flowdrive_pipeline.navsim.scenarios import write_scenario_tags
 from flowdrive_pipeline.navsim.scene import (
     CAMERA_NAMES,
     MAP_LOCATIONS,
@@ -34,11 +36,13 @@ from flowdrive_pipeline.synth.generate import (
 )
 from flowdrive_pipeline.synth.logs import LogIdentity
 from flowdrive_pipeline.synth.roads import MAP_VERSION
+from flowdrive_pipeline.synth.scenarios import ScenarioRates
+from flowdrive_pipeline.synth.tags import tag_counts
 from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
 PENDING = ".synth_pending.json"
-BUILDER_VERSION = "1"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "2"  # bump when the generated world changes for the same parameters
 MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene
 
 
@@ -57,6 +61,30 @@ class SynthConfig:
     preview: int = 0  # scene previews written to raw/previews/
     workers: int = 0  # worker processes (0: all cores)
     max_failure_rate: float = 0.0  # share of logs that may fail before the stage fails
+    # interactive scenarios (synth/scenarios.py), set up per minute of driving
+    cut_ins_per_min: float = 2.0
+    lead_brakes_per_min: float = 1.5
+    jaywalkers_per_min: float = 1.5
+    occluded_share: float = 0.5  # jaywalkers stepping out from between parked cars
+    blockages_per_min: float = 1.2  # cone zones, broken-down and double-parked cars
+    carpark_exits_per_min: float = 1.5
+    left_turn_weight: float = 2.0  # ego's unprotected left turns (straight 2, right 1)
+    oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
+    traffic_lane_changes_per_min: float = 0.5  # per traffic vehicle
+
+    @property
+    def scenario_rates(self) -> ScenarioRates:
+        return ScenarioRates(
+            self.cut_ins_per_min,
+            self.lead_brakes_per_min,
+            self.jaywalkers_per_min,
+            self.occluded_share,
+            self.blockages_per_min,
+            self.carpark_exits_per_min,
+            self.left_turn_weight,
+            self.oncoming_share,
+            self.traffic_lane_changes_per_min,
+        )
 
     @property
     def camera_list(self) -> tuple[str, ...]:
@@ -84,6 +112,7 @@ class SynthConfig:
             raise ConfigError("--preview and --workers must be >= 0")
         if not 0.0 <= self.max_failure_rate <= 1.0:
             raise ConfigError(f"max_failure_rate must be in [0, 1], got {self.max_failure_rate}")
+        self.scenario_rates.validate()
 
 
 def log_jobs(workspace: Workspace, config: SynthConfig) -> list[LogJob]:
@@ -106,6 +135,7 @@ def log_jobs(workspace: Workspace, config: SynthConfig) -> list[LogJob]:
                 config.height,
                 config.camera_list,
                 config.lidar,
+                config.scenario_rates,
             )
         )
     return jobs
@@ -153,6 +183,7 @@ def run_synth(config: SynthConfig, workspace: Workspace) -> Manifest:
             failures[outcome.item.ident.log_name] = outcome.error
     check_failure_rate(STAGE, failures, len(jobs), config.max_failure_rate)
     counts = write_splits(workspace, summaries)
+    write_scenario_tags(workspace, {t: g for s in summaries for t, g in s["scene_tags"].items()})
     expected.counts = {
         "logs": len(summaries),
         "frames": sum(len(s["tokens"]) for s in summaries),
@@ -164,10 +195,20 @@ def run_synth(config: SynthConfig, workspace: Workspace) -> Manifest:
         "map_version": MAP_VERSION,
         "locations": list(MAP_LOCATIONS),
         "moving_fraction": float(np.mean([s["moving"] for s in summaries] or [0.0])),
+        "scenario_tags": tag_counts(summaries),
+        "scenario_events": _summed(s.get("scenario_events", {}) for s in summaries),
     }
     expected.write(workspace.raw)
     (workspace.raw / PENDING).unlink(missing_ok=True)
     return expected
+
+
+def _summed(counts: Iterable[dict[str, int]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in counts:
+        for key, n in c.items():
+            out[key] = out.get(key, 0) + n
+    return dict(sorted(out.items()))
 
 
 def remove_world(workspace: Workspace) -> None:
