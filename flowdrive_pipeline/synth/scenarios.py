@@ -52,6 +52,9 @@ STRIP_OFFSET = LANE_WIDTH / 2 + PARKING_WIDTH / 2  # outer lane centre -> parkin
 START_SHARE = 0.6  # logs that start with a cut-in or lead-brake car near the ego
 KINDS = ("cut_in", "lead_brake", "jaywalker", "blocked_lane", "carpark_exit")
 
+# (length, width, height) m of the parked and moving cars the world spawns
+CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
+
 
 @dataclass(frozen=True)
 class ScenarioRates:
@@ -155,8 +158,6 @@ def lane_free(sim: SimState, occupied: dict, lane: int, s: float, clear: float =
 
 
 def _car_dims(rng: np.random.Generator) -> tuple[float, float, float]:
-    from flowdrive_pipeline.synth.world import CAR_DIMENSIONS
-
     return CAR_DIMENSIONS[int(rng.integers(len(CAR_DIMENSIONS)))]
 
 

@@ -27,6 +27,7 @@ from flowdrive_pipeline.synth.agents import (
 )
 from flowdrive_pipeline.synth.roads import RoadNetwork
 from flowdrive_pipeline.synth.scenarios import (
+    CAR_DIMENSIONS,
     ScenarioRates,
     SimState,
     blocked_lanes,
@@ -36,9 +37,6 @@ from flowdrive_pipeline.synth.scenarios import (
 from flowdrive_pipeline.synth.signals import SignalPlan, signal_plans
 
 STEPS_PER_FRAME = 5  # 10 Hz simulation, 2 Hz log
-CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
-
-
 @dataclass(frozen=True)
 class WorldParams:
     warmup_s: float = 6.0
