@@ -31,6 +31,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("synth", "flowdrive_pipeline.synth.command", "synth"),
     ("show", "flowdrive_pipeline.synth.command", "show"),
     ("curate", "flowdrive_pipeline.curation.command", "curate"),
+    ("synth-followups", "flowdrive_pipeline.synth.followups_command", "synth_followups"),
     ("cache", "flowdrive_pipeline.cache.command", "cache"),
     ("anchors", "flowdrive_pipeline.anchors.command", "anchors"),
     ("fields", "flowdrive_pipeline.fields.command", "fields"),

@@ -10,17 +10,19 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-import pyarrow.parquet as pq
 
-from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.metrics.epdms import METRICS
+from flowdrive_pipeline.metrics.submetrics import METRICS
+from flowdrive_pipeline.navsim.scenarios import (
+    SCENARIOS_FILE,
+    read_scenario_tags,
+    scenario_tags_path,
+)
 from flowdrive_pipeline.workspace import Workspace
 
 STANDSTILL_SPEED = 0.5  # m/s: a scene whose current ego speed is below this starts at standstill
 # Scenario tags that mean nothing interactive happens (DESIGN.md "Scenario tags"): the rest
 # (cut_in, lead_brake, jaywalker, ...) are interactive.
 QUIET_TAGS = frozenset({"cruise", "stop", "turn"})
-SCENARIOS_FILE = "scenarios.parquet"
 
 
 @dataclass
@@ -41,15 +43,9 @@ class SplitMeasures:
 
 def read_tags(workspace: Workspace) -> dict[str, list[str]] | None:
     """token -> scenario tags from `raw/scenarios.parquet`, None when the world has none."""
-    path = workspace.raw / SCENARIOS_FILE
-    if not path.is_file():
+    if not scenario_tags_path(workspace).is_file():
         return None
-    try:
-        table = pq.read_table(path, columns=["token", "tags"]).to_pydict()
-    except Exception as exc:  # pyarrow raises several types for a bad file
-        raise DataError(path, f"not a scenario tags table (token, tags): {exc}") from None
-    return {str(t): [str(x) for x in (tags or [])]
-            for t, tags in zip(table["token"], table["tags"], strict=True)}
+    return read_scenario_tags(workspace)
 
 
 def _mean(values: list[float]) -> float:

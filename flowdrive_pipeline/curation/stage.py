@@ -36,8 +36,8 @@ from flowdrive_pipeline.manifest import Manifest, is_up_to_date, manifest_finger
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import write_agent_predictions
-from flowdrive_pipeline.metrics.epdms import METRICS
 from flowdrive_pipeline.metrics.stage import EvaluateConfig, score_predictions
+from flowdrive_pipeline.metrics.submetrics import METRICS
 from flowdrive_pipeline.navsim.splits import (
     SplitSpec,
     load_split,

@@ -51,7 +51,7 @@ def test_plans_pair_opposite_arms() -> None:
 @pytest.fixture(scope="module")
 def town() -> tuple:
     from flowdrive_pipeline.synth.camera import build_render_map
-    from flowdrive_pipeline.synth.roads import build_network
+    from flowdrive_pipeline.synth.town import build_network
 
     network = build_network("us-ma-boston")
     return network, build_render_map(network.map_api), signal_heads(network)
