@@ -143,7 +143,8 @@ def _retoken(
         frame["sample_prev"] = tokens[j - 1] if j else None
         frame["sample_next"] = tokens[j + 1] if j + 1 < len(tokens) else None
         frame["cams"] = camera_entries(log, tokens[j], rigs)
-        sensors = job.lidar and j < SENSOR_FRAMES
+        # history frames always get a cloud (empty without LiDAR: DESIGN.md navsim interop)
+        sensors = j < SENSOR_FRAMES
         frame["lidar_path"] = f"{log}/MergedPointCloud/{tokens[j]}.pcd" if sensors else None
         pose = record.ego_pose[j * STEPS_PER_FRAME]
         frame["anns"] = annotations(record.snapshots[j], pose, tokens[j], log)
