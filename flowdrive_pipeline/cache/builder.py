@@ -19,7 +19,7 @@ from flowdrive_pipeline.navsim.map_api import MapAPI
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.workspace import Workspace
 
-BUILDER_VERSION = "cache-1"  # bump when any feature/target definition changes
+BUILDER_VERSION = "cache-2"  # bump when any feature/target definition changes
 CAMERAS = ("CAM_L0", "CAM_F0", "CAM_R0")
 
 _MAPS: dict[tuple[str, str], MapAPI] = {}  # per-process map cache: (workspace, map) -> MapAPI
@@ -99,6 +99,7 @@ class SampleBuilder:
 
     workspace: Workspace
     metric_cache: bool = True
+    reference: str = "navsim"  # metric-cache PDM-Closed: navsim's algorithm or ours
 
     def __call__(self, scene: Scene) -> CacheSample:
         log_path = str(self.workspace.logs_dir(scene.data_split) / f"{scene.log_name}.pkl")
@@ -109,5 +110,5 @@ class SampleBuilder:
         if self.metric_cache:
             from flowdrive_pipeline.metric_cache.builder import build_metric_cache
 
-            metric = build_metric_cache(scene, map_api)
+            metric = build_metric_cache(scene, map_api, self.reference)
         return CacheSample(scene.token, arrays, metric)

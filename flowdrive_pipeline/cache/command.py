@@ -4,6 +4,7 @@
     flowdrive cache --split navtest --backend ray --address auto
     flowdrive cache --split navtrain --verify
     flowdrive cache --split navtrain --camera-codec jpeg --camera-level 95
+    flowdrive cache --split navtest --reference ours   # our PDM-Closed variant (a deviation)
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ def cache(
         help="webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: level 1-22.")] = None,
     no_metric_cache: Annotated[bool, typer.Option("--no-metric-cache",
                                                   help="Skip the metric cache.")] = False,
+    reference: Annotated[str | None, typer.Option(
+        help="Metric-cache PDM-Closed: navsim (navsim's algorithm) or ours (a deviation).")] = None,
     verify: Annotated[bool, typer.Option("--verify", help="Re-read every sample.")] = False,
 ) -> None:
     """Cache camera, LiDAR BEV, status, trajectory, boxes, BEV semantics and the metric cache."""
@@ -53,7 +56,7 @@ def cache(
         "split": split, "backend": backend, "workers": workers, "ray_address": address,
         "max_failure_rate": max_failure_rate, "shard_size": shard_size,
         "camera_codec": camera_codec, "camera_level": camera_level,
-        "metric_cache": False if no_metric_cache else None,
+        "metric_cache": False if no_metric_cache else None, "reference": reference,
     })
     result = run_cache(config, ws)
     folder = ws.cache_dir(split)

@@ -23,6 +23,7 @@ from flowdrive_pipeline.cache.store import FEATURES, SCENES, TARGETS, CacheStore
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, is_up_to_date, stable_hash
+from flowdrive_pipeline.metric_cache.pdm_closed import REFERENCES
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
@@ -43,6 +44,7 @@ class CacheConfig:
     flush_every: int = 256  # samples buffered per flush (arrays, one metric shard, valid mask)
     max_failure_rate: float = 0.1  # stage fails when more scenes than this fraction fail
     metric_cache: bool = True  # also build the per-scene metric cache for `evaluate`
+    reference: str = "navsim"  # PDM-Closed of the metric cache: navsim (exact) or ours (deviation)
     backend: str = "process"  # process, serial or ray
     workers: int = 0  # 0 = all cores
     ray_address: str = ""  # Ray cluster address for backend ray ("" = local)
@@ -58,6 +60,8 @@ class CacheConfig:
             raise ConfigError(f"cache: camera_codec/camera_level: {error}") from None
         if self.backend not in BACKENDS:
             raise ConfigError(f"cache: backend must be one of {', '.join(BACKENDS)}")
+        if self.reference not in REFERENCES:
+            raise ConfigError(f"cache: reference must be one of {', '.join(REFERENCES)}")
 
 
 @dataclass
@@ -134,7 +138,8 @@ def run_cache(
                   "desc": f"cache {config.split}", "ray_address": config.ray_address or None,
                   "progress": progress}
     row_failures, written = fill_rows(
-        store, SampleBuilder(workspace, metric_cache=config.metric_cache),
+        store,
+        SampleBuilder(workspace, metric_cache=config.metric_cache, reference=config.reference),
         list(enumerate(scenes)), parts=sample_parts, flush_every=config.flush_every,
         run_kwargs=run_kwargs, before_valid=write_metric, on_flush=on_flush)
     failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}

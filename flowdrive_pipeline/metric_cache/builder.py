@@ -11,10 +11,19 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.geometry import local_to_global
 from flowdrive_pipeline.metric_cache import cache as mc
-from flowdrive_pipeline.metric_cache.pdm_closed import pdm_closed_reference
-from flowdrive_pipeline.metric_cache.route import route_centerline, route_lane_ids
+from flowdrive_pipeline.metric_cache.pdm_closed import REFERENCES, navsim_reference
+from flowdrive_pipeline.metric_cache.pdm_closed_ours import ours_reference
+from flowdrive_pipeline.metric_cache.pdm_observation import Detections, ForecastObservation
+from flowdrive_pipeline.metric_cache.pdm_path import PDMPath
+from flowdrive_pipeline.metric_cache.route import (
+    discrete_centerline,
+    route_centerline,
+    route_lane_ids,
+    route_lane_sequence,
+)
 from flowdrive_pipeline.metrics.scorer import ScenePrep
 from flowdrive_pipeline.navsim.map_api import (
     CARPARK_AREAS,
@@ -182,13 +191,45 @@ def _speed_limit(map_api: MapAPI, lane_id: int | None) -> float | None:
     return None
 
 
-def build_metric_cache(scene: Scene, map_api: MapAPI) -> mc.MetricCache:
-    """Everything scoring needs for `scene`, including the PDM-Closed reference."""
+def current_detections(frame: Frame) -> Detections:
+    """The frame's boxes and velocities in the global frame (navsim_scenario_utils.py:
+    annotations_to_detection_tracks rotates the ego-frame velocity by the ego heading)."""
+    ann = frame.annotations
+    if not len(ann.boxes):
+        return Detections(np.zeros((0, 5)), np.zeros((0, 2)), np.zeros(0, str))
+    poses = local_to_global(ann.boxes[:, [0, 1, 6]], frame.ego.pose)  # (N, 3)
+    heading = frame.ego.pose[2]
+    vx, vy = ann.velocity_3d[:, 0], ann.velocity_3d[:, 1]
+    velocity = np.stack(
+        [np.cos(heading) * vx - np.sin(heading) * vy, np.sin(heading) * vx + np.cos(heading) * vy],
+        -1,
+    )
+    return Detections(
+        boxes=np.column_stack([poses, ann.boxes[:, 3:5]]),
+        velocity=velocity,
+        names=np.asarray(ann.names, dtype=str),
+    )
+
+
+def _centerline_path(map_api: MapAPI, lanes: list[int], pose: np.ndarray) -> PDMPath:
+    """PDM-Closed's discrete centreline; a 1 m stub along the ego heading without a route."""
+    if lanes:
+        return PDMPath(discrete_centerline(map_api, lanes))
+    ahead = pose[:2] + np.array([np.cos(pose[2]), np.sin(pose[2])])
+    return PDMPath(np.array([[*pose[:2], pose[2]], [*ahead, pose[2]]]))
+
+
+def build_metric_cache(scene: Scene, map_api: MapAPI, reference: str = "navsim") -> mc.MetricCache:
+    """Everything scoring needs for `scene`, including the PDM-Closed reference: navsim's own
+    algorithm (`reference="navsim"`, the default) or our variant (`"ours"`, a deviation)."""
+    if reference not in REFERENCES:
+        raise ConfigError(f"metric cache: reference must be one of {REFERENCES}, not {reference!r}")
     current = scene.current
     frames = scene.frames[scene.num_history - 1 : scene.num_history - 1 + NUM_FRAMES]
     ego = _ego_vector(current)
     route_ids = route_lane_ids(map_api, current.roadblock_ids)
     lanes = map_arrays(map_api, ego[:3])
+    lane_sequence = route_lane_sequence(map_api, route_ids, ego[:3])
     centerline = route_centerline(map_api, route_ids, ego[:3])
     past = np.stack([_ego_vector(f) for f in scene.frames[: scene.num_history]])
     cache = mc.MetricCache(
@@ -208,10 +249,14 @@ def build_metric_cache(scene: Scene, map_api: MapAPI) -> mc.MetricCache:
         **lanes,
         **light_arrays(frames, route_ids, lanes),
     )
-    from flowdrive_pipeline.metric_cache.route import _baselines, starting_lane
-
-    start = starting_lane(_baselines(map_api), route_ids, ego[:3])
-    cache.pdm_trajectory, cache.pdm_progress = pdm_closed_reference(
-        cache, ScenePrep.from_cache(cache), _speed_limit(map_api, start)
-    )
+    limit = _speed_limit(map_api, lane_sequence[0] if lane_sequence else None)
+    prep = ScenePrep.from_cache(cache)
+    if reference == "ours":
+        cache.pdm_trajectory, cache.pdm_progress = ours_reference(cache, prep, limit)
+        return cache
+    red = cache.light_polygons[cache.red_light_mask[0]] if cache.red_light_mask.size else []
+    forecast = ForecastObservation.from_detections(current_detections(current), ego[:3], red)
+    path = _centerline_path(map_api, lane_sequence, ego[:3])
+    limit = None if limit is None or not np.isfinite(limit) else limit  # nuplan: NaN -> None
+    cache.pdm_trajectory, cache.pdm_progress = navsim_reference(cache, prep, path, forecast, limit)
     return cache

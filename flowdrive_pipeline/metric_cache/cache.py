@@ -212,4 +212,3 @@ class MetricCacheStore:
 
     def load_all(self) -> dict[str, MetricCache]:
         return self.load_many(sorted(self._index))
-

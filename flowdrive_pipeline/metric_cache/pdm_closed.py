@@ -1,13 +1,27 @@
-"""PDM-Closed's reference trajectory for the EP normaliser.
+"""PDM-Closed's reference trajectory for the EP normaliser, as navsim v2.2 caches it.
 
-navsim `pdm_closed_planner.py` + `proposal/batch_idm_policy.py` + `pdm_generator.py` as cached by
-`metric_cache_processor.py` (reference navsim_v2_metrics.md §1.3.5): IDM along the route
-centreline for speed-limit fractions [0.2..1.0] x lateral offsets [-1, 0, 1] m (15 proposals),
-each simulated (LQR + bicycle) and scored; the best internal PDM score wins.
+navsim `metric_caching/metric_cache_processor.py` runs `PDMClosedPlanner` once on the current
+frame (`pdm_closed_planner.py`, `abstract_pdm_closed_planner.py`):
+1. paths: the route centreline and its parallels at -1 m and +1 m (`lateral_offsets`);
+2. proposals: on each path, IDM (`idm.py`) for speed-limit fractions 0.2..1.0 of the starting
+   lane's limit (15 m/s without one), unrolled by `proposal/pdm_generator.py` against the
+   constant-velocity forecast of `pdm_observation.py` (15 proposals, path-major);
+3. each proposal's 41 path poses are simulated (LQR + bicycle) and scored on that same forecast,
+   without history (HC 1), EP normalised over the 15; the first best internal score wins.
 
-Known simplification: the leading object of each IDM step is taken from the cached (logged,
-interpolated) boxes and red lights at that step, where PDM-Closed forecasts the current
-detections at constant velocity.
+Generator quirks reproduced (navsim_v2_metrics.md §1.3.5, issue 12):
+- the leader is refreshed on even steps only; odd steps copy the previous one, so step 1 copies
+  the zero-initialised row: a leader at progress 0 whose gap clamps to the minimum gap;
+- the leader is the object in the driving corridor (path ahead over `max target speed x 5 s`,
+  buffered by half the ego width, square caps) whose centroid projects ahead of the ego, nearest
+  by polygon distance to the ego footprint of the previous step; its progress is the ego's plus
+  that distance, its velocity the agent speed projected on the ego heading (0 for statics and
+  red lights); without one the leader is the path end with half the ego length as rear length;
+- one leader buffer is reused across the proposals of a path within a step, so fields a
+  proposal does not set keep the previous proposal's values;
+- the proposals start from the ego's projection onto each path (not the ego pose).
+
+`--reference ours` selects `pdm_closed_ours.py` instead (a documented deviation).
 """
 
 from __future__ import annotations
@@ -17,7 +31,10 @@ import shapely
 
 from flowdrive_pipeline.geometry import PACIFICA
 from flowdrive_pipeline.metric_cache.cache import MetricCache
-from flowdrive_pipeline.metrics.geometry_ops import Polyline
+from flowdrive_pipeline.metric_cache.idm import IDMParameters, LeadingAgent, idm_step
+from flowdrive_pipeline.metric_cache.idm import target_velocities as idm_targets
+from flowdrive_pipeline.metric_cache.pdm_observation import ForecastObservation, ego_footprint
+from flowdrive_pipeline.metric_cache.pdm_path import PDMPath
 from flowdrive_pipeline.metrics.scorer import ScenePrep, score_states
 from flowdrive_pipeline.metrics.simulation import (
     DT,
@@ -26,108 +43,131 @@ from flowdrive_pipeline.metrics.simulation import (
     simulate_lqr_bicycle,
 )
 
-SPEED_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
-LATERAL_OFFSETS = (-1.0, 0.0, 1.0)
-FALLBACK_SPEED = 15.0  # fallback_target_velocity
-MIN_GAP, HEADWAY, ACCEL_MAX, DECEL_MAX = 1.0, 1.5, 1.5, 3.0
-IDM_EXPONENT = 4.0
-PDM_WEIGHTS = {"ep": 5.0, "ttc": 5.0, "lk": 2.0, "hc": 2.0}  # internal pdm_score (no EC, /14)
+REFERENCES = ("navsim", "ours")  # metric-cache PDM-Closed variants (cache --reference)
+LATERAL_OFFSETS = (-1.0, 1.0)  # after the centreline itself
+TRAJECTORY_POSES = 50  # trajectory_sampling: 4 s + 1 s for TTC (sets the corridor length)
+LEADER_UPDATE_RATE = 2  # pdm_generator.py leading_agent_update_rate
+PDM_WEIGHTS = (5.0, 5.0, 2.0, 2.0)  # EP, TTC, LK, HC: the internal pdm_score (no EC, /14)
+PROGRESS_DISTANCE_THRESHOLD = 5.0
 
 
-def offset_path(centerline: np.ndarray, offset: float) -> np.ndarray:
-    """(P, 2) polyline shifted `offset` m to its left (vertex normals)."""
-    tangent = np.gradient(centerline, axis=0)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
-    return centerline + offset * np.stack([-tangent[:, 1], tangent[:, 0]], 1)
+def _driving_corridor(path: PDMPath, start: float, max_target: float) -> shapely.Geometry:
+    """pdm_generator.py::_get_driving_corridor."""
+    end = start + abs(max_target) * TRAJECTORY_POSES * DT
+    ahead = path.substring(start, end)
+    return shapely.buffer(ahead, PACIFICA.width / 2, cap_style="square")
 
 
-def _path_poses(path: np.ndarray, progress: np.ndarray) -> np.ndarray:
-    """Poses (..., 3) at arc lengths `progress` (...) along (P, 2) `path`."""
-    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(seg)])
-    s = np.clip(progress, 0.0, arc[-1])
-    x, y = np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])
-    i = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
-    d = path[i + 1] - path[i]
-    return np.stack([x, y, np.arctan2(d[..., 1], d[..., 0])], -1)
+class _Obstacles:
+    """The forecast's objects and red lights at one step, as the generator queries them."""
 
-
-def _lead_progress(path: Polyline, prep: ScenePrep) -> np.ndarray:
-    """(T, O) along-path start of every obstacle within the ego half-width of the path at each
-    step (agents and red lights), +inf where absent or off the path."""
-    line = path.line
-    num_t, num_n = prep.present.shape
-    lead = np.full((num_t, num_n + len(prep.red_polygons)), np.inf)
-    t, n = np.nonzero(prep.present)
-    if len(t):
-        ring = np.concatenate([prep.corners[t, n], prep.corners[t, n, :1]], 1)
-        polys = shapely.polygons(ring)
-        near = shapely.distance(polys, line) < PACIFICA.width / 2.0
-        proj = path.project(prep.corners[t, n].reshape(-1, 2))
-        lead[t[near], n[near]] = proj.reshape(-1, 4).min(1)[near]
-    for k, (polygon, red) in enumerate(prep.red_polygons):
-        if shapely.distance(polygon, line) < PACIFICA.width / 2.0:
-            start = path.project(shapely.get_coordinates(polygon)).min()
-            lead[red[:num_t], num_n + k] = start
-    return lead
-
-
-def idm_progress(s0: float, v0: float, target: np.ndarray, lead: np.ndarray) -> np.ndarray:
-    """(F,) target speeds, (T, O) obstacle progress -> (F, 41) rear-axle progress (IDM)."""
-    s = np.full(len(target), s0)
-    v = np.full(len(target), v0)
-    out = [s.copy()]
-    prev_gap_pos = None
-    for step in range(NUM_STEPS):
-        ahead = np.where(lead[step][None] > s[:, None], lead[step][None], np.inf)
-        lead_pos = ahead.min(1, initial=np.inf)  # (F,)
-        lead_v = np.zeros_like(v)
-        if prev_gap_pos is not None:
-            both = np.isfinite(lead_pos) & np.isfinite(prev_gap_pos)
-            lead_v[both] = np.maximum((lead_pos[both] - prev_gap_pos[both]) / DT, 0.0)
-        prev_gap_pos = lead_pos
-        gap = np.maximum(lead_pos - (s + PACIFICA.front_length), 1e-2)
-        desired = MIN_GAP + v * HEADWAY + v * (v - lead_v) / (2.0 * np.sqrt(ACCEL_MAX * DECEL_MAX))
-        free = 1.0 - (v / np.maximum(target, 1e-3)) ** IDM_EXPONENT
-        interaction = np.where(np.isfinite(lead_pos), (np.maximum(desired, 0.0) / gap) ** 2, 0.0)
-        accel = np.clip(ACCEL_MAX * (free - interaction), -DECEL_MAX, ACCEL_MAX)
-        v_next = np.maximum(v + accel * DT, 0.0)
-        s = s + 0.5 * (v + v_next) * DT
-        v = v_next
-        out.append(s.copy())
-    return np.stack(out, 1)
-
-
-def pdm_closed_reference(
-    cache: MetricCache, prep: ScenePrep, speed_limit: float | None
-) -> tuple[np.ndarray, float]:
-    """(41, 3) global reference poses of the best of the 15 IDM proposals, and its raw
-    progress x multiplier product."""
-    limit = (
-        speed_limit
-        if speed_limit and np.isfinite(speed_limit) and speed_limit > 0
-        else FALLBACK_SPEED
-    )
-    targets = np.asarray(SPEED_FRACTIONS) * limit
-    ego = cache.ego_state
-    proposals = []
-    for offset in LATERAL_OFFSETS:
-        path = offset_path(cache.centerline, offset) if offset else cache.centerline
-        polyline = Polyline(path)
-        s0 = float(polyline.project(ego[None, :2])[0])
-        progress = idm_progress(
-            s0, float(np.hypot(ego[3], ego[4])), targets, _lead_progress(polyline, prep)
+    def __init__(self, forecast: ForecastObservation, step: int) -> None:
+        self.polygons = np.concatenate([forecast.polygons_at(step), forecast.red_polygons])
+        num_objects = len(forecast.boxes)
+        self.is_red = np.arange(len(self.polygons)) >= num_objects
+        self.ignored = np.concatenate([forecast.collided, forecast.red_collided])
+        self.is_agent = np.concatenate(
+            [forecast.is_agent, np.zeros(len(forecast.red_polygons), bool)]
         )
-        proposals.append(_path_poses(path, progress))  # (F, 41, 3)
-    poses = np.concatenate(proposals)  # (15, 41, 3)
-    poses[:, 0] = ego[:3]  # the planner's trajectory starts at the current state
-    states = simulate_lqr_bicycle(poses, initial_state_array(ego))
+        self.speed = np.concatenate([forecast.speed, np.zeros(len(forecast.red_polygons))])
+        self.heading = np.concatenate([forecast.boxes[:, 2], np.zeros(len(forecast.red_polygons))])
+
+
+def _update_leaders(
+    path: PDMPath,
+    corridor: shapely.Geometry,
+    obstacles: _Obstacles,
+    progress: np.ndarray,
+    poses: np.ndarray,
+) -> np.ndarray:
+    """pdm_generator.py::_update_leading_agents on a refresh step: (F,) ego progress and (F, 3)
+    poses of the previous step -> (F, 3) leader (progress, velocity, rear length)."""
+    hits = np.flatnonzero(shapely.intersects(obstacles.polygons, corridor) & ~obstacles.ignored)
+    centroid_progress = path.project(shapely.centroid(obstacles.polygons[hits]))
+    out = np.zeros((len(progress), 3))
+    buffer = np.zeros(3)  # shared across proposals, as in navsim
+    for f, current in enumerate(progress):
+        ahead = hits[centroid_progress > current]
+        if len(ahead):
+            ego = ego_footprint(poses[f])
+            distances = shapely.distance(ego, obstacles.polygons[ahead])
+            nearest = ahead[int(np.argmin(distances))]
+            buffer[0] = current + distances.min()
+            if not obstacles.is_red[nearest]:
+                relative = obstacles.heading[nearest] - poses[f, 2]
+                relative = np.arctan2(np.sin(relative), np.cos(relative))
+                moving = obstacles.speed[nearest] * np.cos(relative)
+                buffer[1] = moving if obstacles.is_agent[nearest] else 0.0
+        else:
+            buffer[0] = path.length
+            buffer[2] = PACIFICA.length / 2
+        out[f] = buffer
+    return out
+
+
+def unroll_proposals(
+    path: PDMPath,
+    ego_state: np.ndarray,
+    targets: np.ndarray,
+    forecast: ForecastObservation,
+    params: IDMParameters = IDMParameters(),
+) -> np.ndarray:
+    """One path's IDM proposals: (F,) target speeds -> (F, 41, 3) path poses at 10 Hz
+    (pdm_generator.py::generate_proposals for one lateral batch)."""
+    num = len(targets)
+    start = float(path.project(ego_state[None, :2])[0])
+    progress = np.full((num, NUM_STEPS + 1), start)
+    velocity = np.full((num, NUM_STEPS + 1), float(ego_state[3]))  # rear-axle vx
+    poses = np.zeros((num, NUM_STEPS + 1, 3))
+    poses[:, 0] = path.interpolate(np.array([start]))[0]
+    leaders = np.zeros((num, 3))  # row 0 of navsim's zero-initialised leader array
+    corridor = _driving_corridor(path, start, float(np.max(targets)))
+    for step in range(1, NUM_STEPS + 1):
+        if step % LEADER_UPDATE_RATE == 0:
+            obstacles = _Obstacles(forecast, step)
+            leaders = _update_leaders(
+                path, corridor, obstacles, progress[:, step - 1], poses[:, step - 1]
+            )
+        lead = LeadingAgent(leaders[:, 0], leaders[:, 1], leaders[:, 2])
+        progress[:, step], velocity[:, step] = idm_step(
+            progress[:, step - 1], velocity[:, step - 1], lead, targets, params, DT
+        )
+        poses[:, step] = path.interpolate(progress[:, step])
+    return poses
+
+
+def _internal_scores(
+    states: np.ndarray, cache: MetricCache, prep: ScenePrep
+) -> tuple[np.ndarray, np.ndarray]:
+    """PDMScorer.score_proposals' `pdm_score` (EC masked, /14) of (B, 41, 11) states, and the
+    raw progress x multiplier of each."""
     sub = score_states(states, cache, prep, past=None)
     raw = sub.progress * sub.multiplier
     norm = raw.max()
-    ep = np.clip(sub.progress / norm, 0.0, 1.0) if norm > 5.0 else np.ones(len(raw))
-    weighted = PDM_WEIGHTS["ep"] * ep + PDM_WEIGHTS["ttc"] * sub.ttc + PDM_WEIGHTS["lk"] * sub.lk
-    weighted = weighted + PDM_WEIGHTS["hc"] * sub.hc
-    score = sub.multiplier * weighted / sum(PDM_WEIGHTS.values())
-    best = int(np.argmax(score))
+    if norm > PROGRESS_DISTANCE_THRESHOLD:
+        ep = np.clip(sub.progress / norm, 0.0, 1.0)
+    else:
+        ep = np.ones(len(raw))
+    w_ep, w_ttc, w_lk, w_hc = PDM_WEIGHTS
+    weighted = (w_ep * ep + w_ttc * sub.ttc + w_lk * sub.lk + w_hc * sub.hc) / sum(PDM_WEIGHTS)
+    return sub.multiplier * weighted, raw
+
+
+def navsim_reference(
+    cache: MetricCache,
+    prep: ScenePrep,
+    centerline: PDMPath,
+    forecast: ForecastObservation,
+    speed_limit: float | None,
+) -> tuple[np.ndarray, float]:
+    """(41, 3) global rear-axle poses of navsim's chosen PDM-Closed proposal, and its internal
+    raw progress x multiplier product."""
+    targets = idm_targets(speed_limit)
+    paths = [centerline] + [centerline.parallel(offset) for offset in LATERAL_OFFSETS]
+    poses = np.concatenate(
+        [unroll_proposals(path, cache.ego_state, targets, forecast) for path in paths]
+    )  # (15, 41, 3)
+    states = simulate_lqr_bicycle(poses, initial_state_array(cache.ego_state))
+    scores, raw = _internal_scores(states, cache, forecast.scene_prep(prep, NUM_STEPS + 1))
+    best = int(np.argmax(scores))
     return poses[best], float(raw[best])

@@ -92,13 +92,13 @@ def starting_lane(
     return best
 
 
-def route_centerline(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """(P, 2) centreline: the longest successor chain over on-route lanes from the starting
-    lane (depth-limited), its baseline paths concatenated."""
+def route_lane_sequence(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray) -> list[int]:
+    """The lanes / connectors of the centreline, in driving order: the longest successor chain
+    over on-route lanes from the starting lane (depth-limited). Empty without a start."""
     baselines = _baselines(map_api)
     start = starting_lane(baselines, lane_ids, pose)
     if start is None:
-        return np.stack([pose[:2], pose[:2] + 1.0 * np.array([np.cos(pose[2]), np.sin(pose[2])])])
+        return []
     graph = _successors(map_api, {int(i) for i in lane_ids})
     length = {
         i: float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) for i, p in baselines.items()
@@ -122,7 +122,31 @@ def route_centerline(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray) ->
     while best_path[-1] in parent and len(best_path) < 4 * SEARCH_DEPTH:
         best_path.append(parent[best_path[-1]])
     best_path.reverse()
-    points = np.concatenate([baselines[i] for i in best_path])
+    return best_path
+
+
+def discrete_centerline(map_api: MapAPI, lanes: list[int]) -> np.ndarray:
+    """(P, 3) PDM-Closed's discrete centreline: every lane's baseline vertices concatenated
+    (shared end points kept twice), each vertex with the heading to its successor and the last
+    one repeating it (abstract_pdm_planner.py::_get_discrete_centerline over nuplan
+    `extract_discrete_polyline` / `compute_linestring_heading`)."""
+    baselines = _baselines(map_api)
+    parts = []
+    for lane in lanes:
+        pts = baselines[lane]
+        step = np.diff(pts, axis=0)
+        heading = np.arctan2(step.T[1], step.T[0])
+        parts.append(np.column_stack([pts, np.append(heading, heading[-1])]))
+    return np.concatenate(parts)
+
+
+def route_centerline(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(P, 2) centreline of `route_lane_sequence`, repeated vertices dropped (projections and
+    distances are the same as on navsim's path with its repeated vertices)."""
+    lanes = route_lane_sequence(map_api, lane_ids, pose)
+    if not lanes:
+        return np.stack([pose[:2], pose[:2] + 1.0 * np.array([np.cos(pose[2]), np.sin(pose[2])])])
+    points = discrete_centerline(map_api, lanes)[:, :2]
     keep = np.ones(len(points), bool)
     keep[1:] = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6
     return points[keep]

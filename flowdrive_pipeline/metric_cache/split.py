@@ -19,14 +19,17 @@ from flowdrive_pipeline.workspace import Workspace
 class BuildLog:
     """Picklable: the scenes of one log -> their MetricCaches (maps loaded once per process)."""
 
-    def __init__(self, workspace_root: Path) -> None:
+    def __init__(self, workspace_root: Path, reference: str = "navsim") -> None:
         self.root = Path(workspace_root)
+        self.reference = reference
 
     def __call__(self, scenes: list[Scene]) -> list:
         from flowdrive_pipeline.navsim.maps import load_map
 
         workspace = Workspace.at(self.root)
-        return [build_metric_cache(s, load_map(workspace, s.map_name)) for s in scenes]
+        return [
+            build_metric_cache(s, load_map(workspace, s.map_name), self.reference) for s in scenes
+        ]
 
 
 def build_split_metric_cache(
@@ -35,6 +38,7 @@ def build_split_metric_cache(
     backend: str = "process",
     workers: int | None = None,
     max_failure_rate: float = 0.1,
+    reference: str = "navsim",
 ) -> int:
     """Write `cache/<split>/metric/` for every scene of the split; returns the number cached."""
     from flowdrive_pipeline.navsim.splits import load_scenes
@@ -46,7 +50,11 @@ def build_split_metric_cache(
     done, failures = 0, {}
     items = list(by_log.values())
     for outcome in run_items(
-        BuildLog(workspace.root), items, backend=backend, workers=workers, desc="metric cache"
+        BuildLog(workspace.root, reference),
+        items,
+        backend=backend,
+        workers=workers,
+        desc="metric cache",
     ):
         if outcome.ok:
             store.write_shard(outcome.value)
