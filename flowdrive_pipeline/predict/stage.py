@@ -4,13 +4,12 @@ submission pickle, figures.
     written = run_predict(PredictConfig(split="navtest"), Workspace.at("data"), "tiny")
 
 The model and its config come from the checkpoint alone (`torch.load(weights_only=True)`).
-The submission pickle follows navsim's layout without navsim classes: each trajectory is stored
-as a plain (8, 3) float32 numpy array of (x, y, heading) poses, not a `Trajectory` object.
+The submission pickle is navsim's: its trajectories unpickle as navsim's own `Trajectory`
+objects (predict/submission.py writes them without importing navsim).
 """
 
 from __future__ import annotations
 
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from tqdm import tqdm
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model
+from flowdrive_pipeline.predict.submission import SubmissionInfo, submission_bytes
 from flowdrive_pipeline.predictions import write_predictions
 from flowdrive_pipeline.train.checkpoint import load_checkpoint
 from flowdrive_pipeline.train.config import ExperimentConfig, experiment_from_dict
@@ -147,8 +147,15 @@ def run_prediction(
     if cfg.submission:
         chosen = result["poses"][np.arange(len(selected)), selected]  # (T, 8, 3)
         written["submission"] = folder.submission(cfg.split)
+        info = SubmissionInfo(
+            team_name=cfg.team_name,
+            authors=[a.strip() for a in cfg.authors.split(",")],
+            email=cfg.email,
+            institution=cfg.institution,
+            country=cfg.country,
+        )
         atomic.write_bytes(
-            written["submission"], pickle.dumps(submission(result["tokens"], chosen, cfg))
+            written["submission"], submission_bytes(result["tokens"], chosen, info)
         )
     for item in result["figures"]:
         path = folder.figures_dir(cfg.split) / f"{item['token']}.png"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +9,7 @@ import pytest
 import torch
 
 from flowdrive_pipeline.predict.stage import PredictConfig, run_prediction
+from flowdrive_pipeline.predict.submission import load_submission
 from flowdrive_pipeline.predictions import read_predictions
 from flowdrive_pipeline.train.config import ExperimentConfig, TrainConfig
 from flowdrive_pipeline.train.figures import project_to_strip
@@ -39,7 +39,7 @@ def test_predictions_parquet_submission_and_figures(trained_run: Path) -> None:
     for tok in tokens:  # the selected mode is the highest-scoring one
         rows = pred.token == tok
         assert pred.score[rows & pred.selected][0] == pred.score[rows].max()
-    sub = pickle.loads(written["submission"].read_bytes())
+    sub = load_submission(written["submission"].read_bytes())  # read without navsim
     assert {
         "team_name",
         "authors",
@@ -49,7 +49,7 @@ def test_predictions_parquet_submission_and_figures(trained_run: Path) -> None:
         "first_stage_predictions",
     } <= set(sub)
     first = sub["first_stage_predictions"][0]
-    assert set(first) == set(tokens) and first["tok0000"].shape == (8, 3)
+    assert set(first) == set(tokens) and first["tok0000"].poses.shape == (8, 3)
     figure = written["figure:tok0000"]
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
