@@ -44,7 +44,7 @@ ROADBLOCK, INTERSECTION, CARPARK = 0, 1, 2
 # Lane polygon kinds (LANE, LANE_CONNECTOR).
 LANE, LANE_CONNECTOR = 0, 1
 NUM_SIM_STEPS = 41  # 0..4 s at 10 Hz
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2  # 2: one column per field per shard; 1: one npz member per field per scene
 
 
 @dataclass
@@ -88,50 +88,72 @@ _STRING_FIELDS = ("token", "log_name", "map_name", "previous_token")
 _FIELDS = tuple(f.name for f in dataclasses.fields(MetricCache))
 
 
-def _pack_geometries(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """WKB bytes of (G,) geometries as one uint8 buffer + (G + 1,) offsets (npz, no pickle)."""
-    blobs = [shapely.to_wkb(g) for g in geoms]
-    offsets = np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64)
-    return np.frombuffer(b"".join(blobs), np.uint8).copy(), offsets
-
-
 def _unpack_geometries(buffer: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     raw = buffer.tobytes()
     blobs = [raw[offsets[i] : offsets[i + 1]] for i in range(len(offsets) - 1)]
     return np.asarray(shapely.from_wkb(blobs), dtype=object).reshape(-1)
 
 
-def _to_arrays(cache: MetricCache, prefix: str) -> dict[str, np.ndarray]:
+def _columns(items: list[MetricCache]) -> dict[str, np.ndarray]:
+    """Format 2: per field one array for the whole shard (values raveled and concatenated, with
+    each scene's shape), so reading a shard costs a few dozen npz members, not dozens per scene.
+    Geometries: one WKB buffer per field + each scene's geometry count."""
     out: dict[str, np.ndarray] = {}
     for name in _FIELDS:
-        value = getattr(cache, name)
+        values = [getattr(c, name) for c in items]
         if name in _GEOMETRY_FIELDS:
-            out[f"{prefix}{name}"], out[f"{prefix}{name}__offsets"] = _pack_geometries(value)
+            # scenes of a log share most map polygons: store each distinct one once
+            blobs = [
+                [shapely.to_wkb(g) for g in np.asarray(v, dtype=object).reshape(-1)] for v in values
+            ]
+            distinct: dict[bytes, int] = {}
+            index = [distinct.setdefault(b, len(distinct)) for scene in blobs for b in scene]
+            unique = list(distinct)
+            out[f"{name}__wkb"] = np.frombuffer(b"".join(unique), np.uint8).copy()
+            out[f"{name}__wkb_offsets"] = np.cumsum([0] + [len(b) for b in unique]).astype(np.int64)
+            out[f"{name}__index"] = np.asarray(index, np.int64)
+            out[f"{name}__counts"] = np.asarray([len(b) for b in blobs], np.int64)
         elif name in _STRING_FIELDS:
-            out[f"{prefix}{name}"] = np.asarray("" if value is None else value, dtype=str)
-        elif name == "track_ids":
-            out[f"{prefix}{name}"] = np.asarray(value, dtype=str).reshape(-1)
+            out[name] = np.asarray(["" if v is None else v for v in values], dtype=str)
         else:
-            out[f"{prefix}{name}"] = np.asarray(value)
+            arrays = [
+                np.asarray(v, dtype=str).reshape(-1) if name == "track_ids" else np.asarray(v)
+                for v in values
+            ]
+            out[f"{name}__shape"] = np.asarray([a.shape for a in arrays], np.int64).reshape(
+                len(arrays), -1
+            )
+            out[f"{name}__data"] = np.concatenate([a.reshape(-1) for a in arrays])
     return out
 
 
-def _from_arrays(data: np.lib.npyio.NpzFile, prefix: str) -> MetricCache:
-    values: dict[str, object] = {}
+def _split(flat: np.ndarray, sizes: np.ndarray) -> list[np.ndarray]:
+    return np.split(flat, np.cumsum(sizes)[:-1]) if len(sizes) else []
+
+
+def _from_columns(data: np.lib.npyio.NpzFile) -> list[MetricCache]:
+    """Every scene of a format-2 shard."""
+    count = len(data["tokens"])
+    fields: dict[str, list] = {}
     for name in _FIELDS:
-        key = f"{prefix}{name}"
         if name in _GEOMETRY_FIELDS:
-            values[name] = _unpack_geometries(data[key], data[f"{key}__offsets"])
+            unique = _unpack_geometries(data[f"{name}__wkb"], data[f"{name}__wkb_offsets"])
+            geoms = unique[data[f"{name}__index"]] if len(unique) else np.zeros(0, object)
+            fields[name] = _split(geoms, data[f"{name}__counts"])
         elif name in _STRING_FIELDS:
-            values[name] = str(data[key])
-        elif name in ("timestamp",):
-            values[name] = int(data[key])
-        elif name == "pdm_progress":
-            values[name] = float(data[key])
+            fields[name] = [str(v) for v in data[name].tolist()]
         else:
-            values[name] = data[key]
-    values["previous_token"] = values["previous_token"] or None
-    return MetricCache(**values)  # type: ignore[arg-type]
+            shapes = data[f"{name}__shape"]
+            parts = _split(data[f"{name}__data"], np.prod(shapes, axis=1).astype(np.int64))
+            fields[name] = [p.reshape(tuple(shape)) for p, shape in zip(parts, shapes, strict=True)]
+    caches = []
+    for i in range(count):
+        values = {name: fields[name][i] for name in _FIELDS}
+        values["timestamp"] = int(values["timestamp"])
+        values["pdm_progress"] = float(values["pdm_progress"])
+        values["previous_token"] = values["previous_token"] or None
+        caches.append(MetricCache(**values))  # type: ignore[arg-type]
+    return caches
 
 
 class MetricCacheStore:
@@ -152,9 +174,8 @@ class MetricCacheStore:
             "tokens": np.asarray(tokens, dtype=str),
             "log_names": np.asarray([c.log_name for c in items], dtype=str),
             "format": np.asarray(CACHE_FORMAT),
+            **_columns(items),
         }
-        for i, cache in enumerate(items):
-            arrays.update(_to_arrays(cache, f"s{i}__"))
         name = hashlib.sha256("\n".join(sorted(tokens)).encode()).hexdigest()[:16]
         target = self.directory / f"shard-{name}.npz"
         with atomic.atomic_path(target) as tmp, open(tmp, "wb") as f:
@@ -191,9 +212,7 @@ class MetricCacheStore:
     def load(self, token: str) -> MetricCache:
         if token not in self._index:
             raise DataError(self.directory, f"no metric cache for token {token}")
-        shard, i = self._index[token]
-        with np.load(shard, allow_pickle=False) as data:
-            return _from_arrays(data, f"s{i}__")
+        return self.load_many([token])[token]
 
     def load_many(self, tokens: list[str]) -> dict[str, MetricCache]:
         """Several tokens, opening each shard once."""
@@ -206,8 +225,14 @@ class MetricCacheStore:
         out: dict[str, MetricCache] = {}
         for shard, entries in by_shard.items():
             with np.load(shard, allow_pickle=False) as data:
-                for token, i in entries:
-                    out[token] = _from_arrays(data, f"s{i}__")
+                if int(data["format"]) != CACHE_FORMAT:
+                    raise DataError(
+                        shard,
+                        f"metric-cache format {int(data['format'])}, expected {CACHE_FORMAT}: "
+                        "rebuild it with `flowdrive cache` (or evaluate --build-metric-cache)",
+                    )
+                scenes = _from_columns(data)
+                out.update({token: scenes[i] for token, i in entries})
         return out
 
     def load_all(self) -> dict[str, MetricCache]:

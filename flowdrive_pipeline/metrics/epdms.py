@@ -75,8 +75,8 @@ def score_simulated(
     The human is scored as a lone proposal without history (HC 1, EP > 0; §1.2), so one
     batched `score_states` call serves all three roles; the human's HC is never used.
     """
-    sub = score_states(states, cache, prep, past=cache.past_human_states)
     agents = slice(1, len(states) - 1)
+    sub = score_states(states, cache, prep, past=cache.past_human_states, comfort_rows=agents)
     metrics = _as_dict(sub, agents)
     pdm_norm = sub.progress[0] * sub.multiplier[0]
     raw = sub.progress[agents]

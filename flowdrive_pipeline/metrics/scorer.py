@@ -392,9 +392,16 @@ class SubScores:
 
 
 def score_states(
-    states: np.ndarray, cache: MetricCache, prep: ScenePrep, past: np.ndarray | None = None
+    states: np.ndarray,
+    cache: MetricCache,
+    prep: ScenePrep,
+    past: np.ndarray | None = None,
+    comfort_rows: slice | None = None,
 ) -> SubScores:
-    """All sub-metrics of (B, 41, 11) simulated states (PDMScorer.score_proposals)."""
+    """All sub-metrics of (B, 41, 11) simulated states (PDMScorer.score_proposals).
+
+    `comfort_rows`: the rows whose HC is needed (the others get 1 without the Savitzky-Golay
+    work; the evaluation needs the agents' only)."""
     coords = G.ego_coords(states)  # (B, T, 5, 2)
     areas = ego_areas(coords, states[..., :2], prep)
     centerline = prep.centerline
@@ -407,5 +414,15 @@ def score_states(
         progress=raw_progress(coords, centerline),
         ttc=time_to_collision(states, coords, areas, prep, hits),
         lk=lane_keeping(coords, areas, centerline),
-        hc=history_comfort(states, past),
+        hc=_history_comfort_rows(states, past, comfort_rows),
     )
+
+
+def _history_comfort_rows(
+    states: np.ndarray, past: np.ndarray | None, rows: slice | None
+) -> np.ndarray:
+    if rows is None or past is None:
+        return history_comfort(states, past)
+    hc = np.ones(states.shape[0])
+    hc[rows] = history_comfort(states[rows], past)
+    return hc

@@ -52,7 +52,7 @@ def query_times_us(timestamp_us: int, num_steps: int = NUM_STEPS) -> np.ndarray:
     """
     t0_s = timestamp_us * 1e-6  # nuplan TimePoint.time_s
     times_s = np.arange(0.0, num_steps * DT + DT, DT) + t0_s
-    return np.asarray([int(t * 1e6) for t in times_s], np.int64)
+    return (times_s * 1e6).astype(np.int64)  # truncates toward zero, as int()
 
 
 def pose_times_us(timestamp_us: int, num_poses: int, interval: float) -> np.ndarray:
@@ -61,7 +61,7 @@ def pose_times_us(timestamp_us: int, num_poses: int, interval: float) -> np.ndar
     `int(t * 1e6)` in _se2_vel_acc_to_ego_state)."""
     steps = np.arange(0.0, num_poses * interval, interval) + interval
     steps += timestamp_us * 1e-6
-    return np.asarray([timestamp_us] + [int(t * 1e6) for t in steps.tolist()], np.int64)
+    return np.concatenate([[timestamp_us], (steps * 1e6).astype(np.int64)])
 
 
 def interp1d_linear(knots: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarray:
