@@ -1,6 +1,14 @@
 """EPDMS scoring throughput: our vectorised scorer vs a per-step, per-agent shapely loop.
 
     .venv/bin/python benchmarks/evaluate.py [--scenes 40] [--baseline-scenes 6] [--vocab 8192]
+    .venv/bin/python benchmarks/evaluate.py --world data --split navtest   # a generated world
+
+With `--world`, the split's scenes are read from the raw layout and timed end to end: metric
+caching (navsim's PDM-Closed, the default, and ours) and scoring per token (loading the cache,
+preparation, simulation, sub-metrics, EC: the evaluate stage's work function), with ratios to
+navsim v2.2's own timings on 2 cores recorded in issue 12 (77 ms per token, 0.44 s per scene of
+metric caching; external numbers, not re-measured here) and to the per-step loop below on the
+same scenes.
 
 The baseline iterates like navsim's `pdm_scorer.py` (for each proposal and time step: build the
 ego polygon, test every track, map polygon and the centreline with shapely) on the same
@@ -199,12 +207,82 @@ def bench_vocab(cache: MetricCache, k: int, baseline_k: int) -> None:
     )
 
 
+NAVSIM_MS_PER_TOKEN = 77.0  # navsim v2.2 run_pdm_score on 2 cores (issue 12)
+NAVSIM_MS_PER_CACHED_SCENE = 440.0  # navsim v2.2 run_metric_caching (issue 12)
+
+
+def bench_world(root: Path, split: str, baseline_n: int) -> None:
+    """Metric caching and per-token scoring on a generated (or real) world's split."""
+    import tempfile
+
+    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+    from flowdrive_pipeline.metrics.agents import agent_poses
+    from flowdrive_pipeline.metrics.stage import ScoreLog, _work_items
+    from flowdrive_pipeline.navsim.maps import load_map
+    from flowdrive_pipeline.navsim.splits import load_scenes
+    from flowdrive_pipeline.workspace import Workspace
+
+    ws = Workspace.at(root)
+    scenes = list(load_scenes(ws, split, progress=False))
+    maps = {s.map_name: load_map(ws, s.map_name) for s in scenes}
+    caches = {}
+    for reference in ("navsim", "ours"):
+        build_metric_cache(scenes[0], maps[scenes[0].map_name], reference)  # warm
+        seconds, built = timed(
+            lambda r=reference: [build_metric_cache(s, maps[s.map_name], r) for s in scenes]
+        )
+        caches[reference] = built
+        ms = seconds / len(scenes) * 1e3
+        print(
+            f"metric cache ({reference:6s} PDM-Closed): {ms:6.1f} ms/scene per core   "
+            f"navsim {NAVSIM_MS_PER_CACHED_SCENE:.0f} ms   "
+            f"ratio {NAVSIM_MS_PER_CACHED_SCENE / ms:5.1f}x"
+        )
+    with tempfile.TemporaryDirectory() as tmp:
+        store = MetricCacheStore(Path(tmp))
+        store.write_shard(caches["navsim"])
+        loaded = store.load_all()
+        poses = {t: agent_poses("constant-velocity", c) for t, c in loaded.items()}
+        items = _work_items(store, poses)
+        work = ScoreLog(Path(tmp), human_filter=True)
+        for item in items:  # warm (savgol operators)
+            work(item)
+        seconds, _ = timed(lambda: [work(item) for item in items])
+    ms = seconds / len(poses) * 1e3
+    few = caches["navsim"][:baseline_n]
+    base_s, _ = timed(
+        lambda: [
+            baseline_scores(
+                simulate_trajectories(
+                    np.stack([agent_poses("constant-velocity", c), c.human_trajectory]),
+                    c.ego_state,
+                    c.timestamp,
+                ),
+                c,
+            )
+            for c in few
+        ]
+    )
+    base_ms = base_s / len(few) * 1e3
+    print(
+        f"scoring {split} ({len(poses)} tokens, constant velocity): {ms:5.2f} ms/token per core "
+        f"(load + prepare + simulate + score + EC)   navsim {NAVSIM_MS_PER_TOKEN:.0f} ms   "
+        f"ratio {NAVSIM_MS_PER_TOKEN / ms:5.1f}x   per-step loop {base_ms:6.1f} ms   "
+        f"ratio {base_ms / ms:5.1f}x"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=40)
     parser.add_argument("--baseline-scenes", type=int, default=6)
     parser.add_argument("--vocab", type=int, default=8192)
+    parser.add_argument("--world", type=Path, help="a workspace with raw/ (generated or real)")
+    parser.add_argument("--split", default="navtest")
     args = parser.parse_args()
+    if args.world is not None:
+        bench_world(args.world, args.split, args.baseline_scenes)
+        return
     caches = make_caches(args.scenes)
     score_scenes(
         caches[:2],

@@ -33,8 +33,9 @@ from flowdrive_pipeline.geometry import PACIFICA
 from flowdrive_pipeline.metric_cache.cache import MetricCache
 from flowdrive_pipeline.metric_cache.idm import IDMParameters, LeadingAgent, idm_step
 from flowdrive_pipeline.metric_cache.idm import target_velocities as idm_targets
-from flowdrive_pipeline.metric_cache.pdm_observation import ForecastObservation, ego_footprint
+from flowdrive_pipeline.metric_cache.pdm_observation import ForecastObservation
 from flowdrive_pipeline.metric_cache.pdm_path import PDMPath
+from flowdrive_pipeline.metrics import geometry_ops as G
 from flowdrive_pipeline.metrics.scorer import ScenePrep, score_states
 from flowdrive_pipeline.metrics.simulation import (
     DT,
@@ -59,18 +60,18 @@ def _driving_corridor(path: PDMPath, start: float, max_target: float) -> shapely
 
 
 class _Obstacles:
-    """The forecast's objects and red lights at one step, as the generator queries them."""
+    """The forecast's objects and red lights at one step, as the generator queries them
+    (built once per refresh step and shared by the three paths)."""
 
     def __init__(self, forecast: ForecastObservation, step: int) -> None:
+        none = np.zeros(len(forecast.red_polygons))
         self.polygons = np.concatenate([forecast.polygons_at(step), forecast.red_polygons])
-        num_objects = len(forecast.boxes)
-        self.is_red = np.arange(len(self.polygons)) >= num_objects
+        self.is_red = np.arange(len(self.polygons)) >= len(forecast.boxes)
         self.ignored = np.concatenate([forecast.collided, forecast.red_collided])
-        self.is_agent = np.concatenate(
-            [forecast.is_agent, np.zeros(len(forecast.red_polygons), bool)]
-        )
-        self.speed = np.concatenate([forecast.speed, np.zeros(len(forecast.red_polygons))])
-        self.heading = np.concatenate([forecast.boxes[:, 2], np.zeros(len(forecast.red_polygons))])
+        self.is_agent = np.concatenate([forecast.is_agent, none.astype(bool)])
+        self.speed = np.concatenate([forecast.speed, none])
+        self.heading = np.concatenate([forecast.boxes[:, 2], none])
+        self.centroids = shapely.centroid(self.polygons)
 
 
 def _update_leaders(
@@ -83,16 +84,26 @@ def _update_leaders(
     """pdm_generator.py::_update_leading_agents on a refresh step: (F,) ego progress and (F, 3)
     poses of the previous step -> (F, 3) leader (progress, velocity, rear length)."""
     hits = np.flatnonzero(shapely.intersects(obstacles.polygons, corridor) & ~obstacles.ignored)
-    centroid_progress = path.project(shapely.centroid(obstacles.polygons[hits]))
     out = np.zeros((len(progress), 3))
+    if not len(hits):  # nothing in the corridor: every proposal drives to the path end
+        out[:, 0], out[:, 2] = path.length, PACIFICA.length / 2
+        return out
+    centroid_progress = path.project(obstacles.centroids[hits])  # (H,)
+    ahead = centroid_progress[None] > progress[:, None]  # (F, H)
+    distances = np.full(ahead.shape, np.inf)
+    rows = np.flatnonzero(ahead.any(1))
+    if len(rows):
+        state = np.zeros((len(rows), 11))
+        state[:, :3] = poses[rows]
+        footprints = shapely.polygons(G.ego_coords(state)[:, :4])  # (R,)
+        distances[rows] = shapely.distance(footprints[:, None], obstacles.polygons[hits][None])
+    distances[~ahead] = np.inf
     buffer = np.zeros(3)  # shared across proposals, as in navsim
     for f, current in enumerate(progress):
-        ahead = hits[centroid_progress > current]
-        if len(ahead):
-            ego = ego_footprint(poses[f])
-            distances = shapely.distance(ego, obstacles.polygons[ahead])
-            nearest = ahead[int(np.argmin(distances))]
-            buffer[0] = current + distances.min()
+        if ahead[f].any():
+            k = int(np.argmin(distances[f]))  # first nearest among those ahead
+            nearest = hits[k]
+            buffer[0] = current + distances[f, k]
             if not obstacles.is_red[nearest]:
                 relative = obstacles.heading[nearest] - poses[f, 2]
                 relative = np.arctan2(np.sin(relative), np.cos(relative))
@@ -111,9 +122,11 @@ def unroll_proposals(
     targets: np.ndarray,
     forecast: ForecastObservation,
     params: IDMParameters = IDMParameters(),
+    obstacles_at: dict[int, _Obstacles] | None = None,
 ) -> np.ndarray:
     """One path's IDM proposals: (F,) target speeds -> (F, 41, 3) path poses at 10 Hz
-    (pdm_generator.py::generate_proposals for one lateral batch)."""
+    (pdm_generator.py::generate_proposals for one lateral batch). `obstacles_at`: the
+    refresh steps' obstacles, when shared between paths."""
     num = len(targets)
     start = float(path.project(ego_state[None, :2])[0])
     progress = np.full((num, NUM_STEPS + 1), start)
@@ -122,9 +135,10 @@ def unroll_proposals(
     poses[:, 0] = path.interpolate(np.array([start]))[0]
     leaders = np.zeros((num, 3))  # row 0 of navsim's zero-initialised leader array
     corridor = _driving_corridor(path, start, float(np.max(targets)))
+    shapely.prepare(corridor)
     for step in range(1, NUM_STEPS + 1):
         if step % LEADER_UPDATE_RATE == 0:
-            obstacles = _Obstacles(forecast, step)
+            obstacles = obstacles_at[step] if obstacles_at else _Obstacles(forecast, step)
             leaders = _update_leaders(
                 path, corridor, obstacles, progress[:, step - 1], poses[:, step - 1]
             )
@@ -164,8 +178,15 @@ def navsim_reference(
     raw progress x multiplier product."""
     targets = idm_targets(speed_limit)
     paths = [centerline] + [centerline.parallel(offset) for offset in LATERAL_OFFSETS]
+    obstacles = {
+        step: _Obstacles(forecast, step)
+        for step in range(LEADER_UPDATE_RATE, NUM_STEPS + 1, LEADER_UPDATE_RATE)
+    }
     poses = np.concatenate(
-        [unroll_proposals(path, cache.ego_state, targets, forecast) for path in paths]
+        [
+            unroll_proposals(p, cache.ego_state, targets, forecast, obstacles_at=obstacles)
+            for p in paths
+        ]
     )  # (15, 41, 3)
     states = simulate_lqr_bicycle(poses, initial_state_array(cache.ego_state))
     scores, raw = _internal_scores(states, cache, forecast.scene_prep(prep, NUM_STEPS + 1))

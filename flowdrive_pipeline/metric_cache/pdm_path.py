@@ -46,9 +46,9 @@ class PDMPath:
     def interpolate(self, distances: np.ndarray) -> np.ndarray:
         """(K,) arc lengths -> (K, 3) poses: PDMPath.interpolate = scipy interp1d (linear) over
         the unwrapped states at distances clipped to [1e-5, length], heading normalised."""
-        q = np.clip(np.asarray(distances, np.float64), 1e-5, self.length)
+        q = np.minimum(np.maximum(np.asarray(distances, np.float64), 1e-5), self.length)
         x = self.progress
-        hi = np.clip(np.searchsorted(x, q), 1, len(x) - 1)
+        hi = np.minimum(np.maximum(np.searchsorted(x, q), 1), len(x) - 1)
         lo = hi - 1
         slope = (self.states[hi] - self.states[lo]) / (x[hi] - x[lo])[:, None]
         out = slope * (q - x[lo])[:, None] + self.states[lo]

@@ -43,7 +43,21 @@ def route_lane_ids(map_api: MapAPI, roadblock_ids: tuple[int, ...]) -> np.ndarra
 
 
 def _baselines(map_api: MapAPI) -> dict[int, np.ndarray]:
-    """lane / connector id -> (P, 2) baseline vertices."""
+    """lane / connector id -> (P, 2) baseline vertices (built once per map)."""
+    return map_api.derived("metric_cache.route.baselines", _read_baselines)
+
+
+def _baseline_lengths(map_api: MapAPI) -> dict[int, float]:
+    def build(api: MapAPI) -> dict[int, float]:
+        return {
+            i: float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+            for i, p in _baselines(api).items()
+        }
+
+    return map_api.derived("metric_cache.route.baseline_lengths", build)
+
+
+def _read_baselines(map_api: MapAPI) -> dict[int, np.ndarray]:
     layer = map_api.layer(BASELINE_PATHS)
     out: dict[int, np.ndarray] = {}
     for column in ("lane_fid", "lane_connector_fid"):
@@ -100,9 +114,7 @@ def route_lane_sequence(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray)
     if start is None:
         return []
     graph = _successors(map_api, {int(i) for i in lane_ids})
-    length = {
-        i: float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) for i, p in baselines.items()
-    }
+    length = _baseline_lengths(map_api)
     # longest chain by label correction: best[n] = longest route length reaching n from start
     best = {start: length.get(start, 0.0)}
     parent: dict[int, int] = {}
@@ -140,10 +152,13 @@ def discrete_centerline(map_api: MapAPI, lanes: list[int]) -> np.ndarray:
     return np.concatenate(parts)
 
 
-def route_centerline(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """(P, 2) centreline of `route_lane_sequence`, repeated vertices dropped (projections and
-    distances are the same as on navsim's path with its repeated vertices)."""
-    lanes = route_lane_sequence(map_api, lane_ids, pose)
+def route_centerline(
+    map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray, lanes: list[int] | None = None
+) -> np.ndarray:
+    """(P, 2) centreline of `route_lane_sequence` (or of `lanes`, when already known),
+    repeated vertices dropped (projections and distances are the same as on navsim's path
+    with its repeated vertices)."""
+    lanes = route_lane_sequence(map_api, lane_ids, pose) if lanes is None else lanes
     if not lanes:
         return np.stack([pose[:2], pose[:2] + 1.0 * np.array([np.cos(pose[2]), np.sin(pose[2])])])
     points = discrete_centerline(map_api, lanes)[:, :2]

@@ -59,10 +59,10 @@ def _as_dict(sub: SubScores, sel: slice | np.ndarray) -> dict[str, np.ndarray]:
 def scene_references(cache: MetricCache, local_poses: np.ndarray) -> np.ndarray:
     """(K, 8, 3) agent poses -> (K + 2, 41, 3) global references: PDM-Closed, the K agents, and
     the logged human future (for the false-positive filter)."""
-    ego, t0 = cache.ego_state[:3], cache.timestamp
-    agent = interpolate_poses(local_poses, ego, timestamp_us=t0)
-    human = interpolate_poses(cache.human_trajectory[None], ego, timestamp_us=t0)
-    return np.concatenate([resample_reference(cache.pdm_trajectory, t0), agent, human])
+    local = np.concatenate([local_poses, cache.human_trajectory[None]])  # agents, then human
+    agents_and_human = interpolate_poses(local, cache.ego_state[:3], timestamp_us=cache.timestamp)
+    pdm = resample_reference(cache.pdm_trajectory, cache.timestamp)
+    return np.concatenate([pdm, agents_and_human])
 
 
 def score_simulated(

@@ -197,24 +197,27 @@ def _lateral_lqr(
     """Steering-rate command (B,) from lateral state (B, 3) and (B, H) profiles (batch_lqr.py).
 
     The per-step matrices [[1, v dt, 0], [0, 1, v dt / L], [0, 0, 1]] are unit upper
-    triangular, so the horizon product A, input B and affine g are propagated as scalars.
+    triangular, so the horizon products A, input B and affine g reduce to prefix sums over the
+    horizon (`before[:, s]`: the running value before step s).
     """
-    a01 = np.zeros(lateral.shape[0])
-    a02 = np.zeros_like(a01)
-    a12 = np.zeros_like(a01)
-    b0, b1, b2 = np.zeros_like(a01), np.zeros_like(a01), np.zeros_like(a01)
-    g0, g1 = np.zeros_like(a01), np.zeros_like(a01)
-    for step in range(velocity.shape[1]):
-        vdt = velocity[:, step] * DT
-        k = vdt / wheel_base
-        a02 = a02 + vdt * a12
-        a01 = a01 + vdt
-        a12 = a12 + k
-        b0 = b0 + vdt * b1
-        b1 = b1 + k * b2
-        b2 = b2 + DT
-        g0 = g0 + vdt * g1
-        g1 = g1 - vdt * curvature[:, step]
+    vdt = velocity * DT  # (B, H)
+    k = vdt / wheel_base
+
+    def before(x: np.ndarray) -> np.ndarray:  # exclusive prefix sums along the horizon
+        return np.cumsum(x, axis=1) - x
+
+    horizon = velocity.shape[1]
+    a12_before = before(k)
+    a01, a12 = vdt.sum(1), k.sum(1)
+    a02 = (vdt * a12_before).sum(1)
+    b2_before = np.arange(horizon) * DT  # (H,)
+    b1_before = before(k * b2_before)
+    b2 = horizon * DT
+    b1 = (k * b2_before).sum(1)
+    b0 = (vdt * b1_before).sum(1)
+    g1_before = before(-vdt * curvature)
+    g1 = (-vdt * curvature).sum(1)
+    g0 = (vdt * g1_before).sum(1)
     e0 = lateral[:, 0] + a01 * lateral[:, 1] + a02 * lateral[:, 2] + g0
     e1 = lateral[:, 1] + a12 * lateral[:, 2] + g1
     e2 = lateral[:, 2]
