@@ -23,11 +23,12 @@ from flowdrive_pipeline.cache.store import FEATURES, SCENES, TARGETS, CacheStore
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, is_up_to_date, stable_hash
+from flowdrive_pipeline.metric_cache import METRIC_CACHE_VERSION
 from flowdrive_pipeline.metric_cache.pdm_closed import REFERENCES
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
-from flowdrive_pipeline.workspace import Workspace
+from flowdrive_pipeline.workspace import TWO_STAGE_SUFFIX, Workspace
 
 # Entries of the cache folder this stage owns (deleted when the work starts afresh).
 OWNED = (FEATURES, TARGETS, "metric", SCENES, MANIFEST_NAME)
@@ -84,17 +85,25 @@ def inputs_fingerprint(workspace: Workspace, scenes: list[Scene]) -> dict[str, s
     maps = sorted({s.map_name for s in scenes})
     map_files = [p for m in maps for p in sorted((workspace.raw_maps / m).glob("*/map.gpkg"))]
     map_stats = [_stat(p) for p in map_files]
-    return {
+    inputs = {
         "scenes": stable_hash([s.token for s in scenes]),
         "logs": stable_hash(log_stats),
         "maps": stable_hash(map_stats),
     }
+    synthetic = [s for s in scenes if s.data_split.endswith(TWO_STAGE_SUFFIX)]
+    if synthetic:  # two-stage follow-ups live in one pickle each, not in a log
+        pickles = [workspace.synthetic_scenes_dir(s.data_split) / f"{s.token}.pkl"
+                   for s in synthetic]  # fmt: skip
+        inputs["synthetic_scenes"] = stable_hash([_stat(p) for p in pickles])
+    return inputs
 
 
 def expected_manifest(config: CacheConfig, workspace: Workspace, scenes: list[Scene]) -> Manifest:
     params = {k: v for k, v in as_params(config).items() if k not in RUNTIME_PARAMS}
+    # the features' version, and the metric cache's when this stage builds it
+    version = BUILDER_VERSION + (f"+{METRIC_CACHE_VERSION}" if config.metric_cache else "")
     return Manifest(stage="cache", params=params, inputs=inputs_fingerprint(workspace, scenes),
-                    builder_version=BUILDER_VERSION)
+                    builder_version=version)
 
 
 def run_cache(

@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from flowdrive_pipeline.navsim.synthetic import is_synthetic_token
+
 TRAJECTORY_GLOBAL = ("navsim.common.dataclasses", "Trajectory")
 SAMPLING_GLOBAL = (
     "nuplan.planning.simulation.trajectory.trajectory_sampling",
@@ -92,19 +94,18 @@ class SubmissionInfo:
     country: str = ""
 
 
-def submission_dict(
-    tokens: list[str],
-    poses: np.ndarray,
-    info: SubmissionInfo,
-    second_stage: dict[str, np.ndarray] | None = None,
-) -> dict[str, Any]:
-    """(T, 8, 3) selected ego-frame poses -> navsim's submission layout with stand-ins."""
+def submission_dict(tokens: list[str], poses: np.ndarray, info: SubmissionInfo) -> dict[str, Any]:
+    """(T, 8, 3) selected ego-frame poses -> navsim's submission layout with stand-ins.
+    Synthetic (17-hex) scenes are stage two, the rest stage one (run_create_submission_pickle:
+    `tokens_stage_one` / `reactive_tokens_stage_two`)."""
     sampling = TrajectorySampling(NUM_POSES, POSE_INTERVAL)
 
     def trajectories(items: dict[str, np.ndarray]) -> dict[str, Trajectory]:
         return {tok: Trajectory(p, sampling) for tok, p in items.items()}
 
-    first = dict(zip(tokens, poses, strict=True))
+    pairs = list(zip(tokens, poses, strict=True))
+    first = {t: p for t, p in pairs if not is_synthetic_token(t)}
+    second_stage = {t: p for t, p in pairs if is_synthetic_token(t)}
     return {
         "team_name": info.team_name,
         "authors": list(info.authors),
@@ -112,19 +113,14 @@ def submission_dict(
         "institution": info.institution,
         "country / region": info.country,
         "first_stage_predictions": [trajectories(first)],
-        "second_stage_predictions": [trajectories(second_stage or {})],
+        "second_stage_predictions": [trajectories(second_stage)],
     }
 
 
-def submission_bytes(
-    tokens: list[str],
-    poses: np.ndarray,
-    info: SubmissionInfo,
-    second_stage: dict[str, np.ndarray] | None = None,
-) -> bytes:
+def submission_bytes(tokens: list[str], poses: np.ndarray, info: SubmissionInfo) -> bytes:
     """The pickle file's bytes (protocol 4)."""
     buffer = io.BytesIO()
-    _SubmissionPickler(buffer, protocol=4).dump(submission_dict(tokens, poses, info, second_stage))
+    _SubmissionPickler(buffer, protocol=4).dump(submission_dict(tokens, poses, info))
     return buffer.getvalue()
 
 

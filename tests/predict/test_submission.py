@@ -105,3 +105,10 @@ def test_layout_round_trip_and_restricted_reader() -> None:
     evil = pickle.dumps({"x": pickle.Pickler}, protocol=4)
     with pytest.raises(pickle.UnpicklingError, match="not allowed"):
         load_submission(evil)
+
+
+def test_synthetic_tokens_go_to_the_second_stage() -> None:
+    synthetic = "0123456789abcdef0"  # 17 hex: a navsim synthetic scene
+    sub = load_submission(submission_bytes(["tokA", synthetic], POSES, SubmissionInfo()))
+    assert list(sub["first_stage_predictions"][0]) == ["tokA"]
+    assert list(sub["second_stage_predictions"][0]) == [synthetic]
