@@ -18,6 +18,8 @@ from flowdrive_pipeline.synth.logs import LogIdentity, log_frames
 from flowdrive_pipeline.synth.map_layers import LOCATION_EPSG
 from flowdrive_pipeline.synth.rigs import default_camera_rigs
 from flowdrive_pipeline.synth.roads import MAP_VERSION
+from flowdrive_pipeline.synth.scenarios import ScenarioRates
+from flowdrive_pipeline.synth.tags import log_scene_tags
 from flowdrive_pipeline.synth.town import build_network
 from flowdrive_pipeline.synth.world import SimRecord, simulate_log
 from flowdrive_pipeline.workspace import Workspace
@@ -35,12 +37,13 @@ class LogJob:
     height: int
     cameras: tuple[str, ...]
     lidar: bool
+    scenarios: ScenarioRates = ScenarioRates()  # how often interactive scenarios are set up
 
 
 def simulate_job(job: LogJob) -> SimRecord:
     network = build_network(job.ident.map_location)
     rng = np.random.default_rng([job.ident.seed, job.ident.index])
-    return simulate_log(network, rng, job.frames)
+    return simulate_log(network, rng, job.frames, rates=job.scenarios)
 
 
 @cache
@@ -85,6 +88,7 @@ def generate_log(job: LogJob) -> dict[str, Any]:
             "log": job.ident.log_name,
             "split": job.data_split,
             "tokens": [f.token for f in done],
+            "scene_tags": log_scene_tags(done, build_network(job.ident.map_location)),
             "lane_changes": 0,
             "moving": float(np.mean([np.hypot(*f.ego.velocity) > 0.5 for f in done])),
         }
@@ -99,6 +103,9 @@ def generate_log(job: LogJob) -> dict[str, Any]:
         "log": job.ident.log_name,
         "split": job.data_split,
         "tokens": [f["token"] for f in frames],
+        # tags from the log as written and read back: what the data shows, not what was meant
+        "scene_tags": log_scene_tags(read_log(path), network),
+        "scenario_events": record.scenario_events,
         "lane_changes": record.lane_changes,
         "moving": float(np.mean(record.ego_speed > 0.5)),
     }
@@ -133,5 +140,3 @@ def write_splits(workspace: Workspace, summaries: list[dict[str, Any]]) -> dict[
         write_split(workspace_split_path(workspace, name), spec)
         counts[name] = len(tokens)
     return counts
-
-
