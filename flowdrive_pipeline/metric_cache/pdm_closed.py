@@ -150,7 +150,7 @@ def unroll_proposals(
     return poses
 
 
-def _internal_scores(
+def internal_scores(
     states: np.ndarray, cache: MetricCache, prep: ScenePrep
 ) -> tuple[np.ndarray, np.ndarray]:
     """PDMScorer.score_proposals' `pdm_score` (EC masked, /14) of (B, 41, 11) states, and the
@@ -189,6 +189,6 @@ def navsim_reference(
         ]
     )  # (15, 41, 3)
     states = simulate_lqr_bicycle(poses, initial_state_array(cache.ego_state))
-    scores, raw = _internal_scores(states, cache, forecast.scene_prep(prep, NUM_STEPS + 1))
+    scores, raw = internal_scores(states, cache, forecast.scene_prep(prep, NUM_STEPS + 1))
     best = int(np.argmax(scores))
     return poses[best], float(raw[best])

@@ -24,8 +24,9 @@ HEADING_TOLERANCE = np.pi / 4
 def route_lane_ids(map_api: MapAPI, roadblock_ids: tuple[int, ...]) -> np.ndarray:
     """(R,) sorted lane + lane-connector ids whose roadblock / roadblock connector is on the
     route (navsim/route.py's, in the metric cache's sorted order)."""
-    return np.asarray(sorted(int(i) for i in shared_route_lane_ids(map_api, roadblock_ids)),
-                      np.int64)
+    return np.asarray(
+        sorted(int(i) for i in shared_route_lane_ids(map_api, roadblock_ids)), np.int64
+    )
 
 
 def _baselines(map_api: MapAPI) -> dict[int, np.ndarray]:

@@ -1,4 +1,5 @@
-"""navsim-exact PDM-Closed proposals (metric_cache/pdm_closed.py) on a hand-built scene.
+"""navsim-exact PDM-Closed (metric_cache/pdm_closed.py) on hand-built scenes: its proposals
+and its internal scoring of them.
 
 The numbers are navsim v2.2's own: its `PDMObservation.update` + `PDMProposalManager` +
 `PDMGenerator.generate_proposals` (with nuplan-devkit, run unchanged outside this project) on
@@ -15,10 +16,18 @@ import shapely
 
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.metric_cache.builder import build_metric_cache
+from flowdrive_pipeline.metric_cache.cache import INTERSECTION, ROADBLOCK
 from flowdrive_pipeline.metric_cache.idm import target_velocities
-from flowdrive_pipeline.metric_cache.pdm_closed import LATERAL_OFFSETS, unroll_proposals
+from flowdrive_pipeline.metric_cache.pdm_closed import (
+    LATERAL_OFFSETS,
+    internal_scores,
+    unroll_proposals,
+)
 from flowdrive_pipeline.metric_cache.pdm_observation import Detections, ForecastObservation
 from flowdrive_pipeline.metric_cache.pdm_path import PDMPath
+from flowdrive_pipeline.metrics import geometry_ops as G
+from flowdrive_pipeline.metrics.scorer import ScenePrep
+from flowdrive_pipeline.metrics.simulation import initial_state_array, simulate_lqr_bicycle
 from tests.worlds.straight_road import SceneSpec, make_scene
 
 
@@ -115,3 +124,85 @@ def test_both_references_build_and_an_unknown_one_is_refused(road) -> None:
     assert step1 == pytest.approx(0.8, abs=1e-6)  # explicit Euler: 8 m/s x 0.1 s
     with pytest.raises(ConfigError, match="reference"):
         build_metric_cache(scene, road, reference="bogus")
+
+
+# --- PDM-Closed's internal scoring on its own forecast ----------------------------------------
+# navsim's PDMSimulator + PDMScorer.score_proposals (default config, no history) on its
+# generator's 15 proposals for the scene below, with a hand-built map: route lanes 1.75 m either
+# side of the three baselines, a left neighbour lane, roadblocks over both, an intersection over
+# the arc. Proposal 9 (the -1 m path, 100 % of the speed limit) wins.
+SCORING_EGO = np.array([22.3, 0.4, 0.05, 11.0, 0.1, 0.3, 0.0])
+SCORING_OBJECTS = [
+    ("vehicle", 48.0, 1.5, 0.3, 4.5, 1.9, 6.0, 1.5),  # a slower leader entering the arc
+    ("pedestrian", 37.0, -5.0, np.pi / 2, 0.6, 0.6, 0.0, 1.2),  # crossing from the right
+    ("vehicle", 33.0, -2.2, 0.0, 4.6, 2.0, 0.0, 0.0),  # parked at the right edge
+    ("bicycle", 14.0, 3.0, 0.0, 1.8, 0.6, 13.0, 0.0),  # overtaking on the left
+    ("generic_object", 52.0, 9.5, 0.0, 1.0, 1.0, 0.0, 0.0),
+]
+SCORING_RED_LIGHT = shapely.Polygon([(80.0, 40.0), (84.0, 40.5), (83.0, 45.5), (79.0, 45.0)])
+NAVSIM_PDM_SCORES = [
+    0.8993656018598042, 0.9413089179936263, 0.9848749318686084, 0.0, 0.0,
+    0.8968039907738155, 0.9368999891771557, 0.9771973468303129, 0.9845578057557708,
+    0.9850649449467266, 0.9012868485101956, 0.9441974153252889, 0.6306500913355235,
+    0.6414666108791097, 0.6428571428571429,
+]  # fmt: skip
+
+
+def _scoring_map(discrete: np.ndarray) -> ScenePrep:
+    def lane(points: np.ndarray, offset: float = 0.0) -> shapely.Geometry:
+        normal = np.stack([-np.sin(points[:, 2]), np.cos(points[:, 2])], 1)
+        line = shapely.LineString(points[:, :2] + offset * normal)
+        return line.buffer(1.75, cap_style="flat")
+
+    a, b, c = discrete[:41], discrete[41:71], discrete[71:]
+    lanes = np.array([lane(a), lane(b), lane(c), lane(a, 3.5), lane(c, 3.5)], dtype=object)
+    drivable = np.array(
+        [
+            shapely.unary_union([lanes[0], lanes[3]]).buffer(0.01),
+            shapely.unary_union([lanes[2], lanes[4]]).buffer(0.01),
+            lanes[1].buffer(4.0),
+        ],
+        dtype=object,
+    )
+    kinds = np.array([ROADBLOCK, ROADBLOCK, INTERSECTION], np.int8)
+    G.prepare_all(lanes)
+    G.prepare_all(drivable)
+    points = discrete[:, :2]
+    distinct = np.r_[True, np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6]
+    return ScenePrep(
+        corners=np.zeros((41, 0, 4, 2)),
+        centers=np.zeros((41, 0, 2)),
+        present=np.zeros((41, 0), bool),
+        radius=np.zeros(0),
+        inner_radius=np.zeros(0),
+        is_agent=np.zeros(0, bool),
+        stopped=np.zeros(0, bool),
+        intersections=drivable[kinds == INTERSECTION],
+        route_lanes=lanes[:3],
+        lane_polygons=lanes,
+        drivable=drivable,
+        drivable_kinds=kinds,
+        lane_on_route=np.array([True, True, True, False, False]),
+        centerline=G.Polyline(points[distinct]),
+    )
+
+
+def testinternal_scores_match_navsims_scorer_on_the_forecast() -> None:
+    detections = Detections(
+        boxes=np.array([o[1:6] for o in SCORING_OBJECTS]),
+        velocity=np.array([o[6:8] for o in SCORING_OBJECTS]),
+        names=np.array([o[0] for o in SCORING_OBJECTS]),
+    )
+    forecast = ForecastObservation.from_detections(
+        detections, SCORING_EGO[:3], np.array([SCORING_RED_LIGHT])
+    )
+    path = PDMPath(_discrete_centerline())
+    paths = [path] + [path.parallel(offset) for offset in LATERAL_OFFSETS]
+    poses = np.concatenate(
+        [unroll_proposals(p, SCORING_EGO, target_velocities(13.4), forecast) for p in paths]
+    )
+    states = simulate_lqr_bicycle(poses, initial_state_array(SCORING_EGO))
+    prep = forecast.scene_prep(_scoring_map(_discrete_centerline()), 41)
+    scores, _ = internal_scores(states, None, prep)
+    np.testing.assert_allclose(scores, NAVSIM_PDM_SCORES, rtol=0, atol=1e-9)
+    assert int(np.argmax(scores)) == 9
