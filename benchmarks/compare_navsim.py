@@ -97,15 +97,19 @@ def agreement_table(
 
 
 def worst_tokens(
-    ours: dict[str, dict[str, float]], theirs: dict[str, dict[str, float]], count: int
+    ours: dict[str, dict[str, float]],
+    theirs: dict[str, dict[str, float]],
+    count: int,
+    tolerance: float,
 ) -> list[str]:
+    """The `count` tokens with the largest EPDMS difference beyond the tolerance."""
     tokens = sorted(set(ours) & set(theirs))
     gap = sorted(tokens, key=lambda t: -abs(ours[t]["score"] - theirs[t]["score"]))[:count]
     return [
         f"  {t}: score {ours[t]['score']:.4f} vs {theirs[t]['score']:.4f}, "
         f"EP {ours[t]['ego_progress']:.4f} vs {theirs[t]['ego_progress']:.4f}"
         for t in gap
-        if abs(ours[t]["score"] - theirs[t]["score"]) > 0
+        if not _agree(ours[t]["score"], theirs[t]["score"], tolerance)
     ]
 
 
@@ -120,9 +124,9 @@ def main(argv: list[str] | None = None) -> None:
     if not set(ours) & set(theirs):
         sys.exit(f"{args.ours} and {args.navsim} share no token")
     print("\n".join(agreement_table(ours, theirs, args.tolerance)))
-    worst = worst_tokens(ours, theirs, args.worst)
+    worst = worst_tokens(ours, theirs, args.worst, args.tolerance)
+    print("largest EPDMS differences:" if worst else "EPDMS agrees on every joined token")
     if worst:
-        print("largest EPDMS differences:")
         print("\n".join(worst))
 
 
