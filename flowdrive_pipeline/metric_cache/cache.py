@@ -76,7 +76,9 @@ class MetricCache:
     drivable_polygons: np.ndarray  # (D,) shapely Polygons
     centerline: np.ndarray  # (P, 2) PDM-Closed route centerline
     pdm_trajectory: np.ndarray  # (41, 3) PDM-Closed reference rear-axle poses, 0..4 s
-    pdm_progress: float  # PDM-Closed raw progress x multiplier product (EP normaliser)
+    pdm_progress: float  # the chosen proposal's raw progress x multipliers as PDM-Closed scored
+    # it on its own forecast (informational: scoring recomputes the EP normaliser on the logged
+    # observation from pdm_trajectory, as navsim's pdm_score does)
 
     @property
     def on_route_lane_polygons(self) -> np.ndarray:

@@ -22,7 +22,6 @@ import numpy as np
 import shapely
 
 from flowdrive_pipeline.geometry import PACIFICA
-from flowdrive_pipeline.metric_cache.cache import TRACK_TYPES
 from flowdrive_pipeline.metrics import geometry_ops as G
 from flowdrive_pipeline.metrics.scorer import STOPPED_TRACK_SPEED, ScenePrep
 
@@ -139,8 +138,3 @@ class ForecastObservation:
             stopped=~self.is_agent | (self.speed <= STOPPED_TRACK_SPEED),
             red_polygons=[(p, np.ones(num_steps, bool)) for p in self.red_polygons],
         )
-
-
-def track_type_names(types: np.ndarray) -> np.ndarray:
-    """(N,) cache type indices -> gt_names."""
-    return np.asarray(TRACK_TYPES, dtype=object)[types].astype(str)

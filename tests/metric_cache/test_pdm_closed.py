@@ -187,7 +187,7 @@ def _scoring_map(discrete: np.ndarray) -> ScenePrep:
     )
 
 
-def testinternal_scores_match_navsims_scorer_on_the_forecast() -> None:
+def test_internal_scores_match_navsims_scorer_on_the_forecast() -> None:
     detections = Detections(
         boxes=np.array([o[1:6] for o in SCORING_OBJECTS]),
         velocity=np.array([o[6:8] for o in SCORING_OBJECTS]),
