@@ -118,8 +118,10 @@ def points_in_polygon(polygon: shapely.Geometry, xy: np.ndarray) -> np.ndarray:
 
 
 def prepare_all(polygons: np.ndarray) -> None:
-    for polygon in polygons:
-        shapely.prepare(polygon)
+    """Prepare (in place) every geometry of a (G,) object array; already prepared ones are
+    skipped by shapely, and scenes of a metric-cache shard share their map polygons."""
+    if len(polygons):
+        shapely.prepare(np.asarray(polygons, dtype=object))
 
 
 DENSE_QUERY_POINTS = 20_000  # queries larger than this use the resampled tree
