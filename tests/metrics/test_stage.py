@@ -15,6 +15,7 @@ from flowdrive_pipeline.cli import _register, app
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metrics.epdms import epdms
 from flowdrive_pipeline.metrics.stage import COLUMNS
+from flowdrive_pipeline.metrics.submetrics import METRICS
 from flowdrive_pipeline.predictions import SCHEMA, read_selected_lenient, write_predictions
 from flowdrive_pipeline.workspace import Workspace
 from tests.worlds.straight_road import SceneSpec, Track, constant_velocity_poses
@@ -62,10 +63,7 @@ def test_human_agent_end_to_end(cached: Workspace) -> None:
     rows = table.to_pylist()
     assert all(r["valid"] for r in rows) and all(r["nc"] == 1.0 and r["dac"] == 1.0 for r in rows)
     assert np.isnan(rows[0]["ec"]) and all(r["ec"] == 1.0 for r in rows[1:])
-    metrics = {
-        k: np.array([rows[1][k]])
-        for k in ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")
-    }
+    metrics = {k: np.array([rows[1][k]]) for k in METRICS}
     assert rows[1]["epdms"] == pytest.approx(float(epdms(metrics)[0]))
     header = (eval_dir / "tiny.csv").read_text().splitlines()[0].split(",")
     assert header[:3] == ["token", "valid", "no_at_fault_collisions"] and header[-1] == "score"
