@@ -119,16 +119,14 @@ def synthetic_token(*parts: object) -> str:
 def perturb_ego(world: WorldState, lateral: float, speed_factor: float) -> None:
     """Move the expert ego `lateral` m sideways and scale its speed; it then steers back to its
     lane like the end of a lane change (expert.py's quintic profile) over a long distance."""
-    fleet, expert = world.fleet, world.expert
-    offset, _ = expert.lateral()
+    fleet = world.fleet  # the ego's lateral manoeuvre state is fleet row 0 (traffic.py)
+    offset = float(tr.lateral_offsets(fleet)[0][0])
     fleet.v[0] = float(fleet.v[0]) * speed_factor
     if lateral == 0.0:
         return
-    expert.lc_offset = offset + lateral
-    expert.lc_travel = 0.0
-    expert.lc_length = max(RECOVERY_MIN_M, RECOVERY_TIME_S * float(fleet.v[0]))
-    if expert.lc_old_lane < 0:
-        expert.lc_old_lane = int(fleet.seg[0])
+    fleet.lat0[0] = offset + lateral
+    fleet.lat_travel[0] = 0.0
+    fleet.lat_length[0] = max(RECOVERY_MIN_M, RECOVERY_TIME_S * float(fleet.v[0]))
 
 
 def _retoken(
@@ -191,7 +189,7 @@ def generate_log_followups(job: FollowupJob) -> dict[str, Any]:
     started = time.perf_counter()
     network = build_network(job.log.ident.map_location)
     rng = np.random.default_rng([job.log.ident.seed, job.log.ident.index])  # generate.simulate_job
-    world = start_world(network, rng)
+    world = start_world(network, rng, rates=job.log.scenarios)
     step = 0
     warm = int(round(WorldParams().warmup_s / tr.DT))
     mapping = []

@@ -22,17 +22,22 @@ option = stage_options("synth-followups")
 def synth_followups(
     workspace: WorkspaceOption = Path("data"),
     split: Annotated[str | None, option("split", "Name of the two-stage split written.")] = None,
-    source_split: Annotated[str | None, option(
-        "source_split", "Split whose scenes become stage 1.")] = None,
-    groups_per_log: Annotated[int | None, option(
-        "groups_per_log", "Stage-1 now/prev groups per log.")] = None,
-    lateral_offsets: Annotated[str | None, option(
-        "lateral_offsets", "Comma-separated lateral offsets (m, left +).")] = None,
-    speed_factors: Annotated[str | None, option(
-        "speed_factors", "Comma-separated speed factors.")] = None,
+    source_split: Annotated[
+        str | None, option("source_split", "Split whose scenes become stage 1.")
+    ] = None,
+    groups_per_log: Annotated[
+        int | None, option("groups_per_log", "Stage-1 now/prev groups per log.")
+    ] = None,
+    lateral_offsets: Annotated[
+        str | None, option("lateral_offsets", "Comma-separated lateral offsets (m, left +).")
+    ] = None,
+    speed_factors: Annotated[
+        str | None, option("speed_factors", "Comma-separated speed factors.")
+    ] = None,
     workers: Annotated[int | None, option("workers", "Worker processes (0: all cores).")] = None,
-    max_failure_rate: Annotated[float | None, option(
-        "max_failure_rate", "Fail the stage above this share of failed logs.")] = None,
+    max_failure_rate: Annotated[
+        float | None, option("max_failure_rate", "Fail the stage above this share of logs.")
+    ] = None,
 ) -> None:
     """Render stage-2 follow-up scenes from the world and write the two-stage split."""
     config = config_from_flags(FollowupConfig, "synth-followups", locals())
