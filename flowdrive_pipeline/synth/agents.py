@@ -21,6 +21,7 @@ WALKER = -1  # `Pedestrians.crosswalk` codes below 0: sidewalk walker,
 JAYWALKER = -2  # a mid-block crosser (synth/scenarios.py decides when it walks),
 CROSSED = -3  # a jaywalker standing on the far side
 CAR_SIZE = (4.6, 1.9, 1.6)
+CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))  # fleet (l, w, h)
 STATIC_SIZES = {"traffic_cone": (0.4, 0.4, 0.7), "barrier": (0.6, 2.0, 1.0)}
 
 

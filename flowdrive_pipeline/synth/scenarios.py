@@ -31,7 +31,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flowdrive_pipeline.synth import traffic as tr
-from flowdrive_pipeline.synth.agents import CAR_SIZE, JAYWALKER, Pedestrians, StaticObjects
+from flowdrive_pipeline.synth.agents import (
+    CAR_DIMENSIONS,
+    CAR_SIZE,
+    JAYWALKER,
+    Pedestrians,
+    StaticObjects,
+)
 from flowdrive_pipeline.synth.expert import EGO_FRONT, Expert
 from flowdrive_pipeline.synth.polyline import Polyline, resample
 from flowdrive_pipeline.synth.roads import (
@@ -155,7 +161,6 @@ def lane_free(sim: SimState, occupied: dict, lane: int, s: float, clear: float =
 
 
 def _car_dims(rng: np.random.Generator) -> tuple[float, float, float]:
-    from flowdrive_pipeline.synth.world import CAR_DIMENSIONS
 
     return CAR_DIMENSIONS[int(rng.integers(len(CAR_DIMENSIONS)))]
 

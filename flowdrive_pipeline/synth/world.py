@@ -16,6 +16,7 @@ import numpy as np
 from flowdrive_pipeline.synth import expert as ex
 from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.agents import (
+    CAR_DIMENSIONS,
     PEDESTRIAN_SIZE,
     STATIC_SIZES,
     WALKER,
@@ -36,7 +37,6 @@ from flowdrive_pipeline.synth.scenarios import (
 from flowdrive_pipeline.synth.signals import SignalPlan, signal_plans
 
 STEPS_PER_FRAME = 5  # 10 Hz simulation, 2 Hz log
-CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
 
 
 @dataclass(frozen=True)
