@@ -31,13 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flowdrive_pipeline.synth import traffic as tr
-from flowdrive_pipeline.synth.agents import (
-    CAR_DIMENSIONS,
-    CAR_SIZE,
-    JAYWALKER,
-    Pedestrians,
-    StaticObjects,
-)
+from flowdrive_pipeline.synth.agents import CAR_SIZE, JAYWALKER, Pedestrians, StaticObjects
 from flowdrive_pipeline.synth.expert import EGO_FRONT, Expert
 from flowdrive_pipeline.synth.polyline import Polyline, resample
 from flowdrive_pipeline.synth.roads import (
@@ -57,6 +51,9 @@ COOLDOWN = 6.0  # s between two scenarios of one kind
 STRIP_OFFSET = LANE_WIDTH / 2 + PARKING_WIDTH / 2  # outer lane centre -> parking strip centre
 START_SHARE = 0.6  # logs that start with a cut-in or lead-brake car near the ego
 KINDS = ("cut_in", "lead_brake", "jaywalker", "blocked_lane", "carpark_exit")
+
+# (length, width, height) m of the parked and moving cars the world spawns
+CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
 
 
 @dataclass(frozen=True)
@@ -161,7 +158,6 @@ def lane_free(sim: SimState, occupied: dict, lane: int, s: float, clear: float =
 
 
 def _car_dims(rng: np.random.Generator) -> tuple[float, float, float]:
-
     return CAR_DIMENSIONS[int(rng.integers(len(CAR_DIMENSIONS)))]
 
 

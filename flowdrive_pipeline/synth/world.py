@@ -16,7 +16,6 @@ import numpy as np
 from flowdrive_pipeline.synth import expert as ex
 from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.agents import (
-    CAR_DIMENSIONS,
     PEDESTRIAN_SIZE,
     STATIC_SIZES,
     WALKER,
@@ -28,6 +27,7 @@ from flowdrive_pipeline.synth.agents import (
 )
 from flowdrive_pipeline.synth.roads import RoadNetwork
 from flowdrive_pipeline.synth.scenarios import (
+    CAR_DIMENSIONS,
     ScenarioRates,
     SimState,
     blocked_lanes,
@@ -37,8 +37,6 @@ from flowdrive_pipeline.synth.scenarios import (
 from flowdrive_pipeline.synth.signals import SignalPlan, signal_plans
 
 STEPS_PER_FRAME = 5  # 10 Hz simulation, 2 Hz log
-
-
 @dataclass(frozen=True)
 class WorldParams:
     warmup_s: float = 6.0
