@@ -54,6 +54,7 @@ class StageScore:
     metrics: dict[str, float] = field(default_factory=dict)  # METRICS + epdms
     endpoint: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))  # global xy
     start: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))  # rear axle xy
+    heading: float = float("nan")  # of the ego at the start (figures)
     states: np.ndarray | None = None  # (41, 11) the agent's simulated states (EC)
 
     def value(self, column: str) -> float:
@@ -86,7 +87,8 @@ def score_stage(
     """A valid StageScore without EC (set per pair by `pair_comfort`)."""
     metrics, states = reactive_metrics(cache, map_api, poses, human_filter)
     endpoint = local_to_global(np.asarray(poses[-1:], np.float64), cache.ego_state[:3])[0, :2]
-    return StageScore(cache.token, True, "", metrics, endpoint, cache.ego_state[:2].copy(), states)
+    start, heading = cache.ego_state[:2].copy(), float(cache.ego_state[2])
+    return StageScore(cache.token, True, "", metrics, endpoint, start, heading, states)
 
 
 def pair_comfort(now: StageScore, prev: StageScore) -> None:

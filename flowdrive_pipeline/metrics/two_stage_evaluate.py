@@ -12,7 +12,8 @@ Outputs beside the run (`eval/`), as the one-stage evaluation:
   `_stage_two`, `_combined`; the EPDMS is the combined row's score), kept out of the per-token
   table (DESIGN.md);
 - `<split>_groups.parquet`: per group g_now, g_prev and the group score of every column (what
-  the report's bootstrap resamples); `<split>_summary.json`.
+  the report's bootstrap resamples); `<split>_summary.json`; `<split>_weights.png` (endpoints
+  against follow-up starts, metrics/two_stage_figure.py).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from flowdrive_pipeline.metrics.two_stage import (
     score_stage,
     two_stage_summary,
 )
+from flowdrive_pipeline.metrics.two_stage_figure import plot_weights
 from flowdrive_pipeline.navsim.splits import SplitSpec, TwoStageGroup
 from flowdrive_pipeline.parallel import check_failure_rate, run_items
 from flowdrive_pipeline.predictions import read_selected_lenient
@@ -207,6 +209,7 @@ def evaluate_two_stage(
         num_invalid=int(sum(not r["valid"] for r in rows)),
     )  # fmt: skip
     write_two_stage_outputs(groups, summary, eval_dir, spec.name)
+    plot_weights(eval_dir / f"{spec.name}_weights.png", groups, "plan")
     return summary
 
 

@@ -74,3 +74,13 @@ def test_an_invalid_follow_up_makes_its_group_nan_and_it_is_left_out() -> None:
     ok = aggregate_group(_row("c", 0.6), _row("d", 0.6), bad[1:], bad[1:])
     summary = two_stage_summary([broken, ok])
     assert summary["epdms"] == pytest.approx(0.6) and summary["num_valid_groups"] == 1
+
+
+def test_weights_figure_is_written(tmp_path) -> None:
+    from flowdrive_pipeline.metrics.two_stage_figure import plot_weights
+
+    starts = [(10.0, 0.0), (10.0, 1.0), (10.0, -1.0), (9.0, 0.0), (11.0, 0.0)]
+    rows = [_row(f"n{i}", 0.9, start=s) for i, s in enumerate(starts)]
+    group = aggregate_group(_row("now", 1.0, endpoint=(10.0, 0.2)), _row("prev", 1.0), rows, rows)
+    plot_weights(tmp_path / "w.png", [group], "plan")
+    assert (tmp_path / "w.png").read_bytes()[:4] == b"\x89PNG"
