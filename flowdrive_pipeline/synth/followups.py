@@ -41,9 +41,9 @@ from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.generate import LogJob, write_sensors
 from flowdrive_pipeline.synth.logs import annotations, camera_entries, log_frames
 from flowdrive_pipeline.synth.rigs import default_camera_rigs
-from flowdrive_pipeline.synth.roads import build_network
 from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs
 from flowdrive_pipeline.synth.synthetic_pickles import scene_pickle
+from flowdrive_pipeline.synth.town import build_network
 from flowdrive_pipeline.synth.world import (
     STEPS_PER_FRAME,
     WorldParams,
@@ -119,31 +119,24 @@ def synthetic_token(*parts: object) -> str:
 def perturb_ego(world: WorldState, lateral: float, speed_factor: float) -> None:
     """Move the expert ego `lateral` m sideways and scale its speed; it then steers back to its
     lane like the end of a lane change (expert.py's quintic profile) over a long distance."""
-    fleet, expert = world.fleet, world.expert
-    offset, _ = expert.lateral()
+    fleet = world.fleet  # the ego's lateral manoeuvre state is fleet row 0 (traffic.py)
+    offset = float(tr.lateral_offsets(fleet)[0][0])
     fleet.v[0] = float(fleet.v[0]) * speed_factor
     if lateral == 0.0:
         return
-    expert.lc_offset = offset + lateral
-    expert.lc_travel = 0.0
-    expert.lc_length = max(RECOVERY_MIN_M, RECOVERY_TIME_S * float(fleet.v[0]))
-    if expert.lc_old_lane < 0:
-        expert.lc_old_lane = int(fleet.seg[0])
+    fleet.lat0[0] = offset + lateral
+    fleet.lat_travel[0] = 0.0
+    fleet.lat_length[0] = max(RECOVERY_MIN_M, RECOVERY_TIME_S * float(fleet.v[0]))
 
 
 def _retoken(
-    frames: list[dict[str, Any]],
-    record: Any,
-    job: LogJob,
-    group: Group,
-    perturbation: tuple[float, float],
+    frames: list[dict[str, Any]], record: Any, job: LogJob, group: Group, branch: int
 ) -> None:
     """Give the branch frames 17-hex tokens, times after the group's now frame, and sensor
     paths (history frames only) under the synthetic sensor folder."""
     log = job.ident.log_name
     rigs = default_camera_rigs(job.width, job.height)
-    lateral, speed = perturbation
-    tokens = [synthetic_token(log, group.now_token, lateral, speed, j) for j in range(len(frames))]
+    tokens = [synthetic_token(log, group.now_token, branch, j) for j in range(len(frames))]
     for j, frame in enumerate(frames):
         frame["token"] = tokens[j]
         frame["timestamp"] = group.now_timestamp + int(round((FORK_OFFSET_S + 0.5 * j) * 1e6))
@@ -171,7 +164,7 @@ def write_branch(
     record = record_world(world, network, fork_step, BRANCH_FRAMES, WorldParams().tail_s)
     rigs = default_camera_rigs(job.log.width, job.log.height)
     frames = log_frames(record, network, job.log.ident, rigs, job.log.lidar)
-    _retoken(frames, record, job.log, group, job.perturbations[branch])
+    _retoken(frames, record, job.log, group, branch)
     sensor_job = dataclasses.replace(job.log, data_split=SYNTHETIC_NAME)
     head = dataclasses.replace(record, snapshots=record.snapshots[:SENSOR_FRAMES])
     write_sensors(sensor_job, head, frames[:SENSOR_FRAMES])
@@ -196,7 +189,7 @@ def generate_log_followups(job: FollowupJob) -> dict[str, Any]:
     started = time.perf_counter()
     network = build_network(job.log.ident.map_location)
     rng = np.random.default_rng([job.log.ident.seed, job.log.ident.index])  # generate.simulate_job
-    world = start_world(network, rng)
+    world = start_world(network, rng, rates=job.log.scenarios)
     step = 0
     warm = int(round(WorldParams().warmup_s / tr.DT))
     mapping = []
