@@ -130,13 +130,19 @@ def perturb_ego(world: WorldState, lateral: float, speed_factor: float) -> None:
 
 
 def _retoken(
-    frames: list[dict[str, Any]], record: Any, job: LogJob, group: Group, branch: int
+    frames: list[dict[str, Any]],
+    record: Any,
+    job: LogJob,
+    group: Group,
+    perturbation: tuple[float, float],
 ) -> None:
-    """Give the branch frames 17-hex tokens, times after the group's now frame, and sensor
-    paths (history frames only) under the synthetic sensor folder."""
+    """Give the branch frames 17-hex tokens (naming the perturbation, so other offsets never
+    reuse a cache), times after the group's now frame, and sensor paths (history frames only)
+    under the synthetic sensor folder."""
     log = job.ident.log_name
     rigs = default_camera_rigs(job.width, job.height)
-    tokens = [synthetic_token(log, group.now_token, branch, j) for j in range(len(frames))]
+    lateral, speed = perturbation
+    tokens = [synthetic_token(log, group.now_token, lateral, speed, j) for j in range(len(frames))]
     for j, frame in enumerate(frames):
         frame["token"] = tokens[j]
         frame["timestamp"] = group.now_timestamp + int(round((FORK_OFFSET_S + 0.5 * j) * 1e6))
@@ -164,7 +170,7 @@ def write_branch(
     record = record_world(world, network, fork_step, BRANCH_FRAMES, WorldParams().tail_s)
     rigs = default_camera_rigs(job.log.width, job.log.height)
     frames = log_frames(record, network, job.log.ident, rigs, job.log.lidar)
-    _retoken(frames, record, job.log, group, branch)
+    _retoken(frames, record, job.log, group, job.perturbations[branch])
     sensor_job = dataclasses.replace(job.log, data_split=SYNTHETIC_NAME)
     head = dataclasses.replace(record, snapshots=record.snapshots[:SENSOR_FRAMES])
     write_sensors(sensor_job, head, frames[:SENSOR_FRAMES])
