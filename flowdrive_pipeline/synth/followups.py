@@ -34,6 +34,7 @@ from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
 from flowdrive_pipeline.navsim.logs import read_log
+from flowdrive_pipeline.navsim.scenarios import read_scenario_tags
 from flowdrive_pipeline.navsim.splits import SplitSpec, load_split, workspace_split_path
 from flowdrive_pipeline.navsim.splits import write_split as write_split_toml
 from flowdrive_pipeline.parallel import check_failure_rate, run_items
@@ -63,6 +64,7 @@ BRANCH_FRAMES = 13  # t_now + 2.0 .. 8.0 s: syn_now's 4 history + 8 future frame
 SENSOR_FRAMES = 5  # branch frames with sensors: the history frames of both scenes (2.0-4.0 s)
 NUM_HISTORY, NUM_FUTURE = 4, 8  # navhard_two_stage scene filter
 RECOVERY_MIN_M, RECOVERY_TIME_S = 40.0, 6.0  # the expert steers back over max(40 m, 6 s)
+PLAIN_TAGS = frozenset({"cruise", "stop"})  # scenario tags of scenes where nothing happens
 
 
 @dataclass
@@ -225,26 +227,44 @@ def world_config(workspace: Workspace) -> SynthConfig:
     return SynthConfig(**{k: v for k, v in manifest.params.items() if k in known})
 
 
-def select_groups(tokens: tuple[str, ...], log_tokens: tuple[str, ...], count: int) -> list[int]:
-    """Frame indices of up to `count` stage-1 "now" frames, evenly spread over the log: the
-    frame and its predecessor (0.5 s earlier) must both be scenes of the source split, and the
-    log must hold the 8 future frames of navhard's scene filter."""
+def _spread(candidates: list[int], count: int) -> list[int]:
+    """Up to `count` of `candidates`, evenly spaced (first and last included)."""
+    if not candidates or count <= 0:
+        return []
+    picks = np.linspace(0, len(candidates) - 1, min(count, len(candidates)))
+    return sorted({candidates[int(round(p))] for p in picks})
+
+
+def select_groups(
+    tokens: tuple[str, ...],
+    log_tokens: tuple[str, ...],
+    count: int,
+    interesting: frozenset[str] = frozenset(),
+) -> list[int]:
+    """Frame indices of up to `count` stage-1 "now" frames: the frame and its predecessor
+    (0.5 s earlier) must both be scenes of the source split, and the log must hold the 8
+    future frames of navhard's scene filter. navhard is filtered towards interesting scenes
+    (navsim docs/splits.md): frames tagged with a scenario (`interesting`) come first, spread
+    over the log, then untagged ones fill the rest."""
     listed = set(tokens)
     candidates = [
         f
         for f in range(1, len(log_tokens) - NUM_FUTURE)
         if log_tokens[f] in listed and log_tokens[f - 1] in listed
     ]
-    if not candidates:
-        return []
-    picks = np.linspace(0, len(candidates) - 1, min(count, len(candidates)))
-    return sorted({candidates[int(round(p))] for p in picks})
+    tagged = _spread([f for f in candidates if log_tokens[f] in interesting], count)
+    rest = [f for f in candidates if f not in tagged]
+    return sorted(tagged + _spread(rest, count - len(tagged)))
 
 
 def followup_jobs(workspace: Workspace, config: FollowupConfig) -> list[FollowupJob]:
     """One job per log of the source split that has at least one group."""
     source = load_split(config.source_split, workspace)
     world = world_config(workspace)
+    # scenes with a scenario beyond plain driving (navsim/scenarios.py; none on real data)
+    interesting = frozenset(
+        t for t, tags in read_scenario_tags(workspace).items() if set(tags) - PLAIN_TAGS
+    )
     jobs = []
     for log_job in log_jobs(workspace, world):
         if log_job.data_split != source.data_split:
@@ -256,7 +276,9 @@ def followup_jobs(workspace: Workspace, config: FollowupConfig) -> list[Followup
         log_tokens = tuple(f.token for f in frames)
         groups = tuple(
             Group(f, log_tokens[f], log_tokens[f - 1], frames[f].timestamp, log_tokens)
-            for f in select_groups(source.tokens or log_tokens, log_tokens, config.groups_per_log)
+            for f in select_groups(
+                source.tokens or log_tokens, log_tokens, config.groups_per_log, interesting
+            )
         )
         if groups:
             jobs.append(FollowupJob(log_job, groups, config.perturbations))

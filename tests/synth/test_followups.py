@@ -88,6 +88,9 @@ def test_groups_need_a_predecessor_scene_and_eight_future_frames() -> None:
     listed = log[3:10]
     assert select_groups(listed, log, 3) == [4, 6, 9]
     assert select_groups(("t5",), log, 2) == []
+    # navhard-like: scenario-tagged frames first, the rest spread over what is left
+    assert select_groups(listed, log, 2, frozenset({"t7", "t8"})) == [7, 8]
+    assert select_groups(listed, log, 3, frozenset({"t7"})) == [4, 7, 9]
 
 
 def test_follow_up_count_must_be_navhards() -> None:
