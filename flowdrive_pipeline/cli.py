@@ -38,7 +38,10 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("evaluate", "flowdrive_pipeline.metrics.command", "evaluate"),
     ("score-vocab", "flowdrive_pipeline.metrics.command", "score_vocab"),
     ("report", "flowdrive_pipeline.report.command", "report"),
-    ("sweep", "flowdrive_pipeline.report.command", "sweep"),
+    ("compare", "flowdrive_pipeline.report.command", "compare"),
+    ("sweep", "flowdrive_pipeline.experiments.command", "sweep"),
+    ("run", "flowdrive_pipeline.experiments.command", "run"),
+    ("status", "flowdrive_pipeline.experiments.command", "status"),
 )
 # The sweep's grid flags take several values each (`--sigma 10 20 40`), parsed by the command.
 EXTRA_ARGS_COMMANDS = {"sweep"}

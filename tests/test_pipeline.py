@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flowdrive_pipeline import cli
-from flowdrive_pipeline.report.tables import run_scores
+from flowdrive_pipeline.report.stats import load_token_scores
 
 pytestmark = pytest.mark.slow
 
@@ -35,17 +35,18 @@ def test_synth_to_report(tmp_path: Path) -> None:
         "--config",
         "manifests/experiments/ego-mlp.toml",
         "--run",
-        "ego-mlp",
+        "ego-mlp-s0",  # the report's learned rows are <run>-s<seed>
         "--batch-size",
         "4",
     ]
     assert "steps" in flowdrive("train", *w, *config, "--epochs", "1")
     assert "up to date" in flowdrive("train", *w, *config, "--epochs", "1")
-    flowdrive("predict", *w, "--run", "ego-mlp", "--split", "navtest")
-    flowdrive("evaluate", *w, "--run", "ego-mlp", "--split", "navtest", "--workers", "1")
+    flowdrive("predict", *w, "--run", "ego-mlp-s0", "--split", "navtest")
+    flowdrive("evaluate", *w, "--run", "ego-mlp-s0", "--split", "navtest", "--workers", "1")
     report = flowdrive("report", *w, "--table", "main")
-    assert "| Human agent | 100.0 |" in report
-    assert "| Ego status MLP |" in report and "13/13" in report
-    human = run_scores(tmp_path / "data" / "runs" / "human" / "eval" / "navtest.parquet")
-    assert human.means["epdms"] > 0.85 and human.valid == 13
+    assert "| Human agent | 100.0 [100.0, 100.0] |" in report
+    assert "| Ego status MLP |" in report and "| agent | 13 |" in report
+    assert "TransFuser: missing transfuser-s0" in report  # named, not a silent "-"
+    human = load_token_scores(tmp_path / "data" / "runs" / "human" / "eval" / "navtest.parquet")
+    assert human.mean("epdms") > 0.85 and human.valid.sum() == 13
     assert (tmp_path / "data" / "reports" / "main" / "main.png").exists()

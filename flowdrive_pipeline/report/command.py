@@ -1,15 +1,29 @@
-"""CLI of the report stage: `flowdrive report` (and `flowdrive sweep`)."""
+"""CLI of the report stage: `flowdrive report` and `flowdrive compare`."""
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from flowdrive_pipeline.cli_common import WorkspaceOption
-from flowdrive_pipeline.report import report as report_stage
+from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.workspace import Workspace
+
+
+def _seeds(text: str | None) -> list[int] | None:
+    if not text:
+        return None
+    try:
+        return [int(s) for s in text.replace(" ", ",").split(",") if s]
+    except ValueError as exc:
+        raise ConfigError(f"--seeds takes integers separated by commas, got {text!r}") from exc
+
+
+SeedsOption = Annotated[
+    str | None,
+    typer.Option("--seeds", help="Seeds of learned runs, e.g. 0,1,2 (runs <run>-s<seed>)."),
+]
 
 
 def report(
@@ -19,30 +33,25 @@ def report(
         list[str] | None, typer.Option(help="Table(s) from manifests/experiments/tables.toml.")
     ] = None,
     split: Annotated[str | None, typer.Option(help="Override every table's split.")] = None,
+    seeds: SeedsOption = None,
+    sweep: Annotated[
+        str | None, typer.Option(help="Sweep (data/sweeps/<name>/) of the sweep table.")
+    ] = None,
 ) -> None:
-    """Paper-style EPDMS tables (.md, .tex, .csv) and figures (.png) from evaluated runs."""
-    report_stage.main(Workspace.at(workspace), name, table, split)
+    """Paper-style EPDMS tables with 95 % CIs (.md, .tex, .csv) and figures (.png)."""
+    from flowdrive_pipeline.report import report as report_stage
+
+    report_stage.main(Workspace.at(workspace), name, table, split, _seeds(seeds), sweep)
 
 
-def sweep(
-    ctx: typer.Context,
-    config: Annotated[
-        Path, typer.Option("--config", help="Experiment trained at every grid point.")
-    ] = Path("manifests/experiments/tiny.toml"),
-    train_split: Annotated[str, typer.Option(help="Split to train on.")] = "navtrain",
-    test_split: Annotated[str, typer.Option(help="Split to predict and score.")] = "navtest",
-    epochs: Annotated[int | None, typer.Option(help="Override the experiment's epochs.")] = None,
+def compare(
+    run_a: Annotated[str, typer.Argument(help="Run(s) A: NAME, NAME1,NAME2 or a glob.")],
+    run_b: Annotated[str, typer.Argument(help="Run(s) B, the same forms.")],
+    split: Annotated[str, typer.Option(help="Evaluated split.")] = "navtest",
+    seeds: SeedsOption = None,
     workspace: WorkspaceOption = Workspace.at().root,
 ) -> None:
-    """The flow-field parameter sweep (FlowDrive Table 3).
+    """Paired per-scene difference A - B of EPDMS and each sub-metric, bootstrap 95 % CI."""
+    from flowdrive_pipeline.report.compare import main as compare_main
 
-    Grid flags take one or more values: --sigma 10 20 40 --eta 1 0.5 --k-lat 1 --k-lon 10;
-    parameters not given keep the paper's best setting. Every grid point runs fields, train,
-    predict and evaluate as run `sweep-<point>`; the table goes to data/reports/sweep/.
-    """
-    from flowdrive_pipeline.report.grid import parse_grid
-    from flowdrive_pipeline.report.sweep import SweepPlan, run_sweep
-
-    grid = parse_grid(list(ctx.args))
-    plan = SweepPlan(config, train_split, test_split, epochs)
-    print(run_sweep(Workspace.at(workspace), plan, grid))
+    typer.echo(compare_main(Workspace.at(workspace), run_a, run_b, split, _seeds(seeds)))

@@ -1,10 +1,11 @@
-"""Paper-style EPDMS tables (FlowDrive Tables 1-3) from runs' evaluation parquets.
+"""Paper-style EPDMS tables (FlowDrive Tables 1-3) from runs' per-token evaluations.
 
-A table is declared in `manifests/experiments/tables.toml`: a title, a split, and rows that each
-name a run (`data/runs/<run>/eval/<split>.parquet`) and a label, optionally with extra columns
-(e.g. the ablation switches or the sweep's sigma/eta). Values are means over valid tokens, as
-navsim's `average_all_frames` row (NaN skipped; EC is NaN for frames without a predecessor),
-shown x100 like the paper.
+A table is declared in `manifests/experiments/tables.toml`: a title, a split, rows that each name
+a run and a label (a baseline agent has `agent = ...` and no seeds; a learned row is trained
+once per seed as `<run>-s<seed>`), and optionally a `reference` row. Each cell is the
+seed-averaged navsim per-token mean with a bootstrap 95 % CI over scenes (report/stats.py),
+shown x100 like the paper; rows other than the reference also get the paired difference to it.
+A run that is missing is named, never shown as an anonymous "-".
 """
 
 from __future__ import annotations
@@ -13,24 +14,35 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-import pyarrow.parquet as pq
-
-from flowdrive_pipeline.errors import ConfigError, DataError
+from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.experiments.actions import seeded_run
+from flowdrive_pipeline.report.sources import load_scores
+from flowdrive_pipeline.report.stats import (
+    METRICS,
+    Estimate,
+    TokenScores,
+    paired_difference,
+    per_seed_means,
+    summarize,
+)
 from flowdrive_pipeline.workspace import EXPERIMENTS_DIR, Workspace
 
-METRICS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec", "epdms")
 HEADERS = {
-    "nc": "NC", "dac": "DAC", "ddc": "DDC", "tlc": "TL", "ep": "EP", "ttc": "TTC",
+    "nc": "NC", "dac": "DAC", "ddc": "DDC", "tlc": "TLC", "ep": "EP", "ttc": "TTC",
     "lk": "LK", "hc": "HC", "ec": "EC", "epdms": "EPDMS",
 }  # fmt: skip
 
 
 @dataclass(frozen=True)
 class TableRow:
-    run: str
+    run: str  # base run name (learned: seeds add -s<seed>) or the agent's run folder
     label: str
     extra: dict[str, str] = field(default_factory=dict)
+    agent: bool = False  # a baseline agent: one run, no seeds
+    oracle: bool = False  # privileged (human, PDM-Closed): shown, never ranked best
+
+    def runs(self, seeds: list[int]) -> list[str]:
+        return [self.run] if self.agent else [seeded_run(self.run, s) for s in seeds]
 
 
 @dataclass(frozen=True)
@@ -40,15 +52,31 @@ class TableSpec:
     split: str
     rows: tuple[TableRow, ...]
     extra_columns: tuple[str, ...] = ()
+    reference: str | None = None  # run of the row the others are compared with
+    source: str = "eval"  # score source (report/sources.py)
 
 
-@dataclass(frozen=True)
-class RunScores:
-    """Mean sub-metrics of one run on one split, plus how many tokens were valid."""
+@dataclass
+class RowResult:
+    row: TableRow
+    runs: list[str]  # the runs found
+    missing: list[str]  # the runs named by the row that have no evaluation
+    scores: list[TokenScores]
+    estimates: dict[str, Estimate] = field(default_factory=dict)
+    per_seed: dict[str, list[float]] = field(default_factory=dict)
+    difference: dict[str, Estimate] = field(default_factory=dict)  # vs the reference row
 
-    means: dict[str, float]
-    valid: int
-    total: int
+    @property
+    def available(self) -> bool:
+        return bool(self.scores)
+
+
+def _row(raw: dict, extra_columns: tuple[str, ...]) -> TableRow:
+    return TableRow(
+        run=raw["run"], label=raw.get("label", raw["run"]),
+        extra={c: str(raw.get(c, "")) for c in extra_columns},
+        agent="agent" in raw, oracle=bool(raw.get("oracle", False)),
+    )  # fmt: skip
 
 
 def load_table_specs(path: Path = EXPERIMENTS_DIR / "tables.toml") -> dict[str, TableSpec]:
@@ -59,82 +87,51 @@ def load_table_specs(path: Path = EXPERIMENTS_DIR / "tables.toml") -> dict[str, 
         raise ConfigError(f"{path}: cannot read table definitions ({exc})") from exc
     specs = {}
     for name, table in raw.get("tables", {}).items():
-        extra_columns = tuple(table.get("extra_columns", ()))
-        rows = tuple(
-            TableRow(
-                run=row["run"],
-                label=row.get("label", row["run"]),
-                extra={c: str(row.get(c, "")) for c in extra_columns},
-            )
-            for row in table.get("rows", [])
-        )
-        specs[name] = TableSpec(name, table.get("title", name), table.get("split", "navtest"), rows,
-                                extra_columns)  # fmt: skip
+        extra = tuple(table.get("extra_columns", ()))
+        rows = tuple(_row(row, extra) for row in table.get("rows", []))
+        specs[name] = TableSpec(name, table.get("title", name), table.get("split", "navtest"),
+                                rows, extra, table.get("reference"),
+                                table.get("source", "eval"))  # fmt: skip
     return specs
 
 
-def run_scores(eval_parquet: Path) -> RunScores:
-    """Means over the valid tokens of an evaluation parquet (DESIGN.md evaluation contract)."""
-    if not eval_parquet.exists():
-        raise DataError(eval_parquet, "evaluation not found: run `flowdrive evaluate` first")
-    table = pq.read_table(eval_parquet)
-    valid = table.column("valid").to_numpy(zero_copy_only=False).astype(bool)
-    means = {}
-    for metric in METRICS:
-        values = table.column(metric).to_numpy(zero_copy_only=False).astype(np.float64)[valid]
-        finite = values[np.isfinite(values)]
-        means[metric] = float(finite.mean()) if finite.size else float("nan")
-    return RunScores(means, int(valid.sum()), len(valid))
+def default_seeds(path: Path = EXPERIMENTS_DIR / "tables.toml") -> list[int]:
+    with open(path, "rb") as f:
+        return list(tomllib.load(f).get("seeds", [0]))
 
 
-def collect(spec: TableSpec, workspace: Workspace) -> list[tuple[TableRow, RunScores | None]]:
-    """Scores of every row whose run has been evaluated; missing runs give None (shown as -)."""
-    rows = []
+def collect(spec: TableSpec, ws: Workspace, seeds: list[int]) -> list[RowResult]:
+    """Every row's estimates (and differences to the reference row) from the runs found."""
+    results = []
     for row in spec.rows:
-        path = workspace.run_dir(row.run) / "eval" / f"{spec.split}.parquet"
-        rows.append((row, run_scores(path) if path.exists() else None))
-    return rows
+        named = row.runs(seeds)
+        loaded = {run: load_scores(spec.source, ws, run, spec.split) for run in named}
+        found = [run for run in named if loaded[run] is not None]
+        result = RowResult(row, found, [r for r in named if loaded[r] is None],
+                           [loaded[r] for r in found])  # fmt: skip
+        if result.available:
+            result.estimates = summarize(result.scores)
+            result.per_seed = {m: per_seed_means(result.scores, m) for m in METRICS}
+        results.append(result)
+    reference = next((r for r in results if r.row.run == spec.reference), None)
+    if reference is not None and reference.available:
+        for result in results:
+            if result is not reference and result.available:
+                result.difference = paired_difference(result.scores, reference.scores)
+    return results
 
 
-def _cells(scores: RunScores | None) -> list[str]:
-    if scores is None:
-        return ["-"] * len(METRICS)
-    return ["-" if np.isnan(scores.means[m]) else f"{100 * scores.means[m]:.1f}" for m in METRICS]
-
-
-def to_markdown(spec: TableSpec, rows: list[tuple[TableRow, RunScores | None]]) -> str:
-    header = ["Method", *spec.extra_columns, *(HEADERS[m] + " ↑" for m in METRICS), "valid"]
-    lines = [f"**{spec.title}** (split `{spec.split}`)", "", "| " + " | ".join(header) + " |"]
-    lines.append("|" + "---|" * len(header))
-    for row, scores in rows:
-        count = "-" if scores is None else f"{scores.valid}/{scores.total}"
-        cells = [row.label, *(row.extra[c] for c in spec.extra_columns), *_cells(scores), count]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def to_latex(spec: TableSpec, rows: list[tuple[TableRow, RunScores | None]]) -> str:
-    columns = "l" + "c" * (len(spec.extra_columns) + len(METRICS))
-    header = ["Method", *spec.extra_columns, *(HEADERS[m] for m in METRICS)]
-    body = [
-        " & ".join([row.label, *(row.extra[c] for c in spec.extra_columns), *_cells(s)]) + r" \\"
-        for row, s in rows
-    ]
-    return "\n".join(
-        [
-            r"\begin{table}[t]", r"\centering", rf"\caption{{{spec.title}}}",
-            rf"\begin{{tabular}}{{{columns}}}", r"\toprule", " & ".join(header) + r" \\",
-            r"\midrule", *body, r"\bottomrule", r"\end{tabular}", r"\end{table}", "",
-        ]
-    )  # fmt: skip
-
-
-def to_csv(spec: TableSpec, rows: list[tuple[TableRow, RunScores | None]]) -> str:
-    header = ["method", "run", *spec.extra_columns, *METRICS, "valid", "total"]
-    lines = [",".join(header)]
-    for row, scores in rows:
-        values = ["" if scores is None else f"{scores.means[m]:.6f}" for m in METRICS]
-        counts = ["", ""] if scores is None else [str(scores.valid), str(scores.total)]
-        extra = [row.extra[c] for c in spec.extra_columns]
-        lines.append(",".join([row.label, row.run, *extra, *values, *counts]))
-    return "\n".join(lines) + "\n"
+def ranks(results: list[RowResult], metric: str) -> dict[int, int]:
+    """Row index -> 1 (best) or 2 (second) by the mean, among available non-oracle rows."""
+    means = sorted({round(100 * r.estimates[metric].mean, 1) for r in results
+                    if r.available and not r.row.oracle
+                    and r.estimates[metric].mean == r.estimates[metric].mean}, reverse=True)
+    out = {}
+    for i, r in enumerate(results):
+        if r.available and not r.row.oracle and means:
+            value = round(100 * r.estimates[metric].mean, 1)
+            if value == means[0]:
+                out[i] = 1
+            elif len(means) > 1 and value == means[1]:
+                out[i] = 2
+    return out  # fmt: skip

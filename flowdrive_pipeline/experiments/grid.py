@@ -54,3 +54,20 @@ def point_label(point: dict[str, float]) -> str:
     """A run-name-safe label, e.g. `s10-e1-klat1-klon10`."""
     short = {"sigma": "s", "eta": "e", "k_lat": "klat", "k_lon": "klon"}
     return "-".join(f"{short[k]}{v:g}" for k, v in point.items())
+
+
+def parse_seeds(args: list[str]) -> tuple[list[int], list[str]]:
+    """Take `--seeds 0 1 2` out of the free arguments: (seeds, the remaining arguments)."""
+    if "--seeds" not in args:
+        return [0], args
+    start = args.index("--seeds")
+    end = start + 1
+    while end < len(args) and not args[end].startswith("--"):
+        end += 1
+    try:
+        seeds = [int(v) for v in args[start + 1 : end]]
+    except ValueError as exc:
+        raise ConfigError(f"sweep: --seeds takes integers, got {args[start + 1 : end]}") from exc
+    if not seeds:
+        raise ConfigError("sweep: --seeds needs at least one value")
+    return seeds, args[:start] + args[end:]

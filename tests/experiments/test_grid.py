@@ -3,7 +3,7 @@ from __future__ import annotations
 import pytest
 
 from flowdrive_pipeline.errors import ConfigError
-from flowdrive_pipeline.report.grid import grid_points, parse_grid, point_label
+from flowdrive_pipeline.experiments.grid import grid_points, parse_grid, point_label
 
 
 def test_paper_sweep_grid() -> None:

@@ -1,0 +1,47 @@
+"""What a step runs, for the steps that are more than one stage command with flags.
+
+Everything here is importable by name so a step's `Action` pickles to a worker process or a Ray
+task. Stage commands are called as the CLI would call them (their flags are the contract).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flowdrive_pipeline.config import load_stage_config
+from flowdrive_pipeline.fields.stage import FieldsConfig, fields_param_id
+from flowdrive_pipeline.workspace import Workspace
+
+FIELD_KEYS: tuple[str, ...] = ("sigma", "eta", "k_lat", "k_lon")
+
+
+def fields_id(split: str, point: dict[str, float]) -> str:
+    """The folder name `flowdrive fields --split S --sigma ...` writes (fields/<param-id>/)."""
+    return fields_param_id(load_stage_config(FieldsConfig, "fields", {"split": split, **point}))
+
+
+def seeded_run(run: str, seed: int | None) -> str:
+    """Run name of one seed: `tiny-s0`; a run without seeds keeps its name."""
+    return run if seed is None else f"{run}-s{seed}"
+
+
+def train_run(
+    workspace: str, config: str, run: str, seed: int | None, epochs: int | None,
+    fields: str | None,
+) -> None:  # fmt: skip
+    """`flowdrive train` with a seed (the experiment's [train] seed overridden)."""
+    from flowdrive_pipeline.train.config import load_experiment
+    from flowdrive_pipeline.train.stage import train_stage
+
+    overrides = {"seed": seed, "epochs": epochs, "fields": fields}
+    experiment = load_experiment(Path(config), overrides)
+    result = train_stage(Workspace.at(workspace), experiment, run, False)
+    state = "up to date" if result.skipped else "trained"
+    print(f"train {run}: {state} ({result.summary.get('step', 0)} steps)")
+
+
+def resolved_experiment(config: str, seed: int | None, epochs: int | None, fields: str | None):
+    """The experiment as training will see it (for the step's parameters)."""
+    from flowdrive_pipeline.train.config import load_experiment
+
+    return load_experiment(Path(config), {"seed": seed, "epochs": epochs, "fields": fields})

@@ -1,0 +1,124 @@
+"""A plan -> its steps: world, caches, anchors, fields per parameter set, runs x seeds, scores.
+
+Steps are listed in dependency order; artifacts shared by several runs (a split's cache, the
+default fields) appear once.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from flowdrive_pipeline.config import stage_defaults
+from flowdrive_pipeline.experiments.actions import fields_id, resolved_experiment, seeded_run
+from flowdrive_pipeline.experiments.plan import LearnedRun, Plan, check_against_dag
+from flowdrive_pipeline.experiments.steps import Action, Step
+from flowdrive_pipeline.workspace import Workspace
+
+COMMAND = "flowdrive_pipeline.{}.command:{}"
+NOT_PARAMS = {"workspace", "workers"}  # where and how fast, not what: never make a step stale
+
+
+def _step(stage: str, what: str, output: Path, action: Action, deps: list[str],
+          gpu: bool = False) -> Step:  # fmt: skip
+    params = {"stage_defaults": stage_defaults(stage),
+              **{k: v for k, v in action.kwargs.items() if k not in NOT_PARAMS}}  # fmt: skip
+    return Step(f"{stage}:{what}", stage, output, params, action, tuple(deps), gpu)
+
+
+class StepList:
+    """Steps by id, in insertion (= dependency) order; adding an id twice keeps the first."""
+
+    def __init__(self) -> None:
+        self.steps: dict[str, Step] = {}
+
+    def add(self, step: Step) -> str:
+        self.steps.setdefault(step.id, step)
+        return step.id
+
+
+def world_steps(plan: Plan, ws: Workspace, out: StepList) -> dict[str, str]:
+    """synth (when the plan declares a world) and the cache of both splits: split -> step id."""
+    root = str(ws.root)
+    deps = []
+    if plan.world is not None:
+        action = Action(COMMAND.format("synth", "synth"), {"workspace": root, **plan.world})
+        deps = [out.add(_step("synth", "world", ws.raw, action, []))]
+    caches = {}
+    for split in dict.fromkeys((plan.train_split, plan.test_split)):
+        action = Action(COMMAND.format("cache", "cache"),
+                        {"split": split, "workspace": root, "workers": plan.stage_workers})
+        caches[split] = out.add(_step("cache", split, ws.cache_dir(split), action, deps))
+    return caches
+
+
+def fields_step(plan: Plan, ws: Workspace, out: StepList, split: str, point: dict[str, float],
+                cache_step: str) -> str:  # fmt: skip
+    param_id = fields_id(split, point)
+    action = Action(COMMAND.format("fields", "fields"),
+                    {"split": split, "workspace": str(ws.root), "workers": plan.stage_workers,
+                     **point})  # fmt: skip
+    return out.add(_step("fields", param_id, ws.fields_dir(param_id), action, [cache_step]))
+
+
+def learned_steps(plan: Plan, ws: Workspace, out: StepList, learned: LearnedRun,
+                  caches: dict[str, str], anchors: str) -> None:  # fmt: skip
+    """train -> predict -> evaluate of one learned run, once per seed."""
+    from flowdrive_pipeline.model import needs_fields
+
+    base = resolved_experiment(str(learned.config), None, plan.epochs, None)
+    deps, fields = [caches[plan.train_split], anchors], None
+    if needs_fields(base.model):
+        fields = fields_id(plan.train_split, learned.point)
+        for split in dict.fromkeys((plan.train_split, plan.test_split)):  # val sees the same
+            deps.append(fields_step(plan, ws, out, split, learned.point, caches[split]))
+    for seed in plan.seeds:
+        run = seeded_run(learned.run, seed)
+        kwargs = {"workspace": str(ws.root), "config": str(learned.config), "run": run,
+                  "seed": seed, "epochs": plan.epochs, "fields": fields}  # fmt: skip
+        train = _step("train", run, ws.run_dir(run),
+                      Action("flowdrive_pipeline.experiments.actions:train_run", kwargs),
+                      deps, gpu=True)  # fmt: skip
+        resolved = resolved_experiment(str(learned.config), seed, plan.epochs, fields).to_dict()
+        train = Step(train.id, train.stage, train.output,
+                     {**train.params, "experiment": resolved}, train.action, train.deps, True)
+        out.add(train)
+        score_steps(plan, ws, out, run, train.id, caches[plan.test_split])
+
+
+def score_steps(plan: Plan, ws: Workspace, out: StepList, run: str, train: str | None,
+                cache: str) -> None:  # fmt: skip
+    """predict (learned runs) and evaluate on the test split."""
+    root, split = str(ws.root), plan.test_split
+    evaluate_kwargs: dict[str, Any] = {"split": split, "workspace": root,
+                                       "workers": plan.stage_workers}  # fmt: skip
+    deps = [cache]
+    if train is None:  # a baseline agent: evaluate writes its predictions itself
+        evaluate_kwargs["agent"] = run
+    else:
+        predictions = ws.run_dir(run) / "predictions" / f"{split}.parquet"
+        action = Action(COMMAND.format("predict", "predict"),
+                        {"run": run, "split": split, "workspace": root})
+        deps = [out.add(_step("predict", f"{run}/{split}", predictions, action,
+                              [train, cache], gpu=True))]  # fmt: skip
+        evaluate_kwargs["run"] = run
+    evaluation = ws.run_dir(run) / "eval" / f"{split}.parquet"
+    action = Action(COMMAND.format("metrics", "evaluate"), evaluate_kwargs)
+    out.add(_step("evaluate", f"{run}/{split}", evaluation, action, deps))
+
+
+def expand(plan: Plan, ws: Workspace) -> list[Step]:
+    """Every step of the plan, dependencies first, checked against the stage DAG."""
+    out = StepList()
+    caches = world_steps(plan, ws, out)
+    action = Action(COMMAND.format("anchors", "anchors"),
+                    {"k": plan.anchors_k, "split": plan.train_split, "workspace": str(ws.root)})
+    anchors = out.add(_step("anchors", f"k{plan.anchors_k}", ws.anchors_dir(plan.anchors_k),
+                            action, [caches[plan.train_split]]))  # fmt: skip
+    for agent in plan.agents:
+        score_steps(plan, ws, out, agent, None, caches[plan.test_split])
+    for learned in plan.learned_runs():
+        learned_steps(plan, ws, out, learned, caches, anchors)
+    steps = list(out.steps.values())
+    check_against_dag(steps)
+    return steps

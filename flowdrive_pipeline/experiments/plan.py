@@ -1,0 +1,137 @@
+"""An experiment plan (manifests/experiments/<plan>.toml, table `[plan]`) and its steps.
+
+    [plan]
+    name = "paper-cpu"
+    seeds = [0, 1]                 # every learned run is trained once per seed: <run>-s<seed>
+    epochs = 6                     # optional: overrides every learned run's [train] epochs
+    tables = ["main", "ablation"]  # rows of manifests/experiments/tables.toml: the runs to make
+    report = "paper-cpu"           # optional: `flowdrive report` at the end, to reports/<name>/
+    [world]                        # optional: `flowdrive synth` flags (else the world must exist)
+    logs = 12
+    [sweep]                        # optional: FlowDrive Table 3
+    config = "manifests/experiments/tiny.toml"
+    sigma = [10, 20, 40]
+
+A table row `{ run = "tiny" }` is trained from manifests/experiments/tiny.toml (or its `config`);
+a row `{ run = "human", agent = "human" }` is a baseline agent, evaluated only.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.experiments.dag import ancestors, load_stages
+from flowdrive_pipeline.experiments.grid import PAPER_DEFAULTS, grid_points, point_label
+from flowdrive_pipeline.workspace import EXPERIMENTS_DIR, REPO_ROOT
+
+
+@dataclass(frozen=True)
+class LearnedRun:
+    run: str  # base name; seeds add -s<seed>
+    config: Path
+    point: dict[str, float] = field(default_factory=dict)  # fields parameters ({} = defaults)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    config: Path
+    grid: dict[str, list[float]]
+    prefix: str = "sweep"
+
+    def runs(self) -> list[LearnedRun]:
+        return [LearnedRun(f"{self.prefix}-{point_label(p)}", self.config, p)
+                for p in grid_points(self.grid)]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Plan:
+    name: str
+    seeds: tuple[int, ...] = (0,)
+    train_split: str = "navtrain"
+    test_split: str = "navtest"
+    epochs: int | None = None
+    world: dict[str, Any] | None = None
+    anchors_k: int = 20
+    runs: tuple[LearnedRun, ...] = ()
+    agents: tuple[str, ...] = ()
+    sweep: SweepSpec | None = None
+    tables: tuple[str, ...] = ()
+    report: str | None = None
+    stage_workers: int = 1  # worker processes inside one stage (cache, fields, evaluate)
+
+    def learned_runs(self) -> list[LearnedRun]:
+        return [*self.runs, *(self.sweep.runs() if self.sweep else [])]
+
+
+def _resolve(path: str | Path) -> Path:
+    path = Path(path)
+    if path.exists() or path.is_absolute():
+        return path
+    for base in (REPO_ROOT, EXPERIMENTS_DIR):
+        if (base / path).exists():
+            return base / path
+    raise ConfigError(f"experiment config {path} not found (relative to . or {EXPERIMENTS_DIR})")
+
+
+def rows_to_runs(tables: dict[str, Any], names: list[str]) -> tuple[list[LearnedRun], list[str]]:
+    """The learned runs and agents the chosen tables' rows name (each once)."""
+    runs: dict[str, LearnedRun] = {}
+    agents: dict[str, None] = {}
+    for name in names:
+        if name not in tables:
+            raise ConfigError(f"tables.toml has no table {name!r}; defined: {sorted(tables)}")
+        for row in tables[name].get("rows", []):
+            if "agent" in row:
+                agents[row["agent"]] = None
+            else:
+                runs.setdefault(row["run"], LearnedRun(
+                    row["run"], _resolve(row.get("config", f"{row['run']}.toml"))))  # fmt: skip
+    return list(runs.values()), list(agents)
+
+
+def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.toml") -> Plan:
+    try:
+        raw = tomllib.loads(path.read_text())
+        tables = tomllib.loads(tables_path.read_text()).get("tables", {})
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the experiment plan ({exc})") from exc
+    if "plan" not in raw:
+        raise ConfigError(f"{path}: not an experiment plan (no [plan] table)")
+    spec = dict(raw["plan"])
+    unknown = set(spec) - {"name", "seeds", "train_split", "test_split", "epochs", "tables",
+                           "report", "stage_workers", "anchors_k"}  # fmt: skip
+    if unknown:
+        raise ConfigError(f"{path}: unknown [plan] keys {sorted(unknown)}")
+    runs, agents = rows_to_runs(tables, list(spec.get("tables", [])))
+    sweep = None
+    if "sweep" in raw:
+        sw = dict(raw["sweep"])
+        grid = {k: [float(v) for v in sw.pop(k, [d])] for k, d in PAPER_DEFAULTS.items()}
+        sweep = SweepSpec(_resolve(sw.pop("config")), grid, sw.pop("prefix", "sweep"))
+        if sw:
+            raise ConfigError(f"{path}: unknown [sweep] keys {sorted(sw)}")
+    return Plan(
+        name=spec.get("name", path.stem), seeds=tuple(spec.get("seeds", [0])),
+        train_split=spec.get("train_split", "navtrain"),
+        test_split=spec.get("test_split", "navtest"), epochs=spec.get("epochs"),
+        world=raw.get("world"), anchors_k=int(spec.get("anchors_k", 20)), runs=tuple(runs),
+        agents=tuple(agents), sweep=sweep, tables=tuple(spec.get("tables", [])),
+        report=spec.get("report"), stage_workers=int(spec.get("stage_workers", 1)),
+    )  # fmt: skip
+
+
+def check_against_dag(steps: list[Any]) -> None:
+    """Every dependency of a step must come from a stage upstream of it in stages/*.toml."""
+    stages = load_stages()
+    by_id = {s.id: s for s in steps}
+    for step in steps:
+        if step.stage not in stages:
+            raise ConfigError(f"step {step.id}: stage {step.stage!r} is not in stages/*.toml")
+        for dep in step.deps:
+            if by_id[dep].stage not in ancestors(step.stage, stages):
+                raise ConfigError(f"step {step.id} reads {dep}, which stages/*.toml does not "
+                                  f"declare upstream of {step.stage}")  # fmt: skip

@@ -1,0 +1,122 @@
+"""The orchestration on toy steps that write small files: order, skipping, resume, staleness."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from flowdrive_pipeline.errors import DataError, StageFailed
+from flowdrive_pipeline.experiments.runner import execute
+from flowdrive_pipeline.experiments.state import statuses
+from flowdrive_pipeline.experiments.steps import Action, Step
+
+TARGET = "tests.experiments.test_runner:make_artifact"
+
+
+def make_artifact(out: str, value: str, inputs: list[str], log: str, crash_at: str = "") -> None:
+    """A stand-in stage: its artifact is its value plus what it read."""
+    with open(log, "a") as f:
+        f.write(Path(out).name + "\n")
+    if crash_at and Path(crash_at).exists() and Path(crash_at).read_text() == out:
+        Path(crash_at).unlink()  # crash once, as a kill mid-sweep would
+        raise KeyboardInterrupt
+    if value == "bad":
+        raise DataError(out, "bad input")
+    text = value + "".join(Path(p).read_text() for p in inputs)
+    Path(out).write_text(text)
+
+
+def toy_plan(root: Path, values: dict[str, str] | None = None) -> list[Step]:
+    """cache -> fields per point -> train per point and seed: the shape of a sweep."""
+    values = values or {}
+    log, crash = str(root / "calls.log"), str(root / "crash")
+
+    def step(stage: str, name: str, deps: list[Step]) -> Step:
+        out = root / f"{name}.txt"
+        value = values.get(name, name)
+        kwargs = {"out": str(out), "value": value, "inputs": [str(d.output) for d in deps],
+                  "log": log, "crash_at": crash}  # fmt: skip
+        return Step(f"{stage}:{name}", stage, out, {"value": value}, Action(TARGET, kwargs),
+                    tuple(d.id for d in deps))  # fmt: skip
+
+    cache = step("cache", "cache", [])
+    steps = [cache]
+    for sigma in ("s10", "s20"):
+        fields = step("fields", f"fields-{sigma}", [cache])
+        steps.append(fields)
+        steps += [step("train", f"train-{sigma}-seed{seed}", [cache, fields]) for seed in (0, 1)]
+    return steps
+
+
+def calls(root: Path) -> list[str]:
+    path = root / "calls.log"
+    return path.read_text().split() if path.exists() else []
+
+
+def outputs(root: Path) -> dict[str, str]:
+    return {p.name: p.read_text() for p in sorted(root.glob("*.txt"))}
+
+
+def test_resume_after_a_kill_recomputes_nothing_finished_and_equals_a_clean_run(
+    tmp_path: Path,
+) -> None:
+    interrupted, clean = tmp_path / "interrupted", tmp_path / "clean"
+    interrupted.mkdir(), clean.mkdir()
+    (interrupted / "crash").write_text(str(interrupted / "train-s20-seed0.txt"))
+    with pytest.raises(KeyboardInterrupt):
+        execute(toy_plan(interrupted))
+    finished = calls(interrupted)[:-1]  # the killed step left no record
+    assert "train-s10-seed1.txt" in finished
+    (interrupted / "calls.log").unlink()
+    outcomes = execute(toy_plan(interrupted))
+    assert set(calls(interrupted)).isdisjoint(finished)  # nothing finished was redone
+    assert calls(interrupted) == ["train-s20-seed0.txt", "train-s20-seed1.txt"]
+    assert sum(o.state == "skipped" for o in outcomes.values()) == len(finished)
+    execute(toy_plan(clean))
+    assert outputs(interrupted) == outputs(clean)
+    assert all(s.state == "current" for s in statuses(toy_plan(interrupted)).values())
+
+
+def test_a_changed_parameter_names_itself_and_marks_the_readers_stale(tmp_path: Path) -> None:
+    execute(toy_plan(tmp_path))
+    changed = toy_plan(tmp_path, {"fields-s20": "fields-s20-v2"})
+    states = statuses(changed)
+    assert states["fields:fields-s20"].state == "stale"
+    assert "parameter value" in states["fields:fields-s20"].reasons[0]
+    reader = states["train:train-s20-seed0"]
+    assert reader.state == "stale" and "input fields:fields-s20 is stale" in reader.reasons
+    assert states["train:train-s10-seed0"].state == "current"
+    (tmp_path / "calls.log").unlink()
+    execute(changed)
+    assert calls(tmp_path) == ["fields-s20.txt", "train-s20-seed0.txt", "train-s20-seed1.txt"]
+
+
+def test_missing_and_hand_edited_artifacts_are_reported(tmp_path: Path) -> None:
+    execute(toy_plan(tmp_path))
+    (tmp_path / "train-s10-seed0.txt").unlink()
+    (tmp_path / "train-s10-seed1.txt").write_text("edited by hand")
+    states = statuses(toy_plan(tmp_path))
+    assert states["train:train-s10-seed0"].state == "missing"
+    assert states["train:train-s10-seed1"].reasons == ("artifact changed since it was recorded",)
+
+
+def test_a_failed_step_blocks_only_what_reads_it(tmp_path: Path) -> None:
+    with pytest.raises(DataError):  # serial, in-process: the error names the file
+        make_artifact(str(tmp_path / "x.txt"), "bad", [], str(tmp_path / "log"))
+    outcomes = execute(toy_plan(tmp_path, {"fields-s10": "bad"}))
+    assert outcomes["fields:fields-s10"].state == "failed"
+    assert outcomes["train:train-s10-seed0"].state == "blocked"
+    assert outcomes["train:train-s20-seed1"].state == "done"
+    assert isinstance(StageFailed("x"), Exception)
+
+
+def test_a_process_pool_gives_the_same_artifacts(tmp_path: Path) -> None:
+    serial, pool = tmp_path / "serial", tmp_path / "pool"
+    serial.mkdir(), pool.mkdir()
+    execute(toy_plan(serial))
+    outcomes = execute(toy_plan(pool), workers=2)
+    assert all(o.state == "done" for o in outcomes.values())
+    assert outputs(serial).values() and list(outputs(serial).values()) == list(
+        outputs(pool).values()
+    )
