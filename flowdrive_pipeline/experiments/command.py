@@ -65,9 +65,9 @@ def run(
     execute_plan(plan, ws, ws.root / "experiments" / plan.name / "state.json", workers,
                  backend, address)  # fmt: skip
     if plan.report:
-        from flowdrive_pipeline.report.report import main as report_main
+        from flowdrive_pipeline.report.stage import run_report
 
-        report_main(ws, plan.report, list(plan.tables) or None, None, list(plan.seeds),
+        run_report(ws, plan.report, list(plan.tables) or None, None, list(plan.seeds),
                     sweep=plan.sweep.prefix if plan.sweep else None)  # fmt: skip
 
 
@@ -124,6 +124,6 @@ def sweep(
         typer.echo(format_status(steps, statuses(steps)))
         return
     execute_plan(plan, ws, ws.root / "sweeps" / prefix / "sweep.json", workers, backend, address)
-    from flowdrive_pipeline.report.report import main as report_main
+    from flowdrive_pipeline.report.stage import run_report
 
-    report_main(ws, prefix, ["sweep"], test_split, seeds, sweep=prefix)
+    run_report(ws, prefix, ["sweep"], test_split, seeds, sweep=prefix)

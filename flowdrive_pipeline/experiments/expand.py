@@ -96,13 +96,13 @@ def score_steps(plan: Plan, ws: Workspace, out: StepList, run: str, train: str |
     if train is None:  # a baseline agent: evaluate writes its predictions itself
         evaluate_kwargs["agent"] = run
     else:
-        predictions = ws.run_dir(run) / "predictions" / f"{split}.parquet"
+        predictions = ws.run(run).predictions(split)
         action = Action(COMMAND.format("predict", "predict"),
                         {"run": run, "split": split, "workspace": root})
         deps = [out.add(_step("predict", f"{run}/{split}", predictions, action,
                               [train, cache], gpu=True))]  # fmt: skip
         evaluate_kwargs["run"] = run
-    evaluation = ws.run_dir(run) / "eval" / f"{split}.parquet"
+    evaluation = ws.run(run).eval_table(split)
     action = Action(COMMAND.format("metrics", "evaluate"), evaluate_kwargs)
     out.add(_step("evaluate", f"{run}/{split}", evaluation, action, deps))
 

@@ -39,9 +39,9 @@ def report(
     ] = None,
 ) -> None:
     """Paper-style EPDMS tables with 95 % CIs (.md, .tex, .csv) and figures (.png)."""
-    from flowdrive_pipeline.report import report as report_stage
+    from flowdrive_pipeline.report.stage import run_report
 
-    report_stage.main(Workspace.at(workspace), name, table, split, _seeds(seeds), sweep)
+    run_report(Workspace.at(workspace), name, table, split, _seeds(seeds), sweep)
 
 
 def compare(

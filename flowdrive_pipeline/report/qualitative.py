@@ -105,7 +105,7 @@ def plot_qualitative(ws: Workspace, spec: TableSpec, seeds: list[int], path: Pat
     if reference is None or off is None:
         return "not drawn: the ablation table needs a reference row and an all-off row"
     runs = [reference.runs(seeds)[0], off.runs(seeds)[0]]
-    predictions = [ws.run_dir(r) / "predictions" / f"{spec.split}.parquet" for r in runs]
+    predictions = [ws.run(r).predictions(spec.split) for r in runs]
     absent = [str(p) for p in predictions if not p.exists()]
     if absent:
         return f"not drawn: missing {', '.join(absent)}"

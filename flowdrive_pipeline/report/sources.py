@@ -22,7 +22,7 @@ ScoreLoader = Callable[[Path], TokenScores]
 
 
 def one_stage_path(ws: Workspace, run: str, split: str) -> Path:
-    return ws.run_dir(run) / "eval" / f"{split}.parquet"
+    return ws.run(run).eval_table(split)
 
 
 SCORE_SOURCES: dict[str, tuple[ScorePath, ScoreLoader]] = {

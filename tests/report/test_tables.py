@@ -8,7 +8,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from flowdrive_pipeline.report.compare import main as compare_main
-from flowdrive_pipeline.report.report import sweep_spec, write_table
+from flowdrive_pipeline.report.stage import sweep_spec, write_table
 from flowdrive_pipeline.report.stats import METRICS
 from flowdrive_pipeline.report.tables import TableRow, TableSpec, collect
 from flowdrive_pipeline.workspace import Workspace

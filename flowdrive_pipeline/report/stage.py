@@ -1,4 +1,4 @@
-"""`flowdrive report`: every declared table as .md, .tex, .csv and a .png figure.
+"""The report stage (`flowdrive report`): every declared table as .md, .tex, .csv and a .png figure.
 
 flowdrive report                                  # all tables of manifests/experiments/tables.toml
 flowdrive report --table main --table ablation --seeds 0 1 --name paper
@@ -66,7 +66,7 @@ def write_table(spec: TableSpec, ws: Workspace, out_dir: Path, seeds: list[int],
     return markdown
 
 
-def main(
+def run_report(
     ws: Workspace, name: str, tables: list[str] | None, split: str | None,
     seeds: list[int] | None = None, sweep: str | None = None, qualitative: bool = True,
 ) -> list[str]:  # fmt: skip
