@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 WORKSPACE ?= data
 
-.PHONY: test demo lint bench clean-data
+.PHONY: test demo paper lint bench clean-data
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -24,9 +24,15 @@ lint: $(STAMP)
 demo: $(STAMP)
 	bash scripts/demo.sh $(WORKSPACE)
 
+# FlowDrive Tables 1-3 + scenario breakdown at CPU scale, 2 seeds (README: time and cost);
+# resumable: rerun after an interruption and finished steps are skipped.
+paper: $(STAMP)
+	OMP_NUM_THREADS=1 $(BIN)/flowdrive run -w $(WORKSPACE) manifests/experiments/paper-cpu.toml --workers 2
+
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
 
 clean-data:
 	rm -rf $(WORKSPACE)/raw $(WORKSPACE)/cache $(WORKSPACE)/maps $(WORKSPACE)/anchors \
-		$(WORKSPACE)/fields $(WORKSPACE)/runs $(WORKSPACE)/reports
+		$(WORKSPACE)/fields $(WORKSPACE)/runs $(WORKSPACE)/reports $(WORKSPACE)/experiments \
+		$(WORKSPACE)/sweeps

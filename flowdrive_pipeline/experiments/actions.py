@@ -17,7 +17,8 @@ FIELD_KEYS: tuple[str, ...] = ("sigma", "eta", "k_lat", "k_lon")
 
 def fields_id(split: str, point: dict[str, float]) -> str:
     """The folder name `flowdrive fields --split S --sigma ...` writes (fields/<param-id>/)."""
-    return fields_param_id(load_stage_config(FieldsConfig, "fields", {"split": split, **point}))
+    floats = {k: float(v) for k, v in point.items()}  # 10 and 10.0 name the same folder
+    return fields_param_id(load_stage_config(FieldsConfig, "fields", {"split": split, **floats}))
 
 
 def seeded_run(run: str, seed: int | None) -> str:

@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from flowdrive_pipeline.cli_common import RayAddressOption, WorkspaceOption
+from flowdrive_pipeline.cli_common import WorkspaceOption
 from flowdrive_pipeline.errors import StageFailed
 from flowdrive_pipeline.experiments.plan import Plan, SweepSpec
 from flowdrive_pipeline.workspace import Workspace
@@ -23,6 +23,9 @@ ParallelOption = Annotated[
     int, typer.Option("--workers", help="Steps run side by side (one GPU each where present).")
 ]
 BackendOption = Annotated[str, typer.Option("--backend", help="process (local) or ray.")]
+RayAddressOption = Annotated[
+    str | None, typer.Option("--address", help="Ray cluster address for --backend ray.")
+]
 
 
 def execute_plan(
@@ -56,11 +59,15 @@ def run(
     workers: ParallelOption = 1,
     backend: BackendOption = "process",
     address: RayAddressOption = None,
+    epochs: Annotated[int | None, typer.Option(help="Override the plan's epochs.")] = None,
 ) -> None:
     """Make every artifact of an experiment plan (stage DAG of stages/*.toml), then its report."""
+    from dataclasses import replace
+
     from flowdrive_pipeline.experiments.plan import plan_from_toml
 
     plan = plan_from_toml(plan_path)
+    plan = replace(plan, epochs=epochs) if epochs is not None else plan
     ws = Workspace.at(workspace)
     execute_plan(plan, ws, ws.root / "experiments" / plan.name / "state.json", workers,
                  backend, address)  # fmt: skip

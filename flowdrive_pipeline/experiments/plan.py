@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from flowdrive_pipeline.config import stage_defaults
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.experiments.dag import ancestors, load_stages
 from flowdrive_pipeline.experiments.grid import PAPER_DEFAULTS, grid_points, point_label
@@ -63,8 +64,24 @@ class Plan:
     report: str | None = None
     stage_workers: int = 1  # worker processes inside one stage (cache, fields, evaluate)
 
+    def sweep_runs(self) -> list[tuple[dict[str, float], str]]:
+        """(point, base run) per sweep point; a point identical to a table row (same config,
+        default fields) reuses that row's runs instead of training them twice."""
+        if self.sweep is None:
+            return []
+        defaults = {k: float(stage_defaults("fields")[k]) for k in PAPER_DEFAULTS}
+        same = {r.config.resolve(): r.run for r in self.runs if not r.point}
+        out = []
+        for run in self.sweep.runs():
+            reuse = same.get(run.config.resolve()) if run.point == defaults else None
+            out.append((run.point, reuse or run.run))
+        return out
+
     def learned_runs(self) -> list[LearnedRun]:
-        return [*self.runs, *(self.sweep.runs() if self.sweep else [])]
+        rows = {r.run for r in self.runs}
+        sweep = [LearnedRun(run, self.sweep.config, point) for point, run in self.sweep_runs()
+                 if run not in rows] if self.sweep else []  # fmt: skip
+        return [*self.runs, *sweep]
 
 
 def _resolve(path: str | Path) -> Path:

@@ -13,7 +13,7 @@ from typing import Any
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.experiments.actions import seeded_run
-from flowdrive_pipeline.experiments.grid import grid_points, point_label
+from flowdrive_pipeline.experiments.grid import point_label
 from flowdrive_pipeline.experiments.plan import Plan
 from flowdrive_pipeline.experiments.runner import StepOutcome
 from flowdrive_pipeline.experiments.steps import Status, Step, artifact_fingerprint, status_of
@@ -43,13 +43,10 @@ def format_status(steps: list[Step], states: dict[str, Status]) -> str:
 
 
 def sweep_points(plan: Plan) -> list[dict[str, Any]]:
-    if plan.sweep is None:
-        return []
     return [
-        {"label": point_label(p), "params": p,
-         "run": f"{plan.sweep.prefix}-{point_label(p)}",
-         "runs": [seeded_run(f"{plan.sweep.prefix}-{point_label(p)}", s) for s in plan.seeds]}
-        for p in grid_points(plan.sweep.grid)
+        {"label": point_label(p), "params": p, "run": run,
+         "runs": [seeded_run(run, s) for s in plan.seeds]}
+        for p, run in plan.sweep_runs()
     ]  # fmt: skip
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -69,12 +70,17 @@ def plot_sweep(path: Path, results: list[RowResult], points: list[dict[str, floa
         low = np.array([100 * r.estimates["epdms"].low for _, r in members])
         high = np.array([100 * r.estimates["epdms"].high for _, r in members])
         label = ", ".join(f"{k}={v:g}" for k, v in key)
-        ax.errorbar(sigma, mean, yerr=[mean - low, high - mean], marker="o", capsize=3,
-                    label=label)  # fmt: skip
+        line = ax.errorbar(sigma, mean, yerr=[mean - low, high - mean], marker="o", capsize=3,
+                           label=f"{label} (mean of seeds, 95 % CI)")  # fmt: skip
+        for s, r in members:  # each seed alone: the spread the scene CI does not include
+            seeds = 100 * np.asarray(r.per_seed["epdms"])
+            ax.scatter([s] * len(seeds), seeds, s=12, marker="x",
+                       color=line[0].get_color(), alpha=0.7)  # fmt: skip
     ax.set_xscale("log")
+    ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     ax.set_xticks(sorted({p["sigma"] for p in points}),
                   [f"{s:g}" for s in sorted({p["sigma"] for p in points})])  # fmt: skip
-    ax.set_xlabel("σ (eq. 2)")
+    ax.set_xlabel("σ (eq. 2); x: single seeds")
     ax.set_ylabel("EPDMS (x100), 95 % CI")
     ax.set_title("EPDMS against the risk-field spread σ", fontsize=10)
     ax.grid(alpha=0.3)

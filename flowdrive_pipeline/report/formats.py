@@ -39,7 +39,8 @@ def missing_lines(results: list[RowResult]) -> list[str]:
 def to_markdown(spec: TableSpec, results: list[RowResult], prov: dict[str, str]) -> str:
     ref = spec.reference
     header = ["Method", *spec.extra_columns, *(HEADERS[m] + " ↑" for m in METRICS),
-              "seeds", "valid", *([f"Δ EPDMS vs {ref}"] if ref else [])]  # fmt: skip
+              "seeds", "EPDMS per seed", "valid",
+              *([f"Δ EPDMS vs {ref}"] if ref else [])]  # fmt: skip
     lines = [f"**{spec.title}** (split `{spec.split}`)", "",
              *(f"<!-- {k}: {v} -->" for k, v in prov.items()),
              f"Cells: mean over seeds of the per-token average, x100, with a bootstrap 95 % CI "
@@ -54,8 +55,10 @@ def to_markdown(spec: TableSpec, results: list[RowResult], prov: dict[str, str])
             cells = [_mark_md(f"{_value(r.estimates[m])} {_interval(r.estimates[m])}",
                               rank[m].get(i)) for m in METRICS]  # fmt: skip
         valid = f"{r.estimates['epdms'].n}" if r.available else "-"
+        per_seed = " / ".join(f"{100 * v:.1f}" for v in r.per_seed.get("epdms", []))
         row = [r.row.label, *(r.row.extra[c] for c in spec.extra_columns), *cells, _seeds(r),
-               valid, *([_delta(r.difference.get("epdms")) or "reference"] if ref else [])]
+               per_seed or "-", valid,
+               *([_delta(r.difference.get("epdms")) or "reference"] if ref else [])]
         lines.append("| " + " | ".join(row) + " |")
     if ref and any(r.difference for r in results):
         lines += ["", f"Paired per-scene difference to `{ref}` (x100, 95 % CI; noise = CI "

@@ -1,0 +1,54 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.experiments.dag import load_stages, paths_overlap, stage_order
+from flowdrive_pipeline.experiments.expand import expand
+from flowdrive_pipeline.experiments.plan import check_against_dag, plan_from_toml
+from flowdrive_pipeline.experiments.state import sweep_points
+from flowdrive_pipeline.experiments.steps import Action, Step
+from flowdrive_pipeline.workspace import EXPERIMENTS_DIR, Workspace
+
+
+def test_the_stage_dag_follows_reads_and_writes_of_stages_toml() -> None:
+    order = stage_order(load_stages())
+    for before, after in [("synth", "cache"), ("cache", "fields"), ("fields", "train"),
+                          ("anchors", "train"), ("train", "predict"), ("predict", "evaluate")]:
+        assert order.index(before) < order.index(after)  # fmt: skip
+    assert paths_overlap("data/runs/<run>/checkpoints/<checkpoint>", "data/runs/<run>/checkpoints/")
+    assert paths_overlap("anchors/k<K>/anchors.npy", "anchors/k<K>/anchors.npy")
+    assert not paths_overlap("runs/<run>/predictions/<split>.parquet", "runs/<run>/config.toml")
+
+
+def test_a_dependency_the_stage_files_do_not_declare_is_refused() -> None:
+    train = Step("train:x", "train", Path("runs/x"), {}, Action("m:f"))
+    wrong = Step("anchors:k8", "anchors", Path("a"), {}, Action("m:f"), deps=("train:x",))
+    with pytest.raises(ConfigError, match="does not declare upstream"):
+        check_against_dag([train, wrong])
+
+
+def test_paper_plan_expands_tables_rows_seeds_and_sweep(tmp_path: Path) -> None:
+    plan = plan_from_toml(EXPERIMENTS_DIR / "paper-cpu.toml")
+    assert plan.seeds == (0, 1) and "human" in plan.agents
+    steps = expand(plan, Workspace.at(tmp_path))
+    ids = [s.id for s in steps]
+    assert len(ids) == len(set(ids)) and ids[0] == "synth:world"
+    trains = [i for i in ids if i.startswith("train:")]
+    # 7 learned table rows + sweep points σ 20, 40 (σ 10 is the `tiny` row itself), x 2 seeds
+    assert len(trains) == (7 + 2) * 2
+    assert "train:tiny-s1" in trains and "train:sweep-s10-e1-klat1-klon10-s0" not in trains
+    points = sweep_points(plan)
+    assert [p["run"] for p in points][0] == "tiny" and points[1]["runs"][1].endswith("-s1")
+    assert sum(i.startswith("evaluate:") for i in ids) == len(trains) + 2  # + the two agents
+    fields = [s for s in steps if s.stage == "fields"]
+    assert len(fields) == 3 * 2  # three σ, both splits, shared by every run that needs them
+
+
+def test_demo_plan_is_small(tmp_path: Path) -> None:
+    steps = expand(plan_from_toml(EXPERIMENTS_DIR / "demo.toml"), Workspace.at(tmp_path))
+    trains = sorted(s.id for s in steps if s.stage == "train")
+    assert trains == ["train:ego-mlp-s0", "train:sweep-s20-e1-klat1-klon10-s0",
+                      "train:tiny-diffusiondrive-s0", "train:tiny-s0"]  # fmt: skip
