@@ -32,11 +32,11 @@ def train_run(
 ) -> None:  # fmt: skip
     """`flowdrive train` with a seed (the experiment's [train] seed overridden)."""
     from flowdrive_pipeline.train.config import load_experiment
-    from flowdrive_pipeline.train.stage import train_stage
+    from flowdrive_pipeline.train.stage import run_train
 
     overrides = {"seed": seed, "epochs": epochs, "fields": fields}
     experiment = load_experiment(Path(config), overrides)
-    result = train_stage(Workspace.at(workspace), experiment, run, False)
+    result = run_train(experiment, Workspace.at(workspace), run, False)
     state = "up to date" if result.skipped else "trained"
     print(f"train {run}: {state} ({result.summary.get('step', 0)} steps)")
 

@@ -112,10 +112,12 @@ def execute(
     if backend == "ray":
         _run_ray(scheduler, address)
     elif workers <= 1:
+        # the first ready step in plan order, re-chosen after each one: a point's train ->
+        # predict -> evaluate finish before the next point starts, so a kill loses one step
         while not scheduler.complete:
-            for step in scheduler.ready():
-                if scheduler.needs_work(step):
-                    scheduler.finish(step.id, _outcome(run_action(step.action)))
+            ready = scheduler.ready()
+            if ready and scheduler.needs_work(ready[0]):
+                scheduler.finish(ready[0].id, _outcome(run_action(ready[0].action)))
     else:
         _run_pool(scheduler, workers)
     return scheduler.outcomes

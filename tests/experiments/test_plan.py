@@ -52,3 +52,24 @@ def test_demo_plan_is_small(tmp_path: Path) -> None:
     trains = sorted(s.id for s in steps if s.stage == "train")
     assert trains == ["train:ego-mlp-s0", "train:sweep-s20-e1-klat1-klon10-s0",
                       "train:tiny-diffusiondrive-s0", "train:tiny-s0"]  # fmt: skip
+
+
+def test_every_step_action_names_a_function_that_exists(tmp_path: Path) -> None:
+    """A renamed stage function fails here, not hours into `make paper`."""
+    import importlib
+    import inspect
+
+    from flowdrive_pipeline.experiments import actions
+
+    steps = expand(plan_from_toml(EXPERIMENTS_DIR / "paper-cpu.toml"), Workspace.at(tmp_path))
+    for target in {s.action.target for s in steps}:
+        module, function = target.split(":")
+        fn = getattr(importlib.import_module(module), function)
+        kwargs = next(s.action.kwargs for s in steps if s.action.target == target)
+        inspect.signature(fn).bind(**kwargs)  # every keyword the step passes is accepted
+    # train_run's own imports (the one action that is not a stage command)
+    from flowdrive_pipeline.train.config import load_experiment
+    from flowdrive_pipeline.train.stage import run_train
+
+    inspect.signature(run_train).bind(load_experiment, tmp_path, "run", False)
+    assert callable(actions.train_run)

@@ -120,3 +120,10 @@ def test_a_process_pool_gives_the_same_artifacts(tmp_path: Path) -> None:
     assert outputs(serial).values() and list(outputs(serial).values()) == list(
         outputs(pool).values()
     )
+
+
+def test_serial_runs_finish_a_point_before_starting_the_next(tmp_path: Path) -> None:
+    execute(toy_plan(tmp_path))
+    assert calls(tmp_path) == ["cache.txt", "fields-s10.txt", "train-s10-seed0.txt",
+                               "train-s10-seed1.txt", "fields-s20.txt", "train-s20-seed0.txt",
+                               "train-s20-seed1.txt"]  # fmt: skip
