@@ -1,4 +1,4 @@
-"""Means with bootstrap 95 % CIs, and paired differences between runs (DESIGN.md "Statistics").
+"""Means with bootstrap 95 % CIs, and paired differences between runs (docs/DESIGN.md "Statistics").
 
 A method's score is navsim's per-token average (`average_all_frames`: the mean over valid tokens,
 NaN skipped, EC is NaN on frames without a predecessor). Its uncertainty is a bootstrap over
@@ -29,8 +29,9 @@ import pyarrow.parquet as pq
 from scipy import stats
 
 from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.metrics.submetrics import SCORED
 
-METRICS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec", "epdms")
+METRICS: tuple[str, ...] = SCORED  # the nine sub-metrics and EPDMS (metrics/submetrics.py)
 CONFIDENCE = 0.95
 N_RESAMPLES = 2000
 RANDOM_STATE = 0

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.experiments.actions import seeded_run
+from flowdrive_pipeline.metrics.submetrics import HEADERS
 from flowdrive_pipeline.report.sources import load_scores
 from flowdrive_pipeline.report.stats import (
     METRICS,
@@ -27,10 +28,7 @@ from flowdrive_pipeline.report.stats import (
 )
 from flowdrive_pipeline.workspace import EXPERIMENTS_DIR, Workspace
 
-HEADERS = {
-    "nc": "NC", "dac": "DAC", "ddc": "DDC", "tlc": "TLC", "ep": "EP", "ttc": "TTC",
-    "lk": "LK", "hc": "HC", "ec": "EC", "epdms": "EPDMS",
-}  # fmt: skip
+__all__ = ["HEADERS", "RowResult", "TableRow", "TableSpec", "collect"]
 
 
 @dataclass(frozen=True)
