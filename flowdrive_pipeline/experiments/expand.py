@@ -10,7 +10,12 @@ from pathlib import Path
 from typing import Any
 
 from flowdrive_pipeline.config import stage_defaults
-from flowdrive_pipeline.experiments.actions import fields_id, resolved_experiment, seeded_run
+from flowdrive_pipeline.experiments.actions import (
+    FIELD_KEYS,
+    fields_id,
+    resolved_experiment,
+    seeded_run,
+)
 from flowdrive_pipeline.experiments.plan import LearnedRun, Plan, check_against_dag
 from flowdrive_pipeline.experiments.steps import Action, Step
 from flowdrive_pipeline.workspace import Workspace
@@ -68,10 +73,14 @@ def learned_steps(plan: Plan, ws: Workspace, out: StepList, learned: LearnedRun,
 
     base = resolved_experiment(str(learned.config), None, plan.epochs, None)
     deps, fields = [caches[plan.train_split], anchors], None
+    # spelled out, so a table row (default fields) and a sweep point on the same parameters
+    # are one step with one record
+    defaults = stage_defaults("fields")
+    point = {k: float(learned.point.get(k, defaults[k])) for k in FIELD_KEYS}
     if needs_fields(base.model):
-        fields = fields_id(plan.train_split, learned.point)
+        fields = fields_id(plan.train_split, point)
         for split in dict.fromkeys((plan.train_split, plan.test_split)):  # val sees the same
-            deps.append(fields_step(plan, ws, out, split, learned.point, caches[split]))
+            deps.append(fields_step(plan, ws, out, split, point, caches[split]))
     for seed in plan.seeds:
         run = seeded_run(learned.run, seed)
         kwargs = {"workspace": str(ws.root), "config": str(learned.config), "run": run,

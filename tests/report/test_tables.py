@@ -107,3 +107,19 @@ def test_sweep_table_rows_come_from_the_sweep_manifest(tmp_path: Path) -> None:
         evaluated(ws, f"sw-s{s}-s0", np.linspace(0.5, 0.9, 30) - s / 1000)
     write_table(spec, ws, ws.report_dir("sw"), [0], params)
     assert (ws.report_dir("sw") / "sweep_sigma.png").stat().st_size > 1000
+
+
+def test_scenario_breakdown_groups_by_tag_and_says_when_there_are_none(tmp_path: Path) -> None:
+    ws = Workspace.at(tmp_path)
+    evaluated(ws, "a-s0", np.array([1.0, 0.5, 0.0, 0.25]))
+    spec = TableSpec("scenarios", "By tag", "navtest", (TableRow("a", "A"), TableRow("b", "B")))
+    text = write_table(spec, ws, ws.report_dir("r"), [0])
+    assert "No scenario tags" in text and "scenarios.parquet does not exist" in text
+    ws.raw.mkdir(parents=True)
+    tags = pa.table({"token": ["t000", "t001", "t002", "t003"],
+                     "tags": [["cut_in"], ["cut_in", "turn"], ["cruise"], []]})  # fmt: skip
+    pq.write_table(tags, ws.raw / "scenarios.parquet")
+    text = write_table(spec, ws, ws.report_dir("r"), [0])
+    assert "| cut_in | 2 | 75.0 [50.0, 100.0] | missing |" in text
+    assert "| cruise | 1 | 0.0 [0.0, 0.0] | missing |" in text
+    assert (ws.report_dir("r") / "scenarios.csv").read_text().count("\n") > 3
