@@ -38,7 +38,11 @@ def execute_plan(
 
     start = time.perf_counter()
     steps = expand(plan, ws)
-    state = StateManifest(state_path, plan, steps)
+    paths = [state_path]
+    if plan.sweep is not None:  # the sweep manifest Table 3 is read from
+        sweep_path = ws.root / "sweeps" / plan.sweep.prefix / "sweep.json"
+        paths += [sweep_path] if sweep_path != state_path else []
+    state = StateManifest(paths, plan, steps)
     outcomes = execute(steps, workers=workers, backend=backend, address=address,
                        on_update=state.update)  # fmt: skip
     wall = time.perf_counter() - start

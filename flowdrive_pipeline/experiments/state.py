@@ -53,8 +53,8 @@ def sweep_points(plan: Plan) -> list[dict[str, Any]]:
 class StateManifest:
     """Writes the plan's points, runs and step states after every change."""
 
-    def __init__(self, path: Path, plan: Plan, steps: list[Step]) -> None:
-        self.path, self.plan, self.steps = path, plan, steps
+    def __init__(self, paths: list[Path], plan: Plan, steps: list[Step]) -> None:
+        self.paths, self.plan, self.steps = paths, plan, steps
         self.started = time.perf_counter()
         self.started_at = datetime.now(UTC).isoformat(timespec="seconds")
 
@@ -73,4 +73,5 @@ class StateManifest:
             "stage_s": round(sum(o.wall_s for o in outcomes.values()), 2),
             "points": sweep_points(self.plan), "steps": steps,
         }  # fmt: skip
-        atomic.write_json(self.path, body)
+        for path in self.paths:
+            atomic.write_json(path, body)

@@ -127,3 +127,41 @@ def test_serial_runs_finish_a_point_before_starting_the_next(tmp_path: Path) -> 
     assert calls(tmp_path) == ["cache.txt", "fields-s10.txt", "train-s10-seed0.txt",
                                "train-s10-seed1.txt", "fields-s20.txt", "train-s20-seed0.txt",
                                "train-s20-seed1.txt"]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_ray_tasks_give_the_same_artifacts(tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray", reason="ray is an optional extra (pip install '.[ray]')")
+    serial, remote = tmp_path / "serial", tmp_path / "ray"
+    serial.mkdir(), remote.mkdir()
+    execute(toy_plan(serial))
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": str(Path(__file__).parents[2])}})
+    try:
+        outcomes = execute(toy_plan(remote), backend="ray")
+    finally:
+        ray.shutdown()
+    assert all(o.state == "done" for o in outcomes.values())
+    assert list(outputs(serial).values()) == list(outputs(remote).values())
+
+
+def test_the_state_manifest_lists_points_runs_and_step_states(tmp_path: Path) -> None:
+    import json
+
+    from flowdrive_pipeline.experiments.grid import parse_grid
+    from flowdrive_pipeline.experiments.plan import Plan, SweepSpec
+    from flowdrive_pipeline.experiments.state import StateManifest
+
+    grid = parse_grid(["--sigma", "10", "20"])
+    plan = Plan("p", seeds=(0, 1), sweep=SweepSpec(Path("tiny.toml"), grid))
+    steps = toy_plan(tmp_path)
+    paths = [tmp_path / "experiments" / "state.json", tmp_path / "sweeps" / "sweep.json"]
+    state = StateManifest(paths, plan, steps)
+    outcomes = execute(steps[:1], on_update=state.update)
+    for path in paths:  # both copies, rewritten after every step
+        body = json.loads(path.read_text())
+        assert [p["runs"] for p in body["points"]][1] == [
+            "sweep-s20-e1-klat1-klon10-s0", "sweep-s20-e1-klat1-klon10-s1"]
+        states = {s["id"]: s["state"] for s in body["steps"]}
+        assert states["cache:cache"] == outcomes["cache:cache"].state == "done"
+        assert states["train:train-s20-seed1"] == "pending"
