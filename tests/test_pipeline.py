@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -45,7 +46,9 @@ def test_synth_to_report(tmp_path: Path) -> None:
     flowdrive("evaluate", *w, "--run", "ego-mlp-s0", "--split", "navtest", "--workers", "1")
     report = flowdrive("report", *w, "--table", "main")
     assert "| Human agent | 100.0 [100.0, 100.0] |" in report
-    assert "| Ego status MLP |" in report and "| agent | 13 |" in report
+    assert "| Ego status MLP |" in report
+    # the human row: seeds "agent", its one EPDMS, 13 valid tokens
+    assert re.search(r"\| Human agent \|.*\| agent \| [\d.]+ \| 13 \|", report)
     assert "TransFuser: missing transfuser-s0" in report  # named, not a silent "-"
     human = load_token_scores(tmp_path / "data" / "runs" / "human" / "eval" / "navtest.parquet")
     assert human.mean("epdms") > 0.85 and human.valid.sum() == 13
