@@ -7,20 +7,26 @@ flowdrive fields --sigma 10
 flowdrive train --config manifests/experiments/tiny.toml
 flowdrive predict --run tiny --split navtest
 flowdrive evaluate --agent human --split navtest
+
+Errors of input, configuration or environment print one line (`error: <file>: <problem>`) and
+exit 2; a bug keeps its traceback. `--debug` anywhere on the command line (or FLOWDRIVE_DEBUG=1)
+shows the traceback of every error.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 import typer
 
-from flowdrive_pipeline.errors import FlowdriveError
+from flowdrive_pipeline.errors import EXIT_USER_ERROR, expected_error_message
 
 app = typer.Typer(
     name="flowdrive",
-    help="FlowDrive pipeline: NAVSIM data, cache, anchors, fields, train, predict, EPDMS.",
+    help="FlowDrive pipeline: NAVSIM data, cache, anchors, fields, train, predict, EPDMS. "
+    "Add --debug to any command for full tracebacks.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -55,13 +61,24 @@ def _register() -> None:
         app.command(name, context_settings=settings)(getattr(module, function))
 
 
+def _take_debug_flag(argv: list[str]) -> bool:
+    """Remove every `--debug` from argv (it is global, valid before or after the command)."""
+    debug = "--debug" in argv
+    argv[:] = [a for a in argv if a != "--debug"]
+    return debug or os.environ.get("FLOWDRIVE_DEBUG", "") not in ("", "0")
+
+
 def main() -> None:
+    debug = _take_debug_flag(sys.argv)
     _register()
     try:
         app()
-    except FlowdriveError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+    except Exception as exc:  # noqa: BLE001 - re-raised unless it is an expected error
+        message = None if debug else expected_error_message(exc)
+        if message is None:
+            raise
+        typer.echo(f"error: {message}", err=True)
+        sys.exit(EXIT_USER_ERROR)
 
 
 if __name__ == "__main__":

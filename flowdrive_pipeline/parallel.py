@@ -20,12 +20,15 @@ from typing import Any, Literal
 from tqdm import tqdm
 
 from flowdrive_pipeline.errors import ConfigError, FlowdriveError, StageFailed
+from flowdrive_pipeline.parent_death import exit_with_stage
 
 Backend = Literal["process", "serial", "ray"]
 BACKENDS: tuple[str, ...] = ("process", "serial", "ray")
 
-# Failures of a single item caused by its data. Anything else is a bug and propagates.
-ITEM_ERRORS: tuple[type[BaseException], ...] = (FlowdriveError, ValueError, OSError, EOFError)
+# Failures of a single item caused by its data: a `FlowdriveError` (readers raise `DataError`
+# naming the file) or an OSError reading it. Anything else (ValueError, TypeError, IndexError:
+# a shape mismatch, a bad index) is a bug and propagates, so it is fixed, not recorded.
+ITEM_ERRORS: tuple[type[BaseException], ...] = (FlowdriveError, OSError)
 
 
 @dataclass(frozen=True)
@@ -80,8 +83,12 @@ def run_items(
 def _pool_stream(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> Iterator[Outcome]:
     # forkserver, not fork: forking a process that holds torch/OpenMP threads can deadlock.
     # ProcessPoolExecutor (not mp.Pool) so a dead worker raises BrokenProcessPool, never hangs.
+    # Workers (and the forkserver) exit when this process dies: parent_death.py.
     ctx = mp.get_context("forkserver" if os.name == "posix" else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    if os.name == "posix":
+        ctx.set_forkserver_preload(["__main__", "flowdrive_pipeline._forkserver_init"])
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=exit_with_stage,
+                             initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(_call, fn, item) for item in items]
         for future in as_completed(futures):
             yield future.result()

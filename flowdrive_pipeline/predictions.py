@@ -76,12 +76,21 @@ def write_predictions(
     atomic.write_parquet(path, table)
 
 
+def read_table(path: Path) -> pa.Table:
+    """The parquet table at `path`; a file that is not parquet (or unreadable) names itself."""
+    try:
+        return pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise DataError(path, f"not a readable parquet file ({first[:160]})") from None
+
+
 def read_predictions(path: str | Path) -> Predictions:
     """Read a predictions parquet; wrong columns or pose lengths name the file."""
     path = Path(path)
     if not path.exists():
         raise DataError(path, "predictions file not found")
-    table = pq.read_table(path)
+    table = read_table(path)
     missing = set(SCHEMA.names) - set(table.column_names)
     if missing:
         raise DataError(path, f"missing columns {sorted(missing)}")
@@ -110,7 +119,7 @@ def read_selected_lenient(path: str | Path) -> tuple[dict[str, np.ndarray], dict
     path = Path(path)
     if not path.exists():
         raise DataError(path, "predictions file not found")
-    table = pq.read_table(path)
+    table = read_table(path)
     missing = {"token", "selected", "poses"} - set(table.column_names)
     if missing:
         raise DataError(path, f"missing columns {sorted(missing)}")

@@ -19,7 +19,7 @@ from flowdrive_pipeline import atomic
 from flowdrive_pipeline.anchors.kmeans import AnchorFit, fit_anchors
 from flowdrive_pipeline.cache.store import CacheStore, require_cache
 from flowdrive_pipeline.cli_common import WorkspaceOption
-from flowdrive_pipeline.config import as_params, load_stage_config
+from flowdrive_pipeline.config import as_params, check_numbers, load_stage_config
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date
 from flowdrive_pipeline.workspace import Workspace
@@ -36,6 +36,7 @@ class AnchorsConfig:
     max_iter: int = 300
 
     def validate(self) -> None:
+        check_numbers(self, "anchors", non_negative=("seed",))
         if self.k < 1 or self.n_init < 1 or self.max_iter < 1:
             raise ConfigError("anchors: k, n_init and max_iter must be >= 1")
 

@@ -8,6 +8,7 @@ process. It raises `DataError` for bad inputs (missing camera, truncated .pcd, N
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -59,6 +60,16 @@ def check_scene(scene: Scene, log_path: str) -> None:
         raise DataError(log_path, f"frame {scene.current.token}: non-finite annotation boxes")
 
 
+def check_principal_point(path: Path, image: np.ndarray, intrinsic: np.ndarray) -> None:
+    """An image whose size does not contain its camera's principal point (cx, cy) decoded to
+    the wrong size (the intrinsics are calibrated on the full-size image)."""
+    h, w = image.shape[:2]
+    cx, cy = float(intrinsic[0, 2]), float(intrinsic[1, 2])
+    if np.isfinite([cx, cy]).all() and (cx > 0 or cy > 0) and not (0 < cx < w and 0 < cy < h):
+        raise DataError(path, f"camera image is {w}x{h} but its principal point is at "
+                              f"({cx:g}, {cy:g}): wrong image size")
+
+
 def build_features(scene: Scene, workspace: Workspace) -> dict[str, np.ndarray]:
     """Camera, LiDAR BEV and status of the current frame (no ground truth)."""
     from flowdrive_pipeline.navsim.sensors import read_camera, read_pcd
@@ -69,7 +80,11 @@ def build_features(scene: Scene, workspace: Workspace) -> dict[str, np.ndarray]:
     for name in CAMERAS:
         if name not in frame.cameras:
             raise DataError(blobs, f"frame {frame.token} has no {name}")
-        images.append(read_camera(blobs / frame.cameras[name].data_path))
+        camera = frame.cameras[name]
+        # every camera of a rig has one size (the first one read is the reference)
+        image = read_camera(blobs / camera.data_path, images[0].shape[:2] if images else None)
+        check_principal_point(blobs / camera.data_path, image, camera.intrinsic)
+        images.append(image)
     if frame.lidar_path is None:
         raise DataError(blobs, f"frame {frame.token} has no lidar_path")
     points = read_pcd(blobs / frame.lidar_path)  # (6, N)

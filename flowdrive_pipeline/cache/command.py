@@ -39,6 +39,8 @@ def cache(
     no_metric_cache: Annotated[bool, typer.Option("--no-metric-cache",
                                                   help="Skip the metric cache.")] = False,
     verify: Annotated[bool, typer.Option("--verify", help="Re-read every sample.")] = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Rebuild the whole split, even when it is up to date.")] = False,
 ) -> None:
     """Cache camera, LiDAR BEV, status, trajectory, boxes, BEV semantics and the metric cache."""
     ws = Workspace.at(workspace)
@@ -55,7 +57,7 @@ def cache(
         "camera_codec": camera_codec, "camera_level": camera_level,
         "metric_cache": False if no_metric_cache else None,
     })
-    result = run_cache(config, ws)
+    result = run_cache(config, ws, force=force)
     folder = ws.cache_dir(split)
     if result.skipped:
         typer.echo(f"cache {split}: up to date ({folder})")

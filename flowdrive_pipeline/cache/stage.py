@@ -5,10 +5,15 @@
 Resumable: `progress.json` holds the fingerprint of the work being done; a restarted run with the
 same fingerprint computes only the rows `valid.npy` does not mark, any other fingerprint starts
 afresh. `manifest.json` is written last, so its presence means the cache is complete.
+
+Changed inputs are picked up: the size and mtime of every sensor file a sample reads are recorded
+per row (`sensors.json`), and a row whose files changed is computed again; failed scenes are
+retried on every run; `force=True` starts afresh. One run at a time per split (`.lock`).
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,19 +22,21 @@ from typing import Any
 import numpy as np
 
 from flowdrive_pipeline import atomic
-from flowdrive_pipeline.cache.builder import BUILDER_VERSION, SampleBuilder, sample_parts
+from flowdrive_pipeline.cache.builder import BUILDER_VERSION, CAMERAS, SampleBuilder, sample_parts
 from flowdrive_pipeline.cache.image_codec import CAMERA_CODECS, camera_codec, check_format
 from flowdrive_pipeline.cache.store import FEATURES, SCENES, TARGETS, CacheStore
-from flowdrive_pipeline.config import as_params
-from flowdrive_pipeline.errors import ConfigError
-from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, is_up_to_date, stable_hash
+from flowdrive_pipeline.config import as_params, check_numbers
+from flowdrive_pipeline.errors import ConfigError, StageFailed
+from flowdrive_pipeline.locking import store_lock
+from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, read_manifest, stable_hash
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
 from flowdrive_pipeline.workspace import Workspace
 
 # Entries of the cache folder this stage owns (deleted when the work starts afresh).
-OWNED = (FEATURES, TARGETS, "metric", SCENES, MANIFEST_NAME)
+SENSOR_STAMPS = "sensors.json"  # row -> stamp of the sensor files its sample was built from
+OWNED = (FEATURES, TARGETS, "metric", SCENES, MANIFEST_NAME, SENSOR_STAMPS)
 # Parameters that change how the work runs, not what it produces (kept out of the fingerprint).
 RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failure_rate")
 
@@ -48,10 +55,8 @@ class CacheConfig:
     ray_address: str = ""  # Ray cluster address for backend ray ("" = local)
 
     def validate(self) -> None:
-        if self.shard_size < 1 or self.flush_every < 1:
-            raise ConfigError("cache: shard_size and flush_every must be >= 1")
-        if not 0.0 <= self.max_failure_rate <= 1.0:
-            raise ConfigError("cache: max_failure_rate must be in [0, 1]")
+        check_numbers(self, "cache", positive=("shard_size", "flush_every"),
+                      non_negative=("workers",), fraction=("max_failure_rate",))
         try:
             check_format(self.camera_codec, self.camera_level, CAMERA_CODECS)
         except ValueError as error:
@@ -92,6 +97,31 @@ def inputs_fingerprint(workspace: Workspace, scenes: list[Scene]) -> dict[str, s
     }
 
 
+def sensor_stamp(workspace: Workspace, scene: Scene) -> str:
+    """Hash of the size/mtime of the current frame's camera and LiDAR files (what
+    `build_features` reads): a replaced or repaired sensor file changes it."""
+    blobs = workspace.sensor_blobs_dir(scene.data_split)
+    frame = scene.current
+    paths = [frame.cameras[c].data_path for c in CAMERAS if c in frame.cameras]
+    paths += [frame.lidar_path] if frame.lidar_path is not None else []
+    return stable_hash([_stat(blobs / p) for p in paths], 16)
+
+
+def invalidate_changed(store: CacheStore, folder: Path, stamps: list[str]) -> int:
+    """Mark rows whose sensor stamp differs from the recorded one as not valid (they are
+    computed again), then record the current stamps. Returns the number of rows invalidated."""
+    path = folder / SENSOR_STAMPS
+    old = json.loads(path.read_text()) if path.exists() else None
+    valid = store.valid()
+    changed = np.zeros(len(stamps), bool)
+    if isinstance(old, list) and len(old) == len(stamps):
+        changed = np.asarray([a != b for a, b in zip(old, stamps, strict=True)]) & valid
+    if changed.any():
+        store.write_valid(valid & ~changed)  # first: a crash after this still recomputes them
+    atomic.write_json(path, stamps)
+    return int(changed.sum())
+
+
 def expected_manifest(config: CacheConfig, workspace: Workspace, scenes: list[Scene]) -> Manifest:
     params = {k: v for k, v in as_params(config).items() if k not in RUNTIME_PARAMS}
     return Manifest(stage="cache", params=params, inputs=inputs_fingerprint(workspace, scenes),
@@ -105,22 +135,45 @@ def run_cache(
     scenes: list[Scene] | None = None,
     on_flush: Callable[[int], None] | None = None,
     progress: bool = True,
+    force: bool = False,
 ) -> CacheResult:
     """Build (or resume, or skip) the cache of `config.split`. `on_flush(n)` runs after each
-    durable flush with the number of samples written so far by this run (tests use it)."""
+    durable flush with the number of samples written so far by this run (tests use it).
+    Skipped only when complete, unchanged and without failures; `force` rebuilds everything."""
+    load_failures: dict[str, str] = {}  # scenes of unreadable logs
     if scenes is None:
         from flowdrive_pipeline.navsim.splits import load_scenes
 
-        scenes = load_scenes(workspace, config.split)
+        scenes = load_scenes(workspace, config.split, failures=load_failures)
     folder = workspace.cache_dir(config.split)
+    if not scenes:
+        raise StageFailed(f"cache {config.split}: no readable scenes; "
+                          + "; ".join(f"{k}: {v}" for k, v in list(load_failures.items())[:3]))
+    work = expected_manifest(config, workspace, scenes)  # what resuming must match
+    stamps = [sensor_stamp(workspace, s) for s in scenes]
     expected = expected_manifest(config, workspace, scenes)
-    if is_up_to_date(folder, expected):
+    expected.inputs["sensors"] = stable_hash(stamps)
+    existing = read_manifest(folder)
+    if (not force and not load_failures and existing is not None and not existing.failures
+            and existing.fingerprint == expected.fingerprint):
         return CacheResult(expected, skipped=True)
+    with store_lock(folder, f"cache {config.split}"):
+        return _build(config, workspace, folder, scenes, stamps, work.fingerprint, expected,
+                      load_failures, on_flush, progress, force)
+
+
+def _build(config: CacheConfig, workspace: Workspace, folder: Path, scenes: list[Scene],
+           stamps: list[str], work_fingerprint: str, expected: Manifest,
+           load_failures: dict[str, str], on_flush: Callable[[int], None] | None,
+           progress: bool, force: bool) -> CacheResult:
     store = CacheStore(folder)
-    resume_or_reset(folder, expected.fingerprint, OWNED,
+    if force:
+        (folder / PROGRESS).unlink(missing_ok=True)  # resume_or_reset then starts afresh
+    resume_or_reset(folder, work_fingerprint, OWNED,
                     lambda: store.create_for(
                         scenes, config.shard_size,
                         camera_codec(config.camera_codec, config.camera_level)))
+    invalidate_changed(store, folder, stamps)
     from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 
     metric_store = MetricCacheStore(workspace.metric_cache_dir(config.split))
@@ -138,15 +191,20 @@ def run_cache(
         list(enumerate(scenes)), parts=sample_parts, flush_every=config.flush_every,
         run_kwargs=run_kwargs, before_valid=write_metric, on_flush=on_flush)
     failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}
-    return _finish(config, folder, expected, store.valid(), failures, written)
+    failures.update(load_failures)
+    return _finish(config, folder, expected, work_fingerprint, store.valid(), failures, written,
+                   unread=len(load_failures))
 
 
-def _finish(config: CacheConfig, folder: Path, expected: Manifest, valid: np.ndarray,
-            failures: dict[str, str], computed: int) -> CacheResult:
-    atomic.write_json(folder / PROGRESS,
-                      {"fingerprint": expected.fingerprint, "failures": failures})
-    check_failure_rate("cache", failures, len(valid), config.max_failure_rate)
-    expected.counts = {"scenes": len(valid), "valid": int(valid.sum()), "failed": len(failures)}
+def _finish(config: CacheConfig, folder: Path, expected: Manifest, work_fingerprint: str,
+            valid: np.ndarray, failures: dict[str, str], computed: int,
+            unread: int = 0) -> CacheResult:
+    """Write progress and the manifest; `unread` failures are scenes of unreadable logs, which
+    have no row but count among the split's scenes."""
+    atomic.write_json(folder / PROGRESS, {"fingerprint": work_fingerprint, "failures": failures})
+    total = len(valid) + unread
+    check_failure_rate("cache", failures, total, config.max_failure_rate)
+    expected.counts = {"scenes": total, "valid": int(valid.sum()), "failed": len(failures)}
     expected.failures = failures
     expected.extra = {
         "lidar_bev": "uint8 counts of points with z > 0.2 m per 0.25 m cell, clipped at 5; "

@@ -37,6 +37,8 @@ def fields(
     workers: WorkersOption = None,
     address: RayAddressOption = None,
     preview: Annotated[str | None, typer.Option(help="Write a PNG for this token.")] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Recompute every scene, even when the folder is up to date.")] = False,
 ) -> None:
     """Compute U_risk, U_lane and their flows for every cached scene of the split."""
     ws = Workspace.at(workspace)
@@ -56,7 +58,7 @@ def fields(
         preview_figure(ws, config.split, scene, config.field_params(), out)
         typer.echo(f"preview -> {out}")
         return
-    result = run_fields(config, ws)
+    result = run_fields(config, ws, force=force)
     folder = ws.fields_dir(param_id)
     if result.skipped:
         typer.echo(f"fields {param_id}: up to date ({folder})")

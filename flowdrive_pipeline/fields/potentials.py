@@ -53,7 +53,8 @@ class RouteCenterlines:
     """Route centerlines in the ego frame and the route path that measures progress."""
 
     lines: np.ndarray  # (M,) LineStrings: baselines of every route lane and connector
-    reference: shapely.LineString  # the route path from the ego's lane (a chain of baselines)
+    reference: shapely.LineString  # the route path near the ego (a chain of baselines)
+    beyond: float = 0.0  # route length after the reference's end (metres), part of L - s
 
 
 def _segments(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -134,7 +135,7 @@ def lane_attraction_field(points: np.ndarray, route: RouteCenterlines, k_lat: fl
     flat = points.reshape(-1, 2)  # (P, 2)
     _, d, _ = project_on_lines(flat, route.lines)  # (P,)
     _, _, s = project_on_lines(flat, np.array([route.reference], dtype=object))  # (P,)
-    field = 0.5 * k_lat * d**2 + k_lon * (route.reference.length - s)
+    field = 0.5 * k_lat * d**2 + k_lon * (route.reference.length + route.beyond - s)
     return field.reshape(points.shape[:-1])
 
 

@@ -9,6 +9,12 @@ Choices (recorded in every fields manifest):
   connectors); s and L are measured on the route path, the chain of baselines from the ego's
   starting lane along on-route successors (as PDM-Closed's centerline, metrics/route.py), so
   L - s is the route length still ahead, continuous across lane ends and parallel lanes.
+  s is measured on the stretch of the route path within `2 x` the grid's reach of the ego
+  (arc length, behind and ahead): a route that loops round a block comes back past the grid
+  hundreds of metres later, and projecting on the whole path gave the cells near that later
+  pass L - s ~ 0, the grid minimum, so the normalised U_lane saturated elsewhere.
+- A scene whose targets hold a NaN/inf, or whose u_lane is constant or saturated (= 1) on more
+  than half the grid, fails with the reason (`check_targets`).
 - Stored targets are bounded to [0, 1]:
     u_risk = min(U_risk / risk_scale, 1)
     u_lane = min((U_lane - min over the grid of U_lane) / lane_scale, 1)
@@ -23,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
+import shapely.ops
 
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.fields.potentials import (
@@ -63,8 +70,26 @@ def risk_agents(annotations: Annotations) -> np.ndarray:
     return annotations.boxes[keep, :2]
 
 
-def route_centerlines(scene: Scene, map_api: MapAPI) -> RouteCenterlines:
-    """The route lanes' centerlines and the route path, in the current ego frame."""
+def local_reference(path: shapely.LineString, reach: float) -> tuple[shapely.LineString, float]:
+    """The stretch of the ego-frame route `path` within `reach` metres of arc length of the
+    ego's projection (behind and ahead), and the route length after it."""
+    s_ego = float(path.project(shapely.Point(0.0, 0.0)))
+    start, end = max(0.0, s_ego - reach), min(path.length, s_ego + reach)
+    if end - start <= 1e-6:
+        return path, 0.0
+    return shapely.ops.substring(path, start, end), float(path.length - end)
+
+
+def grid_reach(grid: FieldGrid) -> float:
+    """Distance from the ego to the farthest grid corner (metres)."""
+    return float(np.hypot(max(abs(grid.x_min), abs(grid.x_max)),
+                          max(abs(grid.y_min), abs(grid.y_max))))
+
+
+def route_centerlines(scene: Scene, map_api: MapAPI,
+                      reach: float = 2 * grid_reach(FieldGrid())) -> RouteCenterlines:
+    """The route lanes' centerlines and the route path near the ego (`reach` metres of arc
+    length either side, see `local_reference`), in the current ego frame."""
     ids = route_lane_ids(map_api, scene.current.roadblock_ids)
     if len(ids) == 0:
         raise DataError(scene.token, "no route lanes on the map: U_lane is undefined")
@@ -76,8 +101,31 @@ def route_centerlines(scene: Scene, map_api: MapAPI) -> RouteCenterlines:
     # the chain PDM-Closed follows: from the ego's starting lane along on-route successors
     path = route_centerline(map_api, np.asarray(ids, np.int64), pose)  # (P, 2) global
     to_ego = lambda xy: global_to_local(xy, pose)  # noqa: E731
-    return RouteCenterlines(shapely.transform(lines, to_ego),
-                            shapely.LineString(to_ego(path)))
+    reference, beyond = local_reference(shapely.LineString(to_ego(path)), reach)
+    return RouteCenterlines(shapely.transform(lines, to_ego), reference, beyond)
+
+
+# u_lane = 1 on more than this share of the grid: the lane term is off-scale for this scene
+SATURATED_SHARE = 0.5
+
+
+def check_targets(token: str, arrays: dict[str, np.ndarray]) -> None:
+    """DataError for targets no model should learn: non-finite values, or a u_lane that is
+    constant or saturated on more than `SATURATED_SHARE` of the grid."""
+    for name, values in arrays.items():
+        bad = int((~np.isfinite(values)).sum())
+        if bad:
+            raise DataError(token, f"{name} has {bad} non-finite cells")
+    u_lane = arrays["u_lane"]
+    if float(np.ptp(u_lane)) == 0.0:
+        raise DataError(token, f"u_lane is constant ({float(u_lane.flat[0]):g}) over the grid")
+    share = float((u_lane >= 1.0).mean())
+    if share > SATURATED_SHARE:
+        raise DataError(token, f"u_lane is saturated (= 1) on {share:.0%} of the grid "
+                               f"(> {SATURATED_SHARE:.0%}): the lane term is off-scale here")
+    u_risk = arrays["u_risk"]
+    if float(np.ptp(u_risk)) == 0.0 and float(u_risk.flat[0]) > 0.0:
+        raise DataError(token, f"u_risk is constant ({float(u_risk.flat[0]):g}) over the grid")
 
 
 def scene_fields(scene: Scene, map_api: MapAPI, params: FieldParams) -> dict[str, np.ndarray]:
@@ -88,11 +136,13 @@ def scene_fields(scene: Scene, map_api: MapAPI, params: FieldParams) -> dict[str
     if not np.all(np.isfinite(agents)) or not np.all(np.isfinite(scene.current.ego.pose)):
         raise DataError(scene.token, "non-finite ego pose or agent positions")
     risk = risk_potential_field(cells, agents, params.sigma_m, params.eta)  # FlowDrive eq. 2
-    lane = lane_attraction_field(cells, route_centerlines(scene, map_api), params.k_lat,
-                                 params.k_lon)  # FlowDrive eq. 3
+    route = route_centerlines(scene, map_api, 2 * grid_reach(params.grid))
+    lane = lane_attraction_field(cells, route, params.k_lat, params.k_lon)  # FlowDrive eq. 3
     u_risk = np.minimum(risk / params.risk_scale, 1.0)
     u_lane = np.minimum((lane - lane.min()) / params.lane_scale, 1.0)
     res = params.grid.resolution
     arrays = {"u_risk": u_risk, "u_lane": u_lane, "flow_risk": flow(u_risk, res),
               "flow_lane": flow(u_lane, res), "u_risk_raw": risk, "u_lane_raw": lane}
-    return {k: v.astype(np.float32) for k, v in arrays.items()}
+    arrays = {k: v.astype(np.float32) for k, v in arrays.items()}
+    check_targets(scene.token, arrays)
+    return arrays

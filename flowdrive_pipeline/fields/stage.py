@@ -5,7 +5,8 @@
 One folder per parameter set, `data/fields/<param-id>/` (fields.zarr + valid.npy +
 manifest.json), row-aligned with `data/cache/<split>/scenes.parquet`; a changed parameter gives
 a new param-id and leaves the other folders intact. Raw scenes and maps come from the data
-layer (no sensors). Resumable like `cache`.
+layer (no sensors). Resumable like `cache`; failed scenes are retried on every run,
+`force=True` starts afresh, and one run at a time writes a folder (`.lock`).
 """
 
 from __future__ import annotations
@@ -15,16 +16,12 @@ from dataclasses import dataclass
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.cache.builder import load_map_cached
 from flowdrive_pipeline.cache.store import require_cache
-from flowdrive_pipeline.config import as_params
+from flowdrive_pipeline.config import as_params, check_numbers
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.fields.potentials import FieldGrid
 from flowdrive_pipeline.fields.scene_fields import FieldParams, scene_fields
-from flowdrive_pipeline.manifest import (
-    MANIFEST_NAME,
-    Manifest,
-    is_up_to_date,
-    stable_hash,
-)
+from flowdrive_pipeline.locking import store_lock
+from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, read_manifest, stable_hash
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
 from flowdrive_pipeline.storage.rows import (
@@ -65,8 +62,11 @@ class FieldsConfig:
     ray_address: str = ""
 
     def validate(self) -> None:
-        if min(self.sigma, self.resolution, self.risk_scale, self.lane_scale) <= 0:
-            raise ConfigError("fields: sigma, resolution, risk_scale, lane_scale must be > 0")
+        check_numbers(self, "fields",
+                      positive=("sigma", "resolution", "risk_scale", "lane_scale", "shard_size",
+                                "flush_every"),
+                      non_negative=("eta", "k_lat", "k_lon", "workers"),
+                      fraction=("max_failure_rate",))
         if self.x_max <= self.x_min or self.y_max <= self.y_min:
             raise ConfigError("fields: grid extent must have x_max > x_min and y_max > y_min")
         if self.sigma_unit not in ("m", "cells"):
@@ -116,14 +116,22 @@ class FieldsResult:
     computed: int = 0
 
 
-def cached_scenes(workspace: Workspace, split: str) -> list[Scene]:
-    """The raw scenes of the cached split, in cache row order."""
+def cached_scenes(workspace: Workspace, split: str,
+                  failures: dict[str, str] | None = None) -> list[Scene]:
+    """The raw scenes of the cached split, in cache row order. With `failures`, the cached
+    tokens of a log that is now unreadable are recorded there and left out."""
     from flowdrive_pipeline.cache.store import CacheStore
     from flowdrive_pipeline.navsim.splits import load_scenes
 
     tokens = CacheStore(workspace.cache_dir(split)).tokens()
-    by_token = {s.token: s for s in load_scenes(workspace, split)}
+    load_failures: dict[str, str] = {}
+    scenes = load_scenes(workspace, split, failures=None if failures is None else load_failures)
+    by_token = {s.token: s for s in scenes}
     missing = [t for t in tokens if t not in by_token]
+    if missing and load_failures and failures is not None:
+        reason = "log unreadable: " + "; ".join(sorted(set(load_failures.values())))[:300]
+        failures.update({t: load_failures.get(t, reason) for t in missing})
+        return [by_token[t] for t in tokens if t in by_token]
     if missing:
         raise DataError(workspace.cache_dir(split),
                         f"{len(missing)} cached tokens are no longer in split {split} "
@@ -132,30 +140,52 @@ def cached_scenes(workspace: Workspace, split: str) -> list[Scene]:
 
 
 def run_fields(config: FieldsConfig, workspace: Workspace, *, scenes: list[Scene] | None = None,
-               progress: bool = True) -> FieldsResult:
+               progress: bool = True, force: bool = False) -> FieldsResult:
+    """Compute (or resume, or skip) one parameter set; skipped only when complete and without
+    failures, `force` recomputes every scene."""
     cache_fp = require_cache(workspace, config.split)
     param_id = fields_param_id(config)
     folder = workspace.fields_dir(param_id)
     expected = Manifest(stage="fields", params=config.work_params(), inputs={"cache": cache_fp},
                         builder_version=BUILDER_VERSION)
-    if is_up_to_date(folder, expected):
+    existing = read_manifest(folder)
+    if (not force and existing is not None and not existing.failures
+            and existing.fingerprint == expected.fingerprint):
         return FieldsResult(param_id, expected, skipped=True)
-    scenes = scenes if scenes is not None else cached_scenes(workspace, config.split)
+    with store_lock(folder, f"fields {param_id}"):
+        return _compute(config, workspace, param_id, expected, scenes, progress, force)
+
+
+def _compute(config: FieldsConfig, workspace: Workspace, param_id: str, expected: Manifest,
+             scenes: list[Scene] | None, progress: bool, force: bool) -> FieldsResult:
+    folder = workspace.fields_dir(param_id)
+    failures: dict[str, str] = {}  # token -> reason; first the scenes of unreadable logs
+    if scenes is None:
+        from flowdrive_pipeline.cache.store import CacheStore
+
+        tokens = CacheStore(workspace.cache_dir(config.split)).tokens()
+        found = {s.token: s for s in cached_scenes(workspace, config.split, failures)}
+        items = [(row, found[t]) for row, t in enumerate(tokens) if t in found]
+    else:
+        tokens = [s.token for s in scenes]
+        items = list(enumerate(scenes))
     store = RowStore(folder, fields_schema(config))
+    if force:
+        (folder / PROGRESS).unlink(missing_ok=True)  # resume_or_reset then starts afresh
     resume_or_reset(folder, expected.fingerprint, (FIELDS_STORE, MANIFEST_NAME),
-                    lambda: store.create(len(scenes), config.shard_size))
+                    lambda: store.create(len(tokens), config.shard_size))
     run_kwargs = {"backend": config.backend, "workers": config.workers or None,
                   "desc": f"fields {param_id}", "ray_address": config.ray_address or None,
                   "progress": progress}
     row_failures, written = fill_rows(store, FieldBuilder(workspace, config.field_params()),
-                                      list(enumerate(scenes)), parts=arrays_only,
+                                      items, parts=arrays_only,
                                       flush_every=config.flush_every, run_kwargs=run_kwargs)
-    failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}
+    failures.update({tokens[row]: reason for row, reason in sorted(row_failures.items())})
     atomic.write_json(folder / PROGRESS,
                       {"fingerprint": expected.fingerprint, "failures": failures})
-    check_failure_rate("fields", failures, len(scenes), config.max_failure_rate)
+    check_failure_rate("fields", failures, len(tokens), config.max_failure_rate)
     valid = store.valid()
-    expected.counts = {"scenes": len(scenes), "valid": int(valid.sum()), "failed": len(failures)}
+    expected.counts = {"scenes": len(tokens), "valid": int(valid.sum()), "failed": len(failures)}
     expected.failures = failures
     expected.extra = _describe(config)
     expected.write(folder)

@@ -2,7 +2,9 @@
 
 flowdrive evaluate --agent human --split navtest          # data/runs/human/eval/navtest.*
 flowdrive evaluate --run tiny --split navtest      # runs/tiny/predictions/navtest.parquet
-flowdrive evaluate --predictions X/predictions/navtest.parquet --split navtest   # -> X/eval/
+flowdrive evaluate --predictions data/runs/X/predictions/navtest.parquet   # -> data/runs/X/eval/
+flowdrive evaluate --predictions elsewhere/p.parquet   # -> data/eval/p-<hash>/navtest.*
+flowdrive evaluate --run tiny --out data/eval/tiny-check --strict   # exit 2 on any invalid row
 flowdrive score-vocab --split navtrain --anchors data/anchors/k8192/anchors.npy --out vocab.parquet
 """
 
@@ -15,11 +17,15 @@ import typer
 
 from flowdrive_pipeline.cli_common import RayAddressOption, WorkersOption, WorkspaceOption
 from flowdrive_pipeline.config import load_stage_config
-from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.errors import ConfigError, StageFailed
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import AGENTS, write_agent_predictions
-from flowdrive_pipeline.metrics.evaluate import EvaluateConfig, evaluate_predictions
+from flowdrive_pipeline.metrics.evaluate import (
+    EvaluateConfig,
+    evaluate_predictions,
+    results_location,
+)
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
 from flowdrive_pipeline.workspace import Workspace
 
@@ -66,6 +72,14 @@ def evaluate(
         bool,
         typer.Option("--no-human-filter", help="Disable navsim's human false-positive filter."),
     ] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Results folder (default: the run's eval/, else "
+                          "<workspace>/eval/<predictions name>-<hash>/)."),
+    ] = None,
+    strict: Annotated[
+        bool, typer.Option("--strict", help="Exit 2 when any row is invalid (missing, bad).")
+    ] = False,
 ) -> None:
     """EPDMS per token (9 sub-metrics) -> eval/<split>.parquet, .csv, _summary.json."""
     ws = Workspace.at(workspace)
@@ -83,29 +97,27 @@ def evaluate(
         count = build_split_metric_cache(ws, split, config.backend, config.workers or None)
         typer.echo(f"metric cache {split}: {count} scenes -> {ws.metric_cache_dir(split)}")
     path = resolve_predictions(ws, split, predictions, run, agent)
-    eval_dir = path.parent.parent / "eval"
-    summary = evaluate_predictions(ws.metric_cache_dir(split), path, eval_dir, split, config)
-    if summary.get("skipped"):
-        typer.echo(f"evaluate {split}: up to date ({eval_dir}), EPDMS {summary['epdms']:.4f}")
-        return
-    means = summary["means"]
-    typer.echo(
-        f"evaluate {split}: EPDMS {summary['epdms']:.4f} over {summary['num_valid']} valid -> "
-        f"{eval_dir}"
-    )
-    typer.echo(
-        "  "
-        + "  ".join(
-            f"{k.upper()} {means[k]:.3f}"
-            for k in ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")
-        )
-    )
+    eval_dir, base = results_location(ws.root, split, path, out)
+    summary = evaluate_predictions(ws.metric_cache_dir(split), path, eval_dir, split, config, base)
+    state = "up to date" if summary.get("skipped") else "scored"
+    typer.echo(f"evaluate {split}: {headline(summary)} ({state}) -> {eval_dir}")
+    if not summary.get("skipped"):
+        means = summary["means"]
+        typer.echo("  " + "  ".join(f"{k.upper()} {means[k]:.3f}" for k in
+                                    ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")))
     if summary["num_invalid"]:
-        typer.echo(
-            f"  WARNING: {summary['num_invalid']} invalid rows (valid=False): "
-            f"{summary['invalid_reasons']}; EPDMS counting them as 0: "
-            f"{summary['epdms_invalid_as_zero']:.4f}"
-        )
+        typer.echo(f"  invalid rows: {summary['invalid_reasons']}")
+    if strict and summary["num_invalid"]:
+        raise StageFailed(f"evaluate {split} --strict: {summary['num_invalid']} of "
+                          f"{summary['num_rows']} rows invalid ({summary['invalid_reasons']}) "
+                          f"-> {eval_dir}")
+
+
+def headline(summary: dict) -> str:
+    """EPDMS with invalid rows as 0 (the comparable number) beside the valid-only mean."""
+    return (f"EPDMS {summary['epdms_invalid_as_zero']:.4f} (invalid rows as 0), "
+            f"{summary['epdms']:.4f} over the {summary['num_valid']}/{summary['num_rows']} "
+            "valid rows")
 
 
 def score_vocab(

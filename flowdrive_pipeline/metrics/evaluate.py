@@ -1,6 +1,14 @@
 """The evaluate stage: predictions parquet + a split's metric cache -> eval/<split>.{parquet,csv}
 and eval/<split>_summary.json (DESIGN.md "Evaluation parquet").
 
+Where results go (`results_location`): beside the run that made the predictions
+(`runs/<run>/predictions/<name>.parquet` -> `runs/<run>/eval/`), else under
+`<workspace>/eval/<name>-<hash of the predictions path>/`, or in `--out`. Files are named after
+the split, or `<name>-<split>` when the predictions file is not named after the split, so two
+predictions files of one folder never overwrite each other's results; a folder that holds
+another predictions file's results for the same name is refused. `eval/manifest.json` records
+every result set of the folder (its fingerprint decides whether a rerun is needed).
+
 Work item = the tokens of one log (EC pairs each frame with its predecessor in the same log),
 scored with one batched simulation per item. navsim's `run_pdm_score_one_stage.py` keeps a
 failed agent as a NaN row with valid=False; we do the same and also name the reason.
@@ -16,8 +24,9 @@ import numpy as np
 import pyarrow as pa
 
 from flowdrive_pipeline import atomic
-from flowdrive_pipeline.config import as_params
+from flowdrive_pipeline.config import as_params, check_numbers
 from flowdrive_pipeline.errors import ConfigError, DataError
+from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import Manifest, file_hash, read_manifest, stable_hash
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metrics.epdms import (
@@ -45,8 +54,7 @@ class EvaluateConfig:
     def validate(self) -> None:
         if self.backend not in BACKENDS:
             raise ConfigError(f"evaluate: backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.workers < 0 or not 0.0 <= self.max_failure_rate <= 1.0:
-            raise ConfigError("evaluate: workers >= 0 and 0 <= max_failure_rate <= 1")
+        check_numbers(self, "evaluate", non_negative=("workers",), fraction=("max_failure_rate",))
 
 
 class ScoreLog:
@@ -170,6 +178,21 @@ def _reason_counts(rows: list[dict]) -> dict[str, int]:
     return counts
 
 
+def results_location(workspace_root: Path, split: str, predictions: Path,
+                     out: Path | None = None) -> tuple[Path, str]:
+    """(folder, file name base) of the results of scoring `predictions` on `split`."""
+    predictions = Path(predictions)
+    base = split if predictions.stem == split else f"{predictions.stem}-{split}"
+    if out is not None:
+        return Path(out), base
+    runs = (Path(workspace_root) / "runs").resolve()
+    resolved = predictions.resolve()
+    if resolved.parent.name == "predictions" and resolved.parent.parent.parent == runs:
+        return predictions.parent.parent / "eval", base
+    tag = stable_hash(str(resolved), 8)
+    return Path(workspace_root) / "eval" / f"{predictions.stem}-{tag}", split
+
+
 def write_outputs(rows: list[dict], summary: dict, eval_dir: Path, split: str) -> None:
     """eval/<split>.parquet (our names), eval/<split>.csv (navsim's), eval/<split>_summary.json."""
     columns = {name: [r[name] for r in rows] for name in COLUMNS}
@@ -204,44 +227,58 @@ def _cache_fingerprint(cache_dir: Path) -> str:
 
 
 def evaluate_predictions(
-    cache_dir: Path, predictions: Path, eval_dir: Path, split: str, config: EvaluateConfig
+    cache_dir: Path, predictions: Path, eval_dir: Path, split: str, config: EvaluateConfig,
+    base: str | None = None,
 ) -> dict:
-    """Score `predictions` against the cache and write the three outputs; returns the summary.
+    """Score `predictions` against the cache and write the three outputs, named `base`
+    (default: the split); returns the summary.
 
-    Skipped (the existing summary returned, with "skipped": true) when the outputs were made
-    from the same predictions, metric cache, parameters and scorer version.
+    Skipped (the existing summary returned, with "skipped": true) when the folder's manifest
+    says these outputs were made from the same predictions, metric cache, parameters and scorer
+    version without scoring failures. Results of another predictions file under the same name
+    are never overwritten (DataError).
     """
+    base = base or split
     if not Path(predictions).exists():
         raise DataError(predictions, "predictions file not found")
     inputs = {"predictions": file_hash(predictions), "metric_cache": _cache_fingerprint(cache_dir)}
     params = {k: v for k, v in as_params(config).items() if k == "human_filter"}
     fingerprint = stable_hash({"inputs": inputs, "params": params, "scorer": SCORER_VERSION})
-    summary_path = eval_dir / f"{split}_summary.json"
-    if summary_path.exists() and (eval_dir / f"{split}.parquet").exists():
-        previous = json.loads(summary_path.read_text())
-        if previous.get("fingerprint") == fingerprint:
-            return {**previous, "skipped": True}
-    rows, failures = score_predictions(cache_dir, predictions, config)
-    summary = summarise(rows)
-    summary.update(
-        inputs=inputs,
-        params=as_params(config),
-        scorer_version=SCORER_VERSION,
-        fingerprint=fingerprint,
-        failures=failures,
-    )
-    write_outputs(rows, summary, eval_dir, split)
-    _write_manifest(eval_dir, split, summary)
+    source = str(Path(predictions).resolve())
+    previous = _manifest_entry(eval_dir, base)
+    if previous and previous.get("source", source) != source:
+        raise DataError(eval_dir / f"{base}.parquet",
+                        f"holds the results of {previous['source']}; not overwriting them "
+                        f"with those of {source} (give another --out)")
+    summary_path = eval_dir / f"{base}_summary.json"
+    if (previous and previous.get("fingerprint") == fingerprint and not previous.get("failed")
+            and summary_path.exists() and (eval_dir / f"{base}.parquet").exists()):
+        return {**json.loads(summary_path.read_text()), "skipped": True}
+    with store_lock(eval_dir, f"evaluate {base}"):
+        rows, failures = score_predictions(cache_dir, predictions, config)
+        summary = summarise(rows)
+        summary.update(inputs=inputs, params=as_params(config), scorer_version=SCORER_VERSION,
+                       fingerprint=fingerprint, failures=failures, source=source, split=split)
+        write_outputs(rows, summary, eval_dir, base)
+        _write_manifest(eval_dir, base, summary)
     return summary
 
 
+def _manifest_entry(eval_dir: Path, base: str) -> dict | None:
+    existing = read_manifest(eval_dir)
+    return existing.extra.get("splits", {}).get(base) if existing else None
+
+
 def _write_manifest(eval_dir: Path, split: str, summary: dict) -> None:
-    """eval/manifest.json: one entry per scored split (DESIGN.md: every artifact folder has one)."""
+    """eval/manifest.json: one entry per result set (file name base) of the folder (DESIGN.md:
+    every artifact folder has one)."""
     existing = read_manifest(eval_dir)
     splits = dict(existing.extra.get("splits", {})) if existing else {}
     splits[split] = {
-        k: summary[k] for k in ("fingerprint", "inputs", "epdms", "num_valid", "num_invalid")
+        k: summary[k] for k in ("fingerprint", "inputs", "epdms", "num_valid", "num_invalid",
+                                "source")
     }
+    splits[split]["failed"] = len(summary["failures"])
     manifest = Manifest(
         stage="evaluate",
         params=summary["params"],

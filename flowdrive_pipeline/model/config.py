@@ -12,6 +12,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, get_type_hints
 
+from flowdrive_pipeline.config import check_field_types, check_numbers
 from flowdrive_pipeline.errors import ConfigError
 
 MODEL_KINDS = ("flowdrive", "transfuser", "ego-mlp")
@@ -108,6 +109,10 @@ class ModelConfig:
     loss: LossWeights = field(default_factory=LossWeights)
 
     def validate(self) -> None:
+        for name in ("perception", "flow", "planner"):
+            check_numbers(getattr(self, name), f"model.{name}")
+        loss = self.loss
+        check_numbers(loss, "model.loss", non_negative=[f.name for f in dataclasses.fields(loss)])
         if self.kind not in MODEL_KINDS:
             raise ConfigError(f"model.kind {self.kind!r} is not one of {MODEL_KINDS}")
         p = self.perception
@@ -141,10 +146,13 @@ def from_dict(cls: type, values: dict[str, Any], where: str = "") -> Any:
     unknown = set(values) - names
     if unknown:
         raise ConfigError(f"{where or cls.__name__}: unknown keys {sorted(unknown)}")
+    values = check_field_types(cls, values, where or cls.__name__)
     kwargs: dict[str, Any] = {}
     for key, value in values.items():
         hint = hints[key]
         if dataclasses.is_dataclass(hint):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where}: {key} must be a table, not {type(value).__name__}")
             kwargs[key] = from_dict(hint, dict(value), f"{where}.{key}" if where else key)
         elif isinstance(value, list):
             kwargs[key] = tuple(value)

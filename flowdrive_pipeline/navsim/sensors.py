@@ -128,14 +128,39 @@ def _read_ascii_points(path: Path, body: bytes, n: int, width: int) -> np.ndarra
     return points.T.copy()
 
 
-def read_camera(path: Path) -> np.ndarray:
-    """(H, W, 3) uint8 RGB image."""
+# libjpeg decodes a truncated JPEG to a grey-filled image with only a warning on stderr, so the
+# file's end marker is checked before decoding (JPEG: EOI FFD9; PNG: the IEND chunk).
+_JPEG_SOI, _JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
+_PNG_SIGNATURE, _PNG_IEND = b"\x89PNG\r\n\x1a\n", b"IEND\xaeB`\x82"
+
+
+def check_image_complete(path: Path, data: bytes) -> None:
+    """DataError when a JPEG or PNG file lacks its end marker (truncated); trailing zero
+    padding is allowed."""
+    tail = data[-4096:].rstrip(b"\x00")
+    if data.startswith(_JPEG_SOI) and not tail.endswith(_JPEG_EOI):
+        raise DataError(path, f"truncated JPEG ({len(data)} bytes, no end-of-image marker)")
+    if data.startswith(_PNG_SIGNATURE) and not tail.endswith(_PNG_IEND):
+        raise DataError(path, f"truncated PNG ({len(data)} bytes, no IEND chunk)")
+
+
+def read_camera(path: Path, expected_hw: tuple[int, int] | None = None) -> np.ndarray:
+    """(H, W, 3) uint8 RGB image; a truncated file, or one that decodes to another size than
+    `expected_hw` (H, W), is a DataError."""
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "camera image not found")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise DataError(path, f"cannot read camera image ({exc.strerror})") from None
+    check_image_complete(path, data)
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if bgr is None:
         raise DataError(path, "camera image is not a readable image")
+    if expected_hw is not None and bgr.shape[:2] != tuple(expected_hw):
+        raise DataError(path, f"camera image decodes to {bgr.shape[1]}x{bgr.shape[0]}, "
+                              f"expected {expected_hw[1]}x{expected_hw[0]}")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 

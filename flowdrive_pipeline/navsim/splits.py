@@ -142,24 +142,41 @@ def write_split(path: Path, spec: SplitSpec) -> None:
     write_text(path, "\n".join(lines) + "\n")
 
 
-def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = True) -> list[Scene]:
+def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = True,
+                failures: dict[str, str] | None = None) -> list[Scene]:
     """The scenes of a split: listed tokens in manifest order, else log by log in time order.
 
-    A listed token that no log yields (missing, too short, no route) is a DataError.
+    A listed token that no log yields (missing, too short, no route) is a DataError. With a
+    `failures` dict, an unreadable log (truncated, malformed) fails only its own scenes: each
+    listed token it would have held is recorded there with the log's reason (the log itself
+    when the split lists no tokens), and the other logs' scenes are returned.
     """
     spec = load_split(split, workspace) if isinstance(split, str) else split
     paths = log_paths(workspace.logs_dir(spec.data_split), spec.logs)
     scenes: list[Scene] = []
+    bad_logs: dict[str, str] = {}
     quiet = not progress or len(paths) < 20
     for path in tqdm(paths, desc=f"reading {spec.name} logs", disable=quiet):
-        scenes.extend(log_scenes(
-            path, spec.num_history_frames, spec.num_future_frames, spec.frame_interval,
-            spec.has_route,
-        ))
+        try:
+            scenes.extend(log_scenes(
+                path, spec.num_history_frames, spec.num_future_frames, spec.frame_interval,
+                spec.has_route,
+            ))
+        except DataError as exc:
+            if failures is None:
+                raise
+            bad_logs[str(path)] = str(exc)
     if spec.tokens is None:
+        if failures is not None:
+            failures.update({f"log {Path(p).stem}": reason for p, reason in bad_logs.items()})
         return scenes
     by_token = scene_index(scenes)
     missing = [t for t in spec.tokens if t not in by_token]
+    if missing and bad_logs and failures is not None:
+        # a listed token no readable log yields belongs to one of the unreadable logs
+        reason = "log unreadable: " + "; ".join(bad_logs.values())
+        failures.update({t: reason for t in missing})
+        return [by_token[t] for t in dict.fromkeys(spec.tokens) if t in by_token]
     if missing:
         raise DataError(spec.source or spec.name,
                         f"{len(missing)} tokens are not scenes of data split {spec.data_split!r}, "

@@ -71,7 +71,8 @@ def synth(
 def show(
     token: Annotated[str, typer.Argument(help="Scene token (the current frame's token).")],
     workspace: WorkspaceOption = Path("data"),
-    split: Annotated[str, typer.Option(help="Split manifest holding the scene.")] = "navtest",
+    split: Annotated[str | None, typer.Option(
+        help="Split manifest holding the scene (default: search every split).")] = None,
     out: Annotated[Path | None, typer.Option(help="PNG to write (default: <token>.png).")] = None,
 ) -> None:
     """Write a preview (BEV map, agents, route, camera images) of one scene."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from flowdrive_pipeline.config import check_numbers
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.navsim.scene import CAMERA_NAMES, NUM_FUTURE_FRAMES, NUM_HISTORY_FRAMES
 
@@ -29,6 +30,7 @@ class SynthConfig:
         return tuple(c.strip() for c in self.cameras.split(",") if c.strip())
 
     def validate(self) -> None:
+        check_numbers(self, "synth", non_negative=("seed",))
         if self.logs < 1:
             raise ConfigError(f"--logs must be >= 1, got {self.logs}")
         if self.frames_per_log < MIN_FRAMES:

@@ -33,13 +33,36 @@ def render_preview(workspace: Workspace, scene: Scene, path: Path) -> Path:
     return path
 
 
-def preview_scene(workspace: Workspace, split: str, token: str, path: Path) -> Path:
-    scenes = scene_index(load_scenes(workspace, split, progress=False))
-    if token not in scenes:
-        raise DataError(
-            workspace.raw / "splits" / f"{split}.toml", f"no scene with token {token!r}"
-        )
-    return render_preview(workspace, scenes[token], path)
+def split_names(workspace: Workspace) -> list[str]:
+    """Every split manifest name (workspace raw/splits/ and manifests/splits/), navtest and
+    navtrain first."""
+    from flowdrive_pipeline.workspace import SPLITS_DIR
+
+    names = {p.stem for d in (workspace.raw / "splits", SPLITS_DIR) for p in d.glob("*.toml")}
+    first = [n for n in ("navtest", "navtrain") if n in names]
+    return first + sorted(names - set(first))
+
+
+def find_scene(workspace: Workspace, token: str, split: str | None = None) -> Scene:
+    """The scene `token` of `split`, or of the first split that holds it when none is given."""
+    names = [split] if split is not None else split_names(workspace)
+    for name in names:
+        try:
+            # searching: a split whose logs are unreadable or absent here is passed over
+            lenient = {} if split is None else None
+            scenes = scene_index(load_scenes(workspace, name, progress=False, failures=lenient))
+        except DataError:
+            if split is not None:
+                raise
+            continue  # a split whose logs this workspace does not hold
+        if token in scenes:
+            return scenes[token]
+    where = f"split {split}" if split is not None else f"any split ({', '.join(names)})"
+    raise DataError(workspace.raw, f"no scene with token {token!r} in {where}")
+
+
+def preview_scene(workspace: Workspace, split: str | None, token: str, path: Path) -> Path:
+    return render_preview(workspace, find_scene(workspace, token, split), path)
 
 
 def write_previews(workspace: Workspace, count: int) -> list[Path]:

@@ -6,6 +6,7 @@ Everything is stored as tensors, numbers, strings, lists and dicts so that loadi
 
 from __future__ import annotations
 
+import pickle
 import random
 from pathlib import Path
 from typing import Any
@@ -54,5 +55,10 @@ def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> dic
         raise DataError(path, "checkpoint not found (train first, or check --run)")
     try:
         return torch.load(path, map_location=map_location, weights_only=True)
-    except (RuntimeError, EOFError) as exc:
-        raise DataError(path, f"unreadable checkpoint ({exc})") from exc
+    except pickle.UnpicklingError as exc:  # weights_only refused a global: nothing was run
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unsafe content"
+        raise DataError(path, f"refused: not a plain weights checkpoint ({first[:160]})") from exc
+    except (RuntimeError, EOFError, OSError) as exc:  # truncated or not a torch file
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise DataError(path, f"unreadable checkpoint, truncated or not a torch file "
+                              f"({first[:160]})") from exc

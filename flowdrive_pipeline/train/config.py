@@ -13,9 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from flowdrive_pipeline.config import stage_defaults
+from flowdrive_pipeline.config import check_numbers, stage_defaults
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model.config import ModelConfig, from_dict, to_dict
+from flowdrive_pipeline.workspace import EXPERIMENTS_DIR
 
 MODEL_TABLES = ("perception", "flow", "planner", "loss")
 
@@ -48,6 +49,12 @@ class TrainConfig:
     threads: int = 0  # torch CPU threads (0 = torch default)
 
     def validate(self) -> None:
+        check_numbers(self, "train",
+                      non_negative=("max_train_samples", "max_val_samples", "weight_decay",
+                                    "grad_clip", "num_workers", "log_every", "checkpoint_every",
+                                    "stop_after_steps", "threads"))
+        if self.anchors_k < 1:
+            raise ConfigError(f"train.anchors_k = {self.anchors_k} must be >= 1")
         if self.epochs < 1 or self.batch_size < 1:
             raise ConfigError("train.epochs and train.batch_size must be >= 1")
         if self.lr <= 0 or self.min_lr < 0 or self.warmup_steps < 0:
@@ -83,8 +90,8 @@ def experiment_from_dict(raw: dict[str, Any], where: str = "experiment") -> Expe
         raise ConfigError(f"{where}: unknown tables {sorted(raw)}")
     config = ExperimentConfig(
         name=name,
-        model=from_dict(ModelConfig, model, "model"),
-        train=from_dict(TrainConfig, train, "train"),
+        model=from_dict(ModelConfig, model, f"{where} [model]"),
+        train=from_dict(TrainConfig, train, f"{where} [train]"),
     )
     config.validate()
     return config
@@ -120,9 +127,23 @@ def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def load_experiment(path: str | Path, train_overrides: dict[str, Any] | None = None):
-    """Read `manifests/experiments/<name>.toml`; `train_overrides` (None = not given) win."""
+def resolve_experiment_path(path: str | Path) -> Path:
+    """A path as given, or a bare preset name (`tiny`) -> manifests/experiments/tiny.toml."""
     path = Path(path)
+    preset = EXPERIMENTS_DIR / f"{path.name}.toml"
+    if not path.exists() and path.suffix == "" and path.parent == Path(".") and preset.exists():
+        return preset
+    if not path.exists():
+        presets = ", ".join(sorted(p.stem for p in EXPERIMENTS_DIR.glob("*.toml")
+                                   if p.stem != "tables"))
+        raise ConfigError(f"{path}: experiment config not found (a path, or a preset: {presets})")
+    return path
+
+
+def load_experiment(path: str | Path, train_overrides: dict[str, Any] | None = None):
+    """Read `manifests/experiments/<name>.toml` (or a preset name such as `tiny`);
+    `train_overrides` (None = not given) win."""
+    path = resolve_experiment_path(path)
     raw = read_experiment_toml(path)
     raw.setdefault("name", path.stem)
     given = {k: v for k, v in (train_overrides or {}).items() if v is not None}
@@ -172,5 +193,6 @@ class PredictConfig:
     num_workers: int = 0
 
     def validate(self) -> None:
+        check_numbers(self, "predict", non_negative=("seed", "num_workers"))
         if self.batch_size < 1 or self.figures < 0:
             raise ConfigError("predict.batch_size must be >= 1 and figures >= 0")

@@ -90,6 +90,10 @@ def train_stage(ws: Workspace, config: ExperimentConfig, run: str, resume: bool)
     from flowdrive_pipeline.train.loop import run_training
 
     run_dir = ws.run_dir(run)
+    last = run_dir / "checkpoints" / "last.pt"  # train/loop.py LAST
+    if resume and not last.exists():
+        raise DataError(last, "--resume: no checkpoint to resume from "
+                              "(check --run, or drop --resume to train from scratch)")
     inputs = stage_inputs(ws, config)
     request = stable_hash({"experiment": config.to_dict(), "inputs": inputs})
     existing = read_manifest(run_dir) if (run_dir / "manifest.json").exists() else None

@@ -53,7 +53,14 @@ def test_fields_artifact_rows_failures_and_noop(workspace: Workspace, cached: li
     direct = scene_fields(cached[2], route_map(), config.field_params())
     for name, value in store.read_row(2).items():
         np.testing.assert_array_equal(value, direct[name], err_msg=name)
-    assert run_fields(config, workspace, scenes=cached, progress=False).skipped
+    # a folder with failures is not "up to date": the failed scene is retried (and fails again)
+    again = run_fields(config, workspace, scenes=cached, progress=False)
+    assert not again.skipped and again.computed == 0
+    assert set(read_manifest(folder).failures) == {"scene-1"}
+    good = [s for s in cached if s.token != "scene-1"]
+    config_ok = dataclasses.replace(config, sigma=11.0)
+    run_fields(config_ok, workspace, scenes=good, progress=False)
+    assert run_fields(config_ok, workspace, scenes=good, progress=False).skipped
 
 
 def test_changed_parameter_makes_a_new_folder_and_keeps_the_old(workspace: Workspace,

@@ -92,13 +92,14 @@ def test_invalid_rows_are_reported_not_fatal(cached: Workspace, tmp_path: Path) 
         "--backend",
         "serial",
     )
-    rows = {
-        r["token"]: r for r in pq.read_table(tmp_path / "run" / "eval" / "tiny.parquet").to_pylist()
-    }
+    # predictions outside the workspace: results inside it, under eval/<name>-<hash>/
+    (results,) = (cached.root / "eval").glob("tiny-*/tiny.parquet")
+    assert not (tmp_path / "run" / "eval").exists()
+    rows = {r["token"]: r for r in pq.read_table(results).to_pylist()}
     assert rows["t0"]["valid"] and not rows["t1"]["valid"] and "NaN" in rows["t1"]["reason"]
     assert not rows["ghost"]["valid"] and "unknown token" in rows["ghost"]["reason"]
     assert rows["t2"]["reason"] == "missing prediction" and np.isnan(rows["t2"]["epdms"])
-    assert "WARNING: 4 invalid rows" in out
+    assert "(invalid rows as 0)" in out and "invalid rows: {" in out
 
 
 def test_lenient_reader_flags_bad_rows(tmp_path: Path) -> None:

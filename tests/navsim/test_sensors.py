@@ -90,7 +90,7 @@ def test_missing_or_corrupt_camera(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="not found"):
         read_camera(tmp_path / "missing.jpg")
     (tmp_path / "bad.jpg").write_bytes(b"\xff\xd8garbage")
-    with pytest.raises(DataError, match="not a readable image"):
+    with pytest.raises(DataError, match="truncated JPEG"):
         read_camera(tmp_path / "bad.jpg")
 
 
