@@ -30,7 +30,7 @@ from flowdrive_pipeline.errors import ConfigError, StageFailed
 from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, read_manifest, stable_hash
 from flowdrive_pipeline.navsim.scene import Scene
-from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
+from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
 from flowdrive_pipeline.workspace import Workspace
 
@@ -38,31 +38,27 @@ from flowdrive_pipeline.workspace import Workspace
 SENSOR_STAMPS = "sensors.json"  # row -> stamp of the sensor files its sample was built from
 OWNED = (FEATURES, TARGETS, "metric", SCENES, MANIFEST_NAME, SENSOR_STAMPS)
 # Parameters that change how the work runs, not what it produces (kept out of the fingerprint).
-RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failure_rate")
+RUNTIME_PARAMS = (*RUNNER_PARAMS, "flush_every")
 
 
 @dataclass
-class CacheConfig:
+class CacheConfig(RunnerConfig):
+    """Defaults: stages/cache.toml [params] (runner fields: runner.RunnerConfig)."""
+
     split: str = "navtrain"  # split manifest name under manifests/splits/
     shard_size: int = 1024  # samples per shard file of the large arrays (small ones: 8x)
     camera_codec: str = "webp-lossless"  # webp-lossless (bit-exact), jpeg (lossy) or zstd
     camera_level: int = 2  # webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: 1-22
     flush_every: int = 256  # samples buffered per flush (arrays, one metric shard, valid mask)
-    max_failure_rate: float = 0.1  # stage fails when more scenes than this fraction fail
     metric_cache: bool = True  # also build the per-scene metric cache for `evaluate`
-    backend: str = "process"  # process, serial or ray
-    workers: int = 0  # 0 = all cores
-    ray_address: str = ""  # Ray cluster address for backend ray ("" = local)
 
     def validate(self) -> None:
-        check_numbers(self, "cache", positive=("shard_size", "flush_every"),
-                      non_negative=("workers",), fraction=("max_failure_rate",))
+        self.validate_runner("cache")
+        check_numbers(self, "cache", positive=("shard_size", "flush_every"))
         try:
             check_format(self.camera_codec, self.camera_level, CAMERA_CODECS)
         except ValueError as error:
             raise ConfigError(f"cache: camera_codec/camera_level: {error}") from None
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"cache: backend must be one of {', '.join(BACKENDS)}")
 
 
 @dataclass
@@ -183,9 +179,7 @@ def _build(config: CacheConfig, workspace: Workspace, folder: Path, scenes: list
         if metrics:
             metric_store.write_shard(metrics)
 
-    run_kwargs = {"backend": config.backend, "workers": config.workers or None,
-                  "desc": f"cache {config.split}", "ray_address": config.ray_address or None,
-                  "progress": progress}
+    run_kwargs = config.run_kwargs(f"cache {config.split}", progress)
     row_failures, written = fill_rows(
         store, SampleBuilder(workspace, metric_cache=config.metric_cache),
         list(enumerate(scenes)), parts=sample_parts, flush_every=config.flush_every,
@@ -203,7 +197,7 @@ def _finish(config: CacheConfig, folder: Path, expected: Manifest, work_fingerpr
     have no row but count among the split's scenes."""
     atomic.write_json(folder / PROGRESS, {"fingerprint": work_fingerprint, "failures": failures})
     total = len(valid) + unread
-    check_failure_rate("cache", failures, total, config.max_failure_rate)
+    config.check_failures("cache", failures, total)
     expected.counts = {"scenes": total, "valid": int(valid.sum()), "failed": len(failures)}
     expected.failures = failures
     expected.extra = {

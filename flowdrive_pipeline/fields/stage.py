@@ -23,7 +23,7 @@ from flowdrive_pipeline.fields.scene_fields import FieldParams, scene_fields
 from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, read_manifest, stable_hash
 from flowdrive_pipeline.navsim.scene import Scene
-from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate
+from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import (
     PROGRESS,
     RowStore,
@@ -36,11 +36,13 @@ from flowdrive_pipeline.workspace import Workspace
 
 BUILDER_VERSION = "fields-1"
 FIELDS_STORE = "fields.zarr"
-RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failure_rate")
+RUNTIME_PARAMS = (*RUNNER_PARAMS, "flush_every")
 
 
 @dataclass
-class FieldsConfig:
+class FieldsConfig(RunnerConfig):
+    """Defaults: stages/fields.toml [params] (runner fields: runner.RunnerConfig)."""
+
     split: str = "navtrain"  # cached split whose rows the fields align with
     sigma: float = 10.0  # eq. 2 spread, in sigma_unit
     eta: float = 1.0  # eq. 2 risk weight
@@ -56,23 +58,17 @@ class FieldsConfig:
     lane_scale: float = 1000.0  # u_lane = min((U_lane - grid min) / lane_scale, 1)
     shard_size: int = 1024
     flush_every: int = 256
-    max_failure_rate: float = 0.1
-    backend: str = "process"
-    workers: int = 0  # 0 = all cores
-    ray_address: str = ""
 
     def validate(self) -> None:
+        self.validate_runner("fields")
         check_numbers(self, "fields",
                       positive=("sigma", "resolution", "risk_scale", "lane_scale", "shard_size",
                                 "flush_every"),
-                      non_negative=("eta", "k_lat", "k_lon", "workers"),
-                      fraction=("max_failure_rate",))
+                      non_negative=("eta", "k_lat", "k_lon"))
         if self.x_max <= self.x_min or self.y_max <= self.y_min:
             raise ConfigError("fields: grid extent must have x_max > x_min and y_max > y_min")
         if self.sigma_unit not in ("m", "cells"):
             raise ConfigError("fields: sigma_unit must be 'm' or 'cells'")
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"fields: backend must be one of {', '.join(BACKENDS)}")
 
     def field_params(self) -> FieldParams:
         grid = FieldGrid(self.x_min, self.x_max, self.y_min, self.y_max, self.resolution)
@@ -174,16 +170,14 @@ def _compute(config: FieldsConfig, workspace: Workspace, param_id: str, expected
         (folder / PROGRESS).unlink(missing_ok=True)  # resume_or_reset then starts afresh
     resume_or_reset(folder, expected.fingerprint, (FIELDS_STORE, MANIFEST_NAME),
                     lambda: store.create(len(tokens), config.shard_size))
-    run_kwargs = {"backend": config.backend, "workers": config.workers or None,
-                  "desc": f"fields {param_id}", "ray_address": config.ray_address or None,
-                  "progress": progress}
+    run_kwargs = config.run_kwargs(f"fields {param_id}", progress)
     row_failures, written = fill_rows(store, FieldBuilder(workspace, config.field_params()),
                                       items, parts=arrays_only,
                                       flush_every=config.flush_every, run_kwargs=run_kwargs)
     failures.update({tokens[row]: reason for row, reason in sorted(row_failures.items())})
     atomic.write_json(folder / PROGRESS,
                       {"fingerprint": expected.fingerprint, "failures": failures})
-    check_failure_rate("fields", failures, len(tokens), config.max_failure_rate)
+    config.check_failures("fields", failures, len(tokens))
     valid = store.valid()
     expected.counts = {"scenes": len(tokens), "valid": int(valid.sum()), "failed": len(failures)}
     expected.failures = failures
