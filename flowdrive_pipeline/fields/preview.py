@@ -67,9 +67,14 @@ def preview_figure(workspace: Workspace, split: str, scene: Scene, params: Field
     _panel(axes[2], fields["u_lane"], (g.x_min, g.x_max, g.y_min, g.y_max), "(c) U_lane + flow",
            "viridis")
     _quiver(axes[2], fields["flow_lane"], params)
-    for ax in axes:
+    extents = [(-r, r, -r, r)] + [(g.x_min, g.x_max, g.y_min, g.y_max)] * 2
+    for ax, (x0, x1, y0, y1) in zip(axes, extents, strict=True):
         ax.plot(trajectory[:, 1], trajectory[:, 0], "o-", color="cyan", ms=3, lw=1.5, label="GT")
-    axes[0].legend(loc="lower left")
+        # keep each panel at its raster's extent: a GT longer than the grid is clipped, not
+        # allowed to stretch the axes
+        ax.set_xlim(y1, y0)
+        ax.set_ylim(x0, x1)
+        ax.legend(loc="lower left")
     fig.suptitle(f"{scene.token}: sigma={params.sigma:g} {params.sigma_unit}, eta={params.eta:g},"
                  f" k_lat={params.k_lat:g}, k_lon={params.k_lon:g}")
     fig.tight_layout()

@@ -112,6 +112,8 @@ def _figure_inputs(batch: dict[str, Any], out: dict[str, Any], i: int) -> dict[s
         "scores": out["scores"][i].float().cpu().numpy(),
     }
     item["fields"] = out["fields"][i].float().cpu().numpy() if "fields" in out else None
+    semantic = batch.get("bev_semantic")
+    item["semantic"] = semantic[i].cpu().numpy() if semantic is not None else None
     return item
 
 
@@ -165,6 +167,7 @@ def run_prediction(
             item["gt"],
             item["fields"],
             field_extent,
+            semantic=item["semantic"],
         )
         written[f"figure:{item['token']}"] = path
     return written

@@ -95,3 +95,4 @@ def test_segment_projection_agrees_with_shapely() -> None:
     np.testing.assert_array_equal(line_of, dists.argmin(1))
     np.testing.assert_allclose(d, dists.min(1), atol=1e-9)
     np.testing.assert_allclose(s, shapely.line_locate_point(lines[line_of], cells), atol=1e-9)
+

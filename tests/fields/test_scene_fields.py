@@ -7,10 +7,18 @@ import math
 
 import numpy as np
 import pytest
+import shapely
 
 from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.fields.potentials import FieldGrid
-from flowdrive_pipeline.fields.scene_fields import FieldParams, risk_agents, scene_fields
+from flowdrive_pipeline.fields.potentials import FieldGrid, RouteCenterlines, lane_attraction_field
+from flowdrive_pipeline.fields.scene_fields import (
+    FieldParams,
+    check_targets,
+    grid_reach,
+    local_reference,
+    risk_agents,
+    scene_fields,
+)
 from flowdrive_pipeline.navsim.map_api import MapAPI
 from flowdrive_pipeline.navsim.scene import Scene
 
@@ -88,3 +96,71 @@ def test_sigma_in_cells_scales_with_resolution(route: tuple[Scene, MapAPI]) -> N
 def test_scene_without_route_fails_with_a_reason() -> None:
     with pytest.raises(DataError, match="no route lanes"):
         scene_fields(route_scene(roadblocks=(999,)), route_map(), PARAMS)
+
+
+def _right_turn_loop() -> shapely.LineString:
+    """A route that turns right at x = 20 and, 500 m later, comes back round the block to end
+    10 m right of the ego (the shape of the demo world's saturated right-turn scenes):
+    east to (20, 0), south to (20, -150), west to (-130, -150), north to (-130, -10),
+    east to (-6, -10)."""
+    return shapely.LineString([(-60, 0), (20, 0), (20, -150), (-130, -150), (-130, -10),
+                               (-6, -10)])
+
+
+def test_lane_progress_on_a_looping_right_turn_uses_the_stretch_near_the_ego() -> None:
+    path = _right_turn_loop()
+    grid = FieldGrid()
+    cells = grid.centres()
+    # before the fix (projection on the whole path): the cells near the route's return get
+    # L - s ~ 0 and become the grid minimum; the ego's own lane ahead is ~5,000 above it
+    whole = lane_attraction_field(cells, RouteCenterlines(np.array([path]), path), 1.0, 10.0)
+    u_whole = np.minimum((whole - whole.min()) / 1000.0, 1.0)
+    assert (u_whole >= 1.0).mean() > 0.5  # the failure the issue saw
+    reference, beyond = local_reference(path, 2 * grid_reach(grid))
+    assert reference.length < path.length and beyond > 300  # the return pass is cut off
+    local = lane_attraction_field(cells, RouteCenterlines(np.array([path]), reference, beyond),
+                                  1.0, 10.0)
+    u_local = np.minimum((local - local.min()) / 1000.0, 1.0)
+    assert (u_local >= 1.0).mean() < 0.1
+    # the minimum lies on the route ahead (after the turn, x = 20, y < 0), not at the return
+    i, j = np.unravel_index(local.argmin(), local.shape)
+    x, y = cells[i, j]
+    assert abs(x - 20) < 2 and y < -20
+    # L - s is unchanged where the whole-path projection was right (on the ego's lane)
+    i0, j0 = 32, 32  # cell centre (0.5, 0.5)
+    assert math.isclose(local[i0, j0], whole[i0, j0], rel_tol=1e-9)
+    # progress decreases along the ego's lane and into the turn
+    along = lane_attraction_field(np.array([[-20.0, 0.0], [0.0, 0.0], [19.0, 0.0],
+                                            [20.0, -20.0]]),
+                                  RouteCenterlines(np.array([path]), reference, beyond), 1.0, 10.0)
+    assert np.all(np.diff(along) < 0)
+
+
+def _targets(u_lane: np.ndarray) -> dict[str, np.ndarray]:
+    return {"u_risk": np.zeros((4, 4)), "u_lane": u_lane, "u_lane_raw": u_lane * 1000.0}
+
+
+def test_check_targets_rejects_nan_constant_and_saturated_grids() -> None:
+    ramp = np.linspace(0.0, 1.0, 16).reshape(4, 4)
+    check_targets("ok", _targets(ramp))  # a quarter at most saturated: fine
+    bad = ramp.copy()
+    bad[1, 1] = np.nan
+    with pytest.raises(DataError, match="u_lane has 1 non-finite"):
+        check_targets("t", _targets(bad))
+    with pytest.raises(DataError, match="constant"):
+        check_targets("t", _targets(np.full((4, 4), 0.3)))
+    saturated = np.ones((4, 4))
+    saturated[0, :3] = 0.0
+    with pytest.raises(DataError, match="saturated .* on 81% of the grid"):
+        check_targets("t", _targets(saturated))
+    risk = {**_targets(ramp), "u_risk": np.ones((4, 4))}
+    with pytest.raises(DataError, match="u_risk is constant"):
+        check_targets("t", risk)
+
+
+def test_nan_eta_fails_the_scene_with_a_reason(route: tuple[Scene, MapAPI]) -> None:
+    # validate() refuses eta = nan at the CLI; a scene computed with it anyway fails by name
+    scene, map_api = route
+    params = FieldParams(sigma=10.0, eta=float("nan"))
+    with pytest.raises(DataError, match="u_risk has .* non-finite cells"):
+        scene_fields(scene, map_api, params)

@@ -105,3 +105,26 @@ def test_frame_sensor_paths_resolve_under_sensor_blobs(workspace: Workspace) -> 
     assert frame_camera(workspace, "test", frame, "CAM_F0").shape == (4, 6, 3)
     with pytest.raises(DataError, match="has no camera CAM_B0"):
         frame_camera(workspace, "test", frame, "CAM_B0")
+
+
+def test_truncated_or_wrong_size_images_are_refused(tmp_path: Path) -> None:
+    rgb = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    write_camera(tmp_path / "ok.jpg", rgb)
+    data = (tmp_path / "ok.jpg").read_bytes()
+    assert read_camera(tmp_path / "ok.jpg", (48, 64)).shape == (48, 64, 3)
+    # cv2 decodes a truncated JPEG to a grey-filled image with only a warning: refused here
+    (tmp_path / "cut.jpg").write_bytes(data[: len(data) // 2])
+    with pytest.raises(DataError, match="cut.jpg: truncated JPEG"):
+        read_camera(tmp_path / "cut.jpg")
+    (tmp_path / "padded.jpg").write_bytes(data + b"\x00" * 16)  # trailing padding is fine
+    assert read_camera(tmp_path / "padded.jpg").shape == (48, 64, 3)
+    with pytest.raises(DataError, match="decodes to 64x48, expected 128x96"):
+        read_camera(tmp_path / "ok.jpg", (96, 128))
+    cv2.imwrite(str(tmp_path / "ok.png"), rgb)
+    png = (tmp_path / "ok.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(png[:-20])
+    with pytest.raises(DataError, match="truncated PNG"):
+        read_camera(tmp_path / "cut.png")
+    (tmp_path / "garbage.jpg").write_bytes(b"\xff\xd8garbage\xff\xd9")
+    with pytest.raises(DataError, match="not a readable image"):
+        read_camera(tmp_path / "garbage.jpg")
