@@ -19,7 +19,7 @@ from flowdrive_pipeline.cache.store import require_cache
 from flowdrive_pipeline.config import as_params, check_numbers
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.fields.potentials import FieldGrid
-from flowdrive_pipeline.fields.scene_fields import FieldParams, scene_fields
+from flowdrive_pipeline.fields.scene_fields import FIELDS_VERSION, FieldParams, scene_fields
 from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, read_manifest, stable_hash
 from flowdrive_pipeline.navsim.scene import Scene
@@ -34,7 +34,6 @@ from flowdrive_pipeline.storage.rows import (
 )
 from flowdrive_pipeline.workspace import Workspace
 
-BUILDER_VERSION = "fields-1"
 FIELDS_STORE = "fields.zarr"
 RUNTIME_PARAMS = (*RUNNER_PARAMS, "flush_every")
 
@@ -143,7 +142,7 @@ def run_fields(config: FieldsConfig, workspace: Workspace, *, scenes: list[Scene
     param_id = fields_param_id(config)
     folder = workspace.fields_dir(param_id)
     expected = Manifest(stage="fields", params=config.work_params(), inputs={"cache": cache_fp},
-                        builder_version=BUILDER_VERSION)
+                        builder_version=FIELDS_VERSION)
     existing = read_manifest(folder)
     if (not force and existing is not None and not existing.failures
             and existing.fingerprint == expected.fingerprint):
