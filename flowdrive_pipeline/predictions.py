@@ -76,13 +76,25 @@ def write_predictions(
     atomic.write_parquet(path, table)
 
 
+def _not_parquet(path: Path, exc: Exception) -> DataError:
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return DataError(path, f"not a readable parquet file ({first[:160]})")
+
+
 def read_table(path: Path) -> pa.Table:
     """The parquet table at `path`; a file that is not parquet (or unreadable) names itself."""
     try:
         return pq.read_table(path)
     except (pa.ArrowException, OSError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise DataError(path, f"not a readable parquet file ({first[:160]})") from None
+        raise _not_parquet(path, exc) from None
+
+
+def check_parquet(path: Path) -> None:
+    """DataError naming `path` unless its parquet footer reads (cheap: no data is read)."""
+    try:
+        pq.read_metadata(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise _not_parquet(path, exc) from None
 
 
 def read_predictions(path: str | Path) -> Predictions:

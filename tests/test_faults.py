@@ -222,6 +222,7 @@ def test_evaluate_results_headline_strict_and_bad_files(monkeypatch, capsys, ws:
     (outside / "bad.parquet").write_text("not parquet")
     code, _, err = _run(monkeypatch, capsys, *args, "--predictions", str(outside / "bad.parquet"))
     _one_line_error(code, err, "bad.parquet: not a readable parquet file")
+    assert not list((ws / "eval").glob("bad-*"))  # no results folder for it
 
 
 def test_a_second_concurrent_run_exits_with_a_message(monkeypatch, capsys, ws: Path) -> None:

@@ -38,7 +38,7 @@ from flowdrive_pipeline.metrics.submetrics import (
     SCORE_NAVSIM_COLUMN,
     SCORED,
 )
-from flowdrive_pipeline.predictions import read_selected_lenient
+from flowdrive_pipeline.predictions import check_parquet, read_selected_lenient
 from flowdrive_pipeline.runner import RunnerConfig
 
 COLUMNS = ("token", "valid", "reason", *SCORED)
@@ -230,6 +230,7 @@ def run_evaluate(
     base = base or split
     if not Path(predictions).exists():
         raise DataError(predictions, "predictions file not found")
+    check_parquet(Path(predictions))  # before any results folder is made for it
     inputs = {"predictions": file_hash(predictions), "metric_cache": _cache_fingerprint(cache_dir)}
     params = {k: v for k, v in as_params(config).items() if k == "human_filter"}
     fingerprint = stable_hash({"inputs": inputs, "params": params, "scorer": SCORER_VERSION})
