@@ -114,6 +114,7 @@ class SampleBuilder:
 
     workspace: Workspace
     metric_cache: bool = True
+    reference: str = "navsim"  # metric-cache PDM-Closed: navsim's algorithm or ours
 
     def __call__(self, scene: Scene) -> CacheSample:
         log_path = str(self.workspace.logs_dir(scene.data_split) / f"{scene.log_name}.pkl")
@@ -124,5 +125,5 @@ class SampleBuilder:
         if self.metric_cache:
             from flowdrive_pipeline.metric_cache.builder import build_metric_cache
 
-            metric = build_metric_cache(scene, map_api)
+            metric = build_metric_cache(scene, map_api, self.reference)
         return CacheSample(scene.token, arrays, metric)

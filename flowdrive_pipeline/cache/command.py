@@ -4,6 +4,7 @@
     flowdrive cache --split navtest --backend ray --address auto
     flowdrive cache --split navtrain --verify
     flowdrive cache --split navtrain --camera-codec jpeg --camera-level 95
+    flowdrive cache --split navtest --reference ours   # our PDM-Closed variant (a deviation)
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ def cache(
         "flush_every", "Samples buffered per durable flush.")] = None,
     metric_cache: Annotated[bool | None, option(
         "metric_cache", "Also build the metric cache.", "--metric-cache/--no-metric-cache")] = None,
+    reference: Annotated[str | None, option(
+        "reference", "Metric-cache PDM-Closed: navsim (its own) or ours (a deviation).")] = None,
     verify: Annotated[bool, typer.Option("--verify", help="Re-read every sample.")] = False,
     force: Annotated[bool, typer.Option(
         "--force", help="Rebuild the whole split, even when it is up to date.")] = False,

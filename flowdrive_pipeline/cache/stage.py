@@ -30,6 +30,7 @@ from flowdrive_pipeline.errors import ConfigError, StageFailed
 from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, read_manifest, stable_hash
 from flowdrive_pipeline.metric_cache import METRIC_CACHE_VERSION
+from flowdrive_pipeline.metric_cache.pdm_closed import REFERENCES
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
@@ -52,6 +53,7 @@ class CacheConfig(RunnerConfig):
     camera_level: int = 2  # webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: 1-22
     flush_every: int = 256  # samples buffered per flush (arrays, one metric shard, valid mask)
     metric_cache: bool = True  # also build the per-scene metric cache for `evaluate`
+    reference: str = "navsim"  # metric-cache PDM-Closed: navsim (exact) or ours (a deviation)
 
     def validate(self) -> None:
         self.validate_runner("cache")
@@ -60,6 +62,8 @@ class CacheConfig(RunnerConfig):
             check_format(self.camera_codec, self.camera_level, CAMERA_CODECS)
         except ValueError as error:
             raise ConfigError(f"cache: camera_codec/camera_level: {error}") from None
+        if self.reference not in REFERENCES:
+            raise ConfigError(f"cache: reference must be one of {', '.join(REFERENCES)}")
 
 
 @dataclass
@@ -190,7 +194,8 @@ def _build(config: CacheConfig, workspace: Workspace, folder: Path, scenes: list
 
     run_kwargs = config.run_kwargs(f"cache {config.split}", progress)
     row_failures, written = fill_rows(
-        store, SampleBuilder(workspace, metric_cache=config.metric_cache),
+        store,
+        SampleBuilder(workspace, metric_cache=config.metric_cache, reference=config.reference),
         list(enumerate(scenes)), parts=sample_parts, flush_every=config.flush_every,
         run_kwargs=run_kwargs, before_valid=write_metric, on_flush=on_flush)
     failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}
