@@ -20,6 +20,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from flowdrive_pipeline import atomic
+from flowdrive_pipeline.config import check_numbers
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model
 from flowdrive_pipeline.navsim.synthetic import is_synthetic_token
@@ -51,6 +52,7 @@ class PredictConfig:
     num_workers: int = 0
 
     def validate(self) -> None:
+        check_numbers(self, "predict", non_negative=("seed", "num_workers"))
         if self.batch_size < 1 or self.figures < 0:
             raise ConfigError("predict.batch_size must be >= 1 and figures >= 0")
 
@@ -111,6 +113,8 @@ def _figure_inputs(batch: dict[str, Any], out: dict[str, Any], i: int) -> dict[s
         "scores": out["scores"][i].float().cpu().numpy(),
     }
     item["fields"] = out["fields"][i].float().cpu().numpy() if "fields" in out else None
+    semantic = batch.get("bev_semantic")
+    item["semantic"] = semantic[i].cpu().numpy() if semantic is not None else None
     return item
 
 
@@ -176,6 +180,7 @@ def run_prediction(
             item["gt"],
             item["fields"],
             field_extent,
+            semantic=item["semantic"],
         )
         written[f"figure:{item['token']}"] = path
     return written
