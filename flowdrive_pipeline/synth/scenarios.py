@@ -46,6 +46,8 @@ from flowdrive_pipeline.synth.signals import SignalPlan
 
 SPAWN_CLEAR = 85.0  # m from the ego: beyond the rendered (80 m) and annotated (60 m) radius
 SPAWN_ALONG = (88.0, 130.0)  # m along the ego's planned path where things are placed
+START_ALONG = (65.0, 170.0)  # ... at the start (before the unlogged warm-up: nothing to see yet)
+START_MINUTES = 0.5  # the start places each kind with probability rate x this
 ARM_TIMEOUT = 30.0  # s an armed cut-in / lead brake waits for its moment
 COOLDOWN = 6.0  # s between two scenarios of one kind
 STRIP_OFFSET = LANE_WIDTH / 2 + PARKING_WIDTH / 2  # outer lane centre -> parking strip centre
@@ -128,13 +130,14 @@ def route_lane_point(
     fleet, network = sim.fleet, sim.network
     chain = tr.path_chain(fleet, 0, network)
     ego_xy = network.segments[int(fleet.seg[0])].line.pose_at(float(fleet.s[0]))[:2]
+    along_range, clear = (START_ALONG, 0.0) if sim.t == 0.0 else (SPAWN_ALONG, SPAWN_CLEAR)
     # the ego's lane and the exit lane of its next connector: further on, its route may change
     first_connector = next(
         (k for k, (f, _) in enumerate(chain) if network.segments[f].is_connector), len(chain)
     )
     chain = chain[: first_connector + 2]
     options = []
-    for along in np.arange(*SPAWN_ALONG, 3.0):
+    for along in np.arange(*along_range, 3.0):
         for fid, start in chain:
             seg = network.segments[fid]
             s = along - start
@@ -142,7 +145,7 @@ def route_lane_point(
                 continue
             if start_margin <= s <= seg.stop_s - end_margin:
                 xy = seg.line.pose_at(s)[:2]
-                if np.linalg.norm(xy - ego_xy) >= SPAWN_CLEAR:
+                if np.linalg.norm(xy - ego_xy) >= clear:
                     options.append((fid, float(s)))
             break
     if not options:
@@ -166,9 +169,9 @@ def place_slow_car(sim: SimState, occupied: dict, neighbour: bool) -> int:
     junction, on its exit lane >= SPAWN_CLEAR m away. Its index, -1 when not now."""
     fleet, network, rng = sim.fleet, sim.network, sim.rng
     seg = network.segments[int(fleet.seg[0])]
-    if sim.t == 0.0 and not seg.is_connector:
-        lane, s = seg.fid, float(fleet.s[0]) + float(rng.uniform(25.0, 50.0))
-    elif seg.is_connector:
+    if sim.t == 0.0:
+        return _place_escort(sim, occupied, neighbour)
+    if seg.is_connector:
         lane = seg.successors[0]
         ego_xy = seg.line.pose_at(float(fleet.s[0]))[:2]
         line = network.segments[lane].line
@@ -190,6 +193,25 @@ def place_slow_car(sim: SimState, occupied: dict, neighbour: bool) -> int:
     scale = float(rng.uniform(0.33, 0.45))
     v = scale * target.speed_limit
     return fleet.append(lane, s, v, _car_dims(rng), v0_scale=scale)
+
+
+def _place_escort(sim: SimState, occupied: dict, neighbour: bool) -> int:
+    """At the start (unlogged): a car driving with the ego, a little ahead of it in its lane
+    (to brake later) or beside it (to cut in later), as fast as the ego."""
+    fleet, network, rng = sim.fleet, sim.network, sim.rng
+    seg = network.segments[int(fleet.seg[0])]
+    lane = seg.fid
+    if neighbour:
+        lane = seg.right if seg.right is not None else seg.left
+        if lane is None:
+            return -1
+    gap = float(rng.uniform(14.0, 22.0) if neighbour else rng.uniform(18.0, 28.0))
+    dims = _car_dims(rng)
+    s = tr.station_on(network, float(fleet.s[0]), seg.fid, lane) + EGO_FRONT + gap + dims[0] / 2
+    if s > network.segments[lane].stop_s - 60.0 or not lane_free(sim, occupied, lane, s, 12.0):
+        return -1
+    scale = 1.0 if neighbour else 0.9  # a leader a little slower than the limit
+    return fleet.append(lane, s, float(fleet.v[0]), dims, v0_scale=scale)
 
 
 def ego_stop_distance(v: float, dt: float = 0.05) -> float:
@@ -357,24 +379,34 @@ def _strip_free(sim: SimState, xy: np.ndarray, clear: float) -> bool:
 
 
 def release_exits(sim: SimState, poses: np.ndarray, occupied: dict) -> None:
-    """Parked cars pull out once the ego is near (< 70 m) or past, when the vehicle behind on
-    the lane can stop comfortably (2.5 m/s^2, 1 s reaction, 6 m margin) and the lane ahead is
-    free for 8 m."""
+    """Parked cars pull out 10-60 m (along its path) ahead of the ego, or once it is past,
+    when the vehicle behind on the lane can stop comfortably (2.5 m/s^2, 1 s reaction, 6 m
+    margin) and the lane ahead is free for 8 m."""
     fleet = sim.fleet
     for j in list(sim.exits):
         if j >= len(poses):
             continue  # placed this step
-        rel = poses[j, :2] - poses[0, :2]
-        x = float(rel @ np.array([np.cos(poses[0, 2]), np.sin(poses[0, 2])]))
-        if not 10.0 <= x - EGO_FRONT <= 60.0:
-            continue  # pull out in front of the ego (or not at all)
         lane = int(fleet.seg[j])
+        along = ego_along(sim, lane, float(fleet.s[j]))
+        if along is not None and not 10.0 <= along - EGO_FRONT <= 60.0 and along > 0.0:
+            continue  # pull out in front of the ego (or once it is past)
         ahead, behind, v_b, _ = tr.lane_change_gaps(fleet, j, lane, sim.network, occupied)
         if ahead < 8.0 or behind < _stop_distance(v_b, 2.5, 1.0) + 6.0:
             continue
         fleet.parked[j], fleet.hold_until[j] = False, -np.inf
         sim.exits.remove(j)
         sim.count("carpark_exit:pulls_out")
+
+
+def ego_along(sim: SimState, lane: int, s: float) -> float | None:
+    """Distance along the ego's planned path from its reference point to station s of `lane`
+    (or the same place on a parallel lane of its roadblock); None when off its path."""
+    network = sim.network
+    group = network.segments[lane].group
+    for fid, start in tr.path_chain(sim.fleet, 0, network):
+        if network.segments[fid].group == group:
+            return start + tr.station_on(network, s, lane, fid)
+    return None
 
 
 # --------------------------------------------------------------------------- jaywalkers
@@ -454,33 +486,49 @@ def step_jaywalkers(sim: SimState, poses: np.ndarray) -> None:
                 peds.walking[k] = True
                 sim.count("jaywalker:steps_out")
             continue
-        at_divider = jw.divider_s - 0.6 <= peds.s[k] and not jw.cleared
-        if at_divider:
+        if peds.s[k] >= jw.divider_s and not jw.cleared:  # on the divider: between both sides
             ok = crossing_safe(sim, poses, jw.point, False)
             peds.walking[k], jw.cleared = ok, ok
+            if not ok:
+                peds.s[k] = jw.divider_s
+
+
+def on_road_pedestrians(peds: Pedestrians) -> np.ndarray:
+    """(P,) pedestrians vehicles must not hit: walking ones, and jaywalkers standing on the
+    divider."""
+    return peds.walking | ((peds.crosswalk == JAYWALKER) & (peds.s > 0.0))
 
 
 def _ego_moment(sim: SimState, poses: np.ndarray, jw: Jaywalker) -> bool:
     """The ego is where stepping out now makes it stop comfortably, or it is past (or its path
     no longer crosses here) and the road is clear."""
     fleet, network = sim.fleet, sim.network
-    along, lane = None, -1
-    for fid, start in tr.path_chain(fleet, 0, network):
-        seg = network.segments[fid]
-        if seg.group == jw.roadblock:
-            along, lane = start + tr.station_on(network, jw.inner_s, jw.inner, fid), fid
-            break
+    along = ego_along(sim, jw.inner, jw.inner_s)
     if along is None or along - EGO_FRONT < -5.0:
         return crossing_safe(sim, poses, jw.point, False)
+    lane = int(fleet.seg[0]) if network.segments[int(fleet.seg[0])].group == jw.roadblock else -1
+    lane = lane if lane >= 0 else jw.inner
     start = sim.peds.lines[jw.ped].points[0]
     pose = network.segments[lane].line.pose_at(tr.station_on(network, jw.inner_s, jw.inner, lane))
     lateral = abs(float((start - pose[:2]) @ np.array([-np.sin(pose[2]), np.cos(pose[2])])))
     d = along - EGO_FRONT
-    v = float(fleet.v[0])
+    # until the pedestrian reaches the ego's path the ego may speed up (the worst case)
     reach = max(lateral - 2.2, 0.0) / float(sim.peds.speed[jw.ped])
-    latest = _stop_distance(v, 3.0, 0.6 + reach) + 4.0
-    earliest = _stop_distance(v, 2.2, 1.0 + reach) + 8.0
-    return latest <= d <= earliest
+    travel, v = _accelerated(float(fleet.v[0]), reach)
+    room = d - travel  # front bumper to the crossing when the pedestrian enters the path
+    stop = ego_stop_distance(v)
+    return stop + 4.0 <= room <= stop + 1.5 * v + 10.0
+
+
+def _accelerated(v: float, duration: float) -> tuple[float, float]:
+    """(distance, final speed) of the expert accelerating at its a_max up to the limit."""
+    from flowdrive_pipeline.synth.expert import EGO_DRIVER
+    from flowdrive_pipeline.synth.roads import SPEED_LIMIT
+
+    a = EGO_DRIVER.a_max
+    t_up = max(min((SPEED_LIMIT - v) / a, duration), 0.0)
+    v_end = v + a * t_up
+    return v * t_up + 0.5 * a * t_up * t_up + v_end * (duration - t_up), v_end
 
 
 # --------------------------------------------------------------------------- left turns
@@ -557,6 +605,9 @@ def _arm(sim: SimState) -> None:
         rates = np.array([sim.rates.cut_in, sim.rates.lead_brake])
         if rates.sum() > 0 and sim.rng.random() < START_SHARE:
             sim.armed[str(sim.rng.choice(["cut_in", "lead_brake"], p=rates / rates.sum()))] = 0.0
+        for kind in PLACE:
+            if sim.rng.random() < getattr(sim.rates, kind) * START_MINUTES:
+                sim.armed[kind] = 0.0
     for kind in KINDS:
         rate = getattr(sim.rates, kind)
         if kind in sim.armed or sim.t < sim.next_arm.get(kind, 0.0):

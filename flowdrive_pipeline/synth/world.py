@@ -31,6 +31,7 @@ from flowdrive_pipeline.synth.scenarios import (
     SimState,
     blocked_lanes,
     direct_scenarios,
+    on_road_pedestrians,
     traffic_lane_changes,
 )
 from flowdrive_pipeline.synth.signals import SignalPlan, signal_plans
@@ -345,7 +346,7 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
     occupied = tr.occupancy(fleet, network)
     poses = fleet_poses(fleet, world.table)
     peds = world.peds
-    walking = peds.poses()[peds.walking & (peds.crosswalk != WALKER), :2]
+    walking = peds.poses()[on_road_pedestrians(peds) & (peds.crosswalk != WALKER), :2]
     acc, gaps, lead = accelerations(
         fleet, network, world.plans, walking, t, world.v0_cache, k, poses, occupied
     )

@@ -1,5 +1,6 @@
-"""Expert quality on >= 200 scenes of the metric-only world, checked on the GPKG read back:
-no collision, inside the drivable area, never in a red on-route connector, comfortable."""
+"""Expert quality on >= 500 scenes of a metric-only world with every interactive scenario
+(synth/scenarios.py), checked on the GPKG read back: no collision with any agent box, inside
+the drivable area, never in a red on-route connector, comfortable."""
 
 from __future__ import annotations
 
@@ -12,7 +13,13 @@ from flowdrive_pipeline.navsim import map_api as m
 from flowdrive_pipeline.navsim.gpkg import map_gpkg_path, read_gpkg
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.navsim.splits import load_scenes
+from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
+
+# 12 logs x 56 frames: 43 scenes per log, 516 in all; its own seed, no sensors (fast)
+EXPERT_WORLD = SynthConfig(
+    logs=12, seed=1, frames_per_log=56, test_fraction=0.25, cameras="", lidar=False, workers=2
+)
 
 # navsim_v2_metrics.md §1.3.8 history-comfort bounds
 LON_ACCEL = (-4.05, 2.40)
@@ -21,10 +28,17 @@ YAW_RATE = 0.95
 
 
 @pytest.fixture(scope="module")
-def scenes(metric_world: Workspace) -> list[Scene]:
-    out = load_scenes(metric_world, "navtrain", progress=False)
-    out += load_scenes(metric_world, "navtest", progress=False)
-    assert len(out) >= 200
+def expert_world(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
+    workspace = Workspace.at(tmp_path_factory.mktemp("expert_world") / "data")
+    run_synth(EXPERT_WORLD, workspace)
+    return workspace
+
+
+@pytest.fixture(scope="module")
+def scenes(expert_world: Workspace) -> list[Scene]:
+    out = load_scenes(expert_world, "navtrain", progress=False)
+    out += load_scenes(expert_world, "navtest", progress=False)
+    assert len(out) >= 500
     return out
 
 
@@ -45,12 +59,12 @@ class _MapView:
 
 
 def test_expert_never_collides_leaves_the_road_or_runs_a_red(
-    metric_world: Workspace, scenes: list[Scene]
+    expert_world: Workspace, scenes: list[Scene]
 ) -> None:
     # every frame a scene scores (current + future), each checked once: scenes overlap
     frames = {f.token: f for s in scenes for f in s.frames[s.num_history - 1 :]}
-    assert len(frames) >= 200
-    views = {loc: _MapView(metric_world, loc) for loc in {s.map_name for s in scenes}}
+    assert len(frames) >= 500
+    views = {loc: _MapView(expert_world, loc) for loc in {s.map_name for s in scenes}}
     by_map: dict[str, list] = {}
     for frame in frames.values():
         by_map.setdefault(frame.map_name, []).append(frame)
@@ -96,10 +110,10 @@ def test_world_has_motion_turns_and_commands(scenes: list[Scene]) -> None:
 
 
 def test_route_starts_where_the_ego_is_and_reaches_beyond_the_log(
-    metric_world: Workspace, scenes: list[Scene]
+    expert_world: Workspace, scenes: list[Scene]
 ) -> None:
     for location in {s.map_name for s in scenes}:
-        api = read_gpkg(map_gpkg_path(metric_world.raw_maps, location))
+        api = read_gpkg(map_gpkg_path(expert_world.raw_maps, location))
         blocks = {}
         for name in (m.LANE_GROUPS, m.LANE_GROUP_CONNECTORS):
             layer = api.layer(name)
