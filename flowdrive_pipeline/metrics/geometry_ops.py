@@ -125,6 +125,7 @@ def prepare_all(polygons: np.ndarray) -> None:
 
 
 DENSE_QUERY_POINTS = 20_000  # queries larger than this use the resampled tree
+SMALL_QUERY_POINTS = 32  # projections of at most this many points go straight to shapely
 
 
 class Polyline:
@@ -194,6 +195,8 @@ class Polyline:
         """(P, 2) -> (P,) arc length of the nearest line point (shapely line_locate_point)."""
         if len(self.points) < 2:
             return np.zeros(len(xy))
+        if len(xy) <= SMALL_QUERY_POINTS:  # a few points: shapely itself is cheaper
+            return shapely.line_locate_point(self.line, shapely.points(xy))
         _, out, complete = self._nearest(xy)
         redo = np.flatnonzero(~complete)
         if len(redo):
