@@ -14,6 +14,7 @@ radius (navsim `map_radius=100`), never the whole map. Frames: global map frame 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import zipfile
 from dataclasses import dataclass
@@ -90,12 +91,6 @@ _STRING_FIELDS = ("token", "log_name", "map_name", "previous_token")
 _FIELDS = tuple(f.name for f in dataclasses.fields(MetricCache))
 
 
-def _unpack_geometries(buffer: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    raw = buffer.tobytes()
-    blobs = [raw[offsets[i] : offsets[i + 1]] for i in range(len(offsets) - 1)]
-    return np.asarray(shapely.from_wkb(blobs), dtype=object).reshape(-1)
-
-
 def _columns(items: list[MetricCache]) -> dict[str, np.ndarray]:
     """Format 2: per field one array for the whole shard (values raveled and concatenated, with
     each scene's shape), so reading a shard costs a few dozen npz members, not dozens per scene.
@@ -129,27 +124,57 @@ def _columns(items: list[MetricCache]) -> dict[str, np.ndarray]:
     return out
 
 
-def _split(flat: np.ndarray, sizes: np.ndarray) -> list[np.ndarray]:
-    return np.split(flat, np.cumsum(sizes)[:-1]) if len(sizes) else []
+def _ranges(sizes: np.ndarray) -> np.ndarray:
+    """(S,) sizes -> (S + 1,) start offsets."""
+    return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
 
 
-def _from_columns(data: np.lib.npyio.NpzFile) -> list[MetricCache]:
-    """Every scene of a format-2 shard."""
-    count = len(data["tokens"])
+def _decode_geometries(data: dict[str, np.ndarray], name: str, rows: list[int]) -> list[np.ndarray]:
+    """The polygons of scenes `rows`, decoding only the distinct ones they use."""
+    starts = _ranges(data[f"{name}__counts"])
+    index = data[f"{name}__index"]
+    wanted = [index[starts[r] : starts[r + 1]] for r in rows]
+    used = np.unique(np.concatenate(wanted)) if wanted else np.zeros(0, np.int64)
+    if not len(used):
+        return [np.zeros(0, object) for _ in rows]
+    buffer, offsets = data[f"{name}__wkb"], data[f"{name}__wkb_offsets"]
+    raw = buffer.tobytes()
+    decoded = shapely.from_wkb([raw[offsets[u] : offsets[u + 1]] for u in used])
+    lookup = np.full(len(offsets) - 1, -1, np.int64)
+    lookup[used] = np.arange(len(used))
+    return [np.asarray(decoded[lookup[w]], dtype=object).reshape(-1) for w in wanted]
+
+
+@functools.lru_cache(maxsize=2)
+def _shard_columns(path: str, mtime_ns: int, size: int) -> dict[str, np.ndarray]:
+    """Every column of a shard, read once per process while the file is unchanged: the
+    evaluation's work items (one log each) usually share a shard. The arrays are read-only."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            columns = {key: data[key] for key in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise DataError(path, f"unreadable metric-cache shard ({exc})") from exc
+    for array in columns.values():
+        array.flags.writeable = False  # shared by every load of this shard
+    return columns
+
+
+def _from_columns(data: dict[str, np.ndarray], rows: list[int]) -> list[MetricCache]:
+    """Scenes `rows` of a format-2 shard (only their geometries are decoded)."""
     fields: dict[str, list] = {}
     for name in _FIELDS:
         if name in _GEOMETRY_FIELDS:
-            unique = _unpack_geometries(data[f"{name}__wkb"], data[f"{name}__wkb_offsets"])
-            geoms = unique[data[f"{name}__index"]] if len(unique) else np.zeros(0, object)
-            fields[name] = _split(geoms, data[f"{name}__counts"])
+            fields[name] = _decode_geometries(data, name, rows)
         elif name in _STRING_FIELDS:
-            fields[name] = [str(v) for v in data[name].tolist()]
+            values = data[name].tolist()
+            fields[name] = [str(values[r]) for r in rows]
         else:
             shapes = data[f"{name}__shape"]
-            parts = _split(data[f"{name}__data"], np.prod(shapes, axis=1).astype(np.int64))
-            fields[name] = [p.reshape(tuple(shape)) for p, shape in zip(parts, shapes, strict=True)]
+            starts = _ranges(np.prod(shapes, axis=1).astype(np.int64))
+            flat = data[f"{name}__data"]
+            fields[name] = [flat[starts[r] : starts[r + 1]].reshape(tuple(shapes[r])) for r in rows]
     caches = []
-    for i in range(count):
+    for i in range(len(rows)):
         values = {name: fields[name][i] for name in _FIELDS}
         values["timestamp"] = int(values["timestamp"])
         values["pdm_progress"] = float(values["pdm_progress"])
@@ -226,15 +251,16 @@ class MetricCacheStore:
             by_shard.setdefault(shard, []).append((token, i))
         out: dict[str, MetricCache] = {}
         for shard, entries in by_shard.items():
-            with np.load(shard, allow_pickle=False) as data:
-                if int(data["format"]) != CACHE_FORMAT:
-                    raise DataError(
-                        shard,
-                        f"metric-cache format {int(data['format'])}, expected {CACHE_FORMAT}: "
-                        "rebuild it with `flowdrive cache` (or evaluate --build-metric-cache)",
-                    )
-                scenes = _from_columns(data)
-                out.update({token: scenes[i] for token, i in entries})
+            stat = shard.stat()
+            data = _shard_columns(str(shard), stat.st_mtime_ns, stat.st_size)
+            if int(data["format"]) != CACHE_FORMAT:
+                raise DataError(
+                    shard,
+                    f"metric-cache format {int(data['format'])}, expected {CACHE_FORMAT}: "
+                    "rebuild it with `flowdrive cache` (or evaluate --build-metric-cache)",
+                )
+            scenes = _from_columns(data, [i for _, i in entries])
+            out.update({token: scene for (token, _), scene in zip(entries, scenes, strict=True)})
         return out
 
     def load_all(self) -> dict[str, MetricCache]:

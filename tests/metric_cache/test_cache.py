@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +48,31 @@ def test_store_round_trip(build, tmp_path: Path) -> None:
         store.load("zzz")
     with np.load(next((tmp_path / "metric").glob("shard-*.npz")), allow_pickle=False) as data:
         assert "tokens" in data  # readable without pickle
+        # the two scenes share their map polygons: each distinct one is stored once
+        stored = len(data["lane_polygons__wkb_offsets"]) - 1
+        assert stored == len(a.lane_polygons) < len(a.lane_polygons) + len(b.lane_polygons)
+
+
+def test_every_field_survives_a_partial_load(build, tmp_path: Path) -> None:
+    """Format 2 keeps one column per field; loading a subset of a shard's scenes gives back
+    exactly what was written, field by field."""
+    scenes = [
+        build(SceneSpec(token=t, x=x, tracks=[Track("car", "vehicle", x + 15.0, 0.0, speed=5.0)]))
+        for t, x in (("a", 0.0), ("b", 10.0), ("c", 20.0))
+    ]
+    store = MetricCacheStore(tmp_path / "metric")
+    store.write_shard(scenes)
+    back = store.load_many(["c", "a"])
+    for original in (scenes[0], scenes[2]):
+        loaded = back[original.token]
+        for field in dataclasses.fields(original):
+            want, got = getattr(original, field.name), getattr(loaded, field.name)
+            if field.name.endswith("_polygons"):
+                assert all(shapely.equals(x, y) for x, y in zip(want, got, strict=True))
+            elif isinstance(want, np.ndarray):
+                np.testing.assert_array_equal(got, want)
+            else:
+                assert got == want, field.name
 
 
 def test_corrupt_shard_names_the_file(tmp_path: Path) -> None:
