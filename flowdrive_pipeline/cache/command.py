@@ -47,6 +47,8 @@ def cache(
     reference: Annotated[str | None, option(
         "reference", "Metric-cache PDM-Closed: navsim (its own) or ours (a deviation).")] = None,
     verify: Annotated[bool, typer.Option("--verify", help="Re-read every sample.")] = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Rebuild the whole split, even when it is up to date.")] = False,
 ) -> None:
     """Cache camera, LiDAR BEV, status, trajectory, boxes, BEV semantics and the metric cache."""
     ws = Workspace.at(workspace)
@@ -58,7 +60,7 @@ def cache(
         typer.echo(f"verify {config.split}: {len(corrupt)} corrupt samples"
                    + ("; rerun `flowdrive cache` to rebuild them" if corrupt else ""))
         raise typer.Exit(1 if corrupt else 0)
-    result = run_cache(config, ws)
+    result = run_cache(config, ws, force=force)
     folder = ws.cache_dir(config.split)
     if result.skipped:
         typer.echo(f"cache {config.split}: up to date ({folder})")

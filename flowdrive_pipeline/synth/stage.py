@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from flowdrive_pipeline import atomic
-from flowdrive_pipeline.config import as_params
+from flowdrive_pipeline.config import as_params, check_numbers
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
 from flowdrive_pipeline.navsim.scenarios import write_scenario_tags
@@ -91,6 +91,7 @@ class SynthConfig:
         return tuple(c.strip() for c in self.cameras.split(",") if c.strip())
 
     def validate(self) -> None:
+        check_numbers(self, "synth", non_negative=("seed",))
         if self.logs < 1:
             raise ConfigError(f"--logs must be >= 1, got {self.logs}")
         if self.frames_per_log < MIN_FRAMES:
