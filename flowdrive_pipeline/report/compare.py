@@ -23,6 +23,8 @@ from flowdrive_pipeline.report.stats import (
     TokenScores,
     paired_difference,
     paired_values,
+    per_seed_differences,
+    seeds_agree,
     summarize,
 )
 from flowdrive_pipeline.report.tables import HEADERS
@@ -73,7 +75,12 @@ def format_comparison(a: list[TokenScores], b: list[TokenScores], names: tuple[s
     for metric in METRICS:
         d = diff[metric]
         va, _ = paired_values(a, b, metric)
+        seeds = per_seed_differences(a, b, metric)
         verdict = "noise" if d.noise else ("A better" if d.mean > 0 else "B better")
+        if not d.noise and not seeds_agree(seeds):
+            verdict += ", seeds disagree"
+        if len(seeds) > 1:
+            verdict += "  (per seed " + " / ".join(f"{100 * s:+.2f}" for s in seeds) + ")"
         lines.append(f"{HEADERS[metric]:8s} {_fmt(mean_a[metric])} {_fmt(mean_b[metric])} "
                      f"{100 * d.mean:+7.2f}  [{100 * d.low:+6.2f}, {100 * d.high:+6.2f}]  "
                      f"{va.size:6d}  {verdict}")  # fmt: skip

@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 import io
 
-from flowdrive_pipeline.report.stats import METRICS, Estimate
+from flowdrive_pipeline.report.stats import METRICS, Estimate, seeds_agree
 from flowdrive_pipeline.report.tables import HEADERS, RowResult, TableSpec, ranks
 
 
@@ -21,11 +21,13 @@ def _interval(e: Estimate) -> str:
     return "" if e.mean != e.mean else f"[{100 * e.low:.1f}, {100 * e.high:.1f}]"
 
 
-def _delta(e: Estimate | None) -> str:
+def _delta(e: Estimate | None, seeds: list[float] | None = None) -> str:
     if e is None or e.mean != e.mean:
         return ""
     text = f"{100 * e.mean:+.1f} [{100 * e.low:+.1f}, {100 * e.high:+.1f}]"
-    return text + (" (noise)" if e.noise else "")
+    if e.noise:
+        return text + " (noise)"
+    return text + ("" if seeds_agree(seeds or []) else " (seeds disagree)")
 
 
 def _seeds(result: RowResult) -> str:
@@ -58,17 +60,20 @@ def to_markdown(spec: TableSpec, results: list[RowResult], prov: dict[str, str])
         per_seed = " / ".join(f"{100 * v:.1f}" for v in r.per_seed.get("epdms", []))
         row = [r.row.label, *(r.row.extra[c] for c in spec.extra_columns), *cells, _seeds(r),
                per_seed or "-", valid,
-               *([_delta(r.difference.get("epdms")) or "reference"] if ref else [])]
+               *([_delta(r.difference.get("epdms"), r.seed_differences.get("epdms"))
+                  or "reference"] if ref else [])]  # fmt: skip
         lines.append("| " + " | ".join(row) + " |")
     if ref and any(r.difference for r in results):
         lines += ["", f"Paired per-scene difference to `{ref}` (x100, 95 % CI; noise = CI "
-                  "contains 0):", "",
+                  "contains 0; seeds disagree = single seeds differ in sign, so the CI over "
+                  "scenes understates the uncertainty):", "",
                   "| Method | " + " | ".join(HEADERS[m] for m in METRICS) + " |",
                   "|" + "---|" * (len(METRICS) + 1)]  # fmt: skip
         for r in results:
             if r.difference:
                 lines.append(f"| {r.row.label} | "
-                             + " | ".join(_delta(r.difference[m]) for m in METRICS) + " |")
+                             + " | ".join(_delta(r.difference[m], r.seed_differences[m])
+                                          for m in METRICS) + " |")  # fmt: skip
     missing = missing_lines(results)
     if missing:
         lines += ["", "Runs not found (not evaluated on this split):", *missing]
@@ -98,13 +103,15 @@ def to_latex(spec: TableSpec, results: list[RowResult], prov: dict[str, str]) ->
         cells = (["missing"] * len(METRICS) if not r.available else
                  [_mark_tex(rf"{_value(r.estimates[m])}\tiny{{$\pm${_half(r.estimates[m])}}}",
                             rank[m].get(i)) for m in METRICS])  # fmt: skip
-        delta = [_delta(r.difference.get("epdms")).replace(" (noise)", r"$^\dagger$")
+        delta = [_delta(r.difference.get("epdms"), r.seed_differences.get("epdms"))
+                 .replace(" (noise)", r"$^\dagger$").replace(" (seeds disagree)", r"$^\ddagger$")
                  or "ref."] if ref else []  # fmt: skip
         body.append(" & ".join([_tex_escape(r.row.label), *(r.row.extra[c] for c in
                                 spec.extra_columns), *cells, *delta]) + r" \\")  # fmt: skip
     caption = (f"{_tex_escape(spec.title)}. Mean over seeds ({prov['seeds']}) with the half "
                "width of the bootstrap 95\\% CI over scenes"
-               + (r"; $^\dagger$: CI of the difference contains 0" if ref else "") + ".")
+               + (r"; $^\dagger$: CI of the difference contains 0; $^\ddagger$: single seeds "
+                  "disagree on its sign" if ref else "") + ".")
     return "\n".join([
         *(f"% {k}: {v}" for k, v in prov.items()), *(f"% {m}" for m in missing_lines(results)),
         r"\begin{table}[t]", r"\centering", rf"\caption{{{caption}}}",

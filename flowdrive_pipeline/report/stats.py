@@ -8,7 +8,8 @@ Several seeds of one method (separately trained runs) are combined per scene fir
 value is the mean over the seeds that scored it, and a token counts only when it is valid in
 every seed. The bootstrap then resamples these seed-averaged scenes, so the interval covers scene
 sampling and each scene's seed-to-seed noise; the offset one seed applies to every scene is shown
-separately as the spread of the per-seed averages (`per_seed`).
+separately as the spread of the per-seed averages (`per_seed`), and a difference whose single
+seeds disagree on its sign is flagged (`per_seed_differences`, `seeds_agree`).
 
 A difference A - B is paired: per-scene differences of the seed-averaged values over the tokens
 valid in both, resampled together. It is "noise" when its CI contains 0.
@@ -162,6 +163,20 @@ def paired_difference(
         va, vb = paired_values(a, b, metric)
         out[metric] = mean_ci(va - vb)
     return out
+
+
+def per_seed_differences(
+    a: Sequence[TokenScores], b: Sequence[TokenScores], metric: str
+) -> list[float]:
+    """Paired mean difference of seed i of A against seed i of B (as many pairs as the shorter
+    side has seeds): the seed-to-seed spread the scene bootstrap does not include."""
+    return [float(np.subtract(*paired_values([ra], [rb], metric)).mean())
+            for ra, rb in zip(a, b, strict=False)]  # fmt: skip
+
+
+def seeds_agree(differences: list[float]) -> bool:
+    """True unless single seeds disagree on the sign of a difference."""
+    return not (any(d > 0 for d in differences) and any(d < 0 for d in differences))
 
 
 def unpaired_difference(

@@ -23,6 +23,7 @@ from flowdrive_pipeline.report.stats import (
     Estimate,
     TokenScores,
     paired_difference,
+    per_seed_differences,
     per_seed_means,
     summarize,
 )
@@ -63,6 +64,7 @@ class RowResult:
     estimates: dict[str, Estimate] = field(default_factory=dict)
     per_seed: dict[str, list[float]] = field(default_factory=dict)
     difference: dict[str, Estimate] = field(default_factory=dict)  # vs the reference row
+    seed_differences: dict[str, list[float]] = field(default_factory=dict)  # seed i vs seed i
 
     @property
     def available(self) -> bool:
@@ -116,6 +118,9 @@ def collect(spec: TableSpec, ws: Workspace, seeds: list[int]) -> list[RowResult]
         for result in results:
             if result is not reference and result.available:
                 result.difference = paired_difference(result.scores, reference.scores)
+                result.seed_differences = {
+                    m: per_seed_differences(result.scores, reference.scores, m) for m in METRICS
+                }
     return results
 
 

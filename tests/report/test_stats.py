@@ -96,3 +96,16 @@ def test_loads_an_evaluation_parquet_with_nan_ec_and_invalid_rows(tmp_path: Path
     loaded = load_token_scores(path)
     assert list(loaded.tokens) == ["a", "b", "c"]
     assert np.isclose(loaded.mean("epdms"), 0.75) and loaded.mean("ec") == 1.0
+
+
+def test_single_seeds_that_disagree_on_the_sign_are_flagged() -> None:
+    from flowdrive_pipeline.report.stats import per_seed_differences, seeds_agree
+
+    tokens = [f"t{i}" for i in range(50)]
+    base = np.random.default_rng(4).uniform(0.3, 0.9, 50)
+    a = [scores(tokens, base + 0.10), scores(tokens, base - 0.02)]
+    b = [scores(tokens, base), scores(tokens, base)]
+    diffs = per_seed_differences(a, b, "epdms")
+    assert np.allclose(diffs, [0.10, -0.02]) and not seeds_agree(diffs)
+    assert not paired_difference(a, b)["epdms"].noise  # the scene CI alone would call it real
+    assert seeds_agree([0.1, 0.05]) and seeds_agree([])
