@@ -2,7 +2,7 @@
 its all-modules-off variant, as the paper's figures: the learned risk field behind, every mode
 (thin, shaded by score), the selected plan (thick) and the human trajectory (dashed).
 
-Scenes are those where the two selected plans' EPDMS differ most (ties by token), so the grid
+Scenes are those where one row beats the other most (half each way, one per log), so the grid
 shows where the modules matter; the first seed of each row is drawn.
 """
 
@@ -45,13 +45,32 @@ def modes_of(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray, int]]:
 
 
 def pick_scenes(ws: Workspace, split: str, runs: list[str], count: int) -> list[str]:
+    """Half the scenes where A beats B most, half where B beats A most, one per log."""
     a, b = (load_scores("eval", ws, run, split) for run in runs)
     if a is None or b is None:
         return []
     common, ia, ib = np.intersect1d(a.tokens, b.tokens, return_indices=True)
-    gap = np.nan_to_num(np.abs(a.values["epdms"][ia] - b.values["epdms"][ib]), nan=-1)
-    order = np.lexsort((common, -gap))
-    return [str(t) for t in common[order[:count]]]
+    gap = np.nan_to_num(a.values["epdms"][ia] - b.values["epdms"][ib], nan=0.0)
+    scenes = pq.read_table(ws.cache_dir(split) / "scenes.parquet", columns=["token", "log_name"])
+    log_of = dict(zip(scenes.column("token").to_pylist(), scenes.column("log_name").to_pylist(),
+                      strict=True))  # fmt: skip
+    picked: list[str] = []
+    for sign, wanted in ((-1, (count + 1) // 2), (1, count // 2)):  # A better, then B better
+        order = [str(common[i]) for i in np.lexsort((common, sign * gap)) if sign * gap[i] < 0]
+        logs = {log_of.get(t) for t in picked}
+        fresh = [t for t in order if log_of.get(t) not in logs]
+        first = list(dict.fromkeys(log_of.get(t) for t in fresh))  # best scene of each new log
+        by_log = [next(t for t in fresh if log_of.get(t) == log) for log in first]
+        rest = [t for t in order if t not in by_log]  # then the next best of any log
+        picked += (by_log + rest)[:wanted]
+    return picked
+
+
+def _epdms_by_token(ws: Workspace, run: str, split: str) -> dict[str, float]:
+    loaded = load_scores("eval", ws, run, split)
+    if loaded is None:
+        return {}
+    return dict(zip(loaded.tokens.tolist(), loaded.values["epdms"].tolist(), strict=True))
 
 
 def _risk_background(ws: Workspace, run: str, split: str, token: str):
@@ -86,7 +105,7 @@ def _panel(ax, modes, background, title: str) -> None:
         risk, gt, (x0, x1, y0, y1) = background
         # field rows run along x (forward), columns along y; show x up, y to the left
         ax.imshow(risk, origin="lower", extent=(y0, y1, x0, x1), cmap="magma", alpha=0.8)
-        ax.plot(gt[:, 1], gt[:, 0], "w--", lw=1.2, label="human")
+        ax.plot(gt[:, 1], gt[:, 0], color="cyan", ls="--", lw=1.4, label="human", zorder=3)
     weights = (scores - scores.min()) / (np.ptp(scores) + 1e-9)
     for pose, w in zip(poses, weights, strict=True):
         ax.plot(pose[:, 1], pose[:, 0], color=plt.cm.Blues(0.3 + 0.7 * w), lw=0.7)
@@ -111,11 +130,17 @@ def plot_qualitative(ws: Workspace, spec: TableSpec, seeds: list[int], path: Pat
         return f"not drawn: missing {', '.join(absent)}"
     tokens = pick_scenes(ws, spec.split, runs, count)
     modes = [modes_of(p) for p in predictions]
-    fig, axes = plt.subplots(2, len(tokens), figsize=(2.6 * len(tokens), 5.6), squeeze=False)
+    scores = [_epdms_by_token(ws, run, spec.split) for run in runs]
+    if not tokens:
+        return "not drawn: no scene where the two rows differ"
+    fig, axes = plt.subplots(2, len(tokens), figsize=(2.8 * len(tokens), 6.4), squeeze=False,
+                             gridspec_kw={"hspace": 0.45})  # fmt: skip
     for j, token in enumerate(tokens):
         for i, label in enumerate((reference.label, off.label)):
             background = _risk_background(ws, runs[0], spec.split, token)
-            _panel(axes[i, j], modes[i][token], background, f"{label}\n{token[:10]}")
+            epdms = scores[i].get(token, float("nan"))
+            _panel(axes[i, j], modes[i][token], background,
+                   f"{label}\n{token[:10]}  EPDMS {100 * epdms:.0f}")  # fmt: skip
     axes[0, 0].legend(fontsize=6, loc="lower left")
     fig.suptitle(f"{runs[0]} (top) vs {runs[1]} (bottom): modes, selected plan, U_risk",
                  fontsize=8)  # fmt: skip
