@@ -45,7 +45,8 @@ def test_synth_to_report(tmp_path: Path) -> None:
     flowdrive("evaluate", *w, "--run", "ego-mlp-s0", "--split", "navtest", "--workers", "1")
     report = flowdrive("report", *w, "--table", "main")
     assert "| Human agent | 100.0 [100.0, 100.0] |" in report
-    assert "| Ego status MLP |" in report and "| agent | 13 |" in report
+    ego = next(line for line in report.splitlines() if line.startswith("| Ego status MLP |"))
+    assert "| 1 |" in ego and ego.endswith("| 13 | n/a: reference tiny missing |")
     assert "TransFuser: missing transfuser-s0" in report  # named, not a silent "-"
     human = load_token_scores(tmp_path / "data" / "runs" / "human" / "eval" / "navtest.parquet")
     assert human.mean("epdms") > 0.85 and human.valid.sum() == 13

@@ -30,6 +30,14 @@ def _delta(e: Estimate | None, seeds: list[float] | None = None) -> str:
     return text + ("" if seeds_agree(seeds or []) else " (seeds disagree)")
 
 
+def _delta_cell(r: RowResult, ref: str) -> str:
+    if r.row.run == ref:
+        return "reference" if r.available else "reference (missing)"
+    if not r.difference:
+        return "-" if not r.available else f"n/a: reference {ref} missing"
+    return _delta(r.difference["epdms"], r.seed_differences.get("epdms"))
+
+
 def _seeds(result: RowResult) -> str:
     return "agent" if result.row.agent else str(len(result.runs))
 
@@ -60,8 +68,7 @@ def to_markdown(spec: TableSpec, results: list[RowResult], prov: dict[str, str])
         per_seed = " / ".join(f"{100 * v:.1f}" for v in r.per_seed.get("epdms", []))
         row = [r.row.label, *(r.row.extra[c] for c in spec.extra_columns), *cells, _seeds(r),
                per_seed or "-", valid,
-               *([_delta(r.difference.get("epdms"), r.seed_differences.get("epdms"))
-                  or "reference"] if ref else [])]  # fmt: skip
+               *([_delta_cell(r, ref)] if ref else [])]
         lines.append("| " + " | ".join(row) + " |")
     if ref and any(r.difference for r in results):
         lines += ["", f"Paired per-scene difference to `{ref}` (x100, 95 % CI; noise = CI "

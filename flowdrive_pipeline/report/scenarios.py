@@ -72,10 +72,15 @@ def write_scenarios(out_dir: Path, spec: TableSpec, results: list[RowResult], ws
         for suffix in ("md", "csv", "tex"):
             atomic.write_text(out_dir / f"{spec.name}.{suffix}", text)
         return text
+    # tags are world-wide; keep the scenes of this split (those any row scored)
+    scored = set().union(*(set(s.tokens.tolist()) for r in results for s in r.scores))
+    tags = {tag: kept for tag, tokens in tags.items()
+            if (kept := [t for t in tokens if t in scored])}  # fmt: skip
     table = breakdown(results, tags)
     labels = [r.row.label for r in results]
-    md = [*head, f"EPDMS x100 per scenario tag, bootstrap 95 % CI over the tagged scenes; "
-          f"seeds {prov['seeds']}.", "", "| Tag | scenes | " + " | ".join(labels) + " |",
+    md = [*head, f"EPDMS x100 per scenario tag, bootstrap 95 % CI over the tagged scenes of "
+          f"split `{spec.split}` (a scene may carry several tags); seeds {prov['seeds']}.", "",
+          "| Tag | scenes | " + " | ".join(labels) + " |",
           "|" + "---|" * (len(labels) + 2)]  # fmt: skip
     md += [f"| {tag} | {len(tags[tag])} | " + " | ".join(_cell(e) for e in cells) + " |"
            for tag, cells in table.items()]  # fmt: skip
