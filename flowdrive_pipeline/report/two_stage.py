@@ -8,7 +8,7 @@ One-stage: the mean EPDMS over valid tokens of `eval/<one_split>.parquet` (navsi
 over groups of (g_now + g_prev) / 2 (`eval/<two_split>_groups.parquet`, written by
 metrics/two_stage_evaluate.py), CI a bootstrap over groups, since a group is the unit
 navsim averages; the stage-one and stage-two summaries come with it. Intervals are
-`scipy.stats.bootstrap` percentile 95 % intervals (DESIGN.md "Statistics").
+report/stats.py's `mean_ci` (`scipy.stats.bootstrap`, 95 %; DESIGN.md "Statistics").
 """
 
 from __future__ import annotations
@@ -17,14 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyarrow.parquet as pq
-from scipy import stats
 
 from flowdrive_pipeline import atomic
+from flowdrive_pipeline.report.stats import mean_ci
 from flowdrive_pipeline.workspace import Workspace
 
 TWO_STAGE_SPLIT = "navhard"  # synth-followups' default split name
-RESAMPLES = 2000
-SEED = 0
 
 
 @dataclass(frozen=True)
@@ -42,18 +40,10 @@ class Interval:
 
 
 def bootstrap_mean(values: np.ndarray) -> Interval:
-    """Mean and percentile-bootstrap 95 % CI of the finite values (NaN skipped)."""
-    values = np.asarray(values, np.float64)
-    values = values[np.isfinite(values)]
-    if len(values) == 0:
-        return Interval(float("nan"), float("nan"), float("nan"), 0)
-    mean = float(values.mean())
-    if len(values) < 2 or np.all(values == values[0]):
-        return Interval(mean, mean, mean, len(values))
-    result = stats.bootstrap((values,), np.mean, n_resamples=RESAMPLES, method="percentile",
-                             random_state=np.random.default_rng(SEED))  # fmt: skip
-    ci = result.confidence_interval
-    return Interval(mean, float(ci.low), float(ci.high), len(values))
+    """Mean and bootstrap 95 % CI of the finite values (NaN skipped): report/stats.py's
+    `mean_ci`, so every table of the report computes its intervals the same way."""
+    estimate = mean_ci(np.asarray(values, np.float64))
+    return Interval(estimate.mean, estimate.low, estimate.high, estimate.n)
 
 
 def one_stage_epdms(workspace: Workspace, run: str, split: str) -> Interval | None:
