@@ -205,7 +205,6 @@ def write_split(path: Path, spec: SplitSpec) -> None:
     write_text(path, "\n".join(lines) + "\n")
 
 
-<<<<<<< HEAD
 def _toml_scalar(value: str | int | float | bool) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -214,11 +213,8 @@ def _toml_scalar(value: str | int | float | bool) -> str:
     return json.dumps(str(value))
 
 
-def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = True) -> list[Scene]:
-=======
 def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = True,
                 failures: dict[str, str] | None = None) -> list[Scene]:
->>>>>>> main
     """The scenes of a split: listed tokens in manifest order, else log by log in time order.
 
     A listed token that no log yields (missing, too short, no route) is a DataError. With a

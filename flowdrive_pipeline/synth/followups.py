@@ -172,13 +172,8 @@ def write_branch(
     network = build_network(job.log.ident.map_location)
     record = record_world(world, network, fork_step, BRANCH_FRAMES, WorldParams().tail_s)
     rigs = default_camera_rigs(job.log.width, job.log.height)
-<<<<<<< HEAD
     frames = log_frames(record, network, job.log.ident, rigs)
-    _retoken(frames, record, job.log, group, branch)
-=======
-    frames = log_frames(record, network, job.log.ident, rigs, job.log.lidar)
     _retoken(frames, record, job.log, group, job.perturbations[branch])
->>>>>>> main
     sensor_job = dataclasses.replace(job.log, data_split=SYNTHETIC_NAME)
     head = dataclasses.replace(record, snapshots=record.snapshots[:SENSOR_FRAMES])
     write_sensors(sensor_job, head, frames[:SENSOR_FRAMES])
