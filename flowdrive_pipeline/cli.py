@@ -40,8 +40,9 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("report", "flowdrive_pipeline.report.command", "report"),
     ("sweep", "flowdrive_pipeline.report.command", "sweep"),
 )
-# The sweep's grid flags take several values each (`--sigma 10 20 40`), parsed by the command.
-EXTRA_ARGS_COMMANDS = {"sweep"}
+# The sweep's grid flags take several values each (`--sigma 10 20 40`), as does train's
+# `--seeds 0 1 2`; the commands parse their extra arguments themselves.
+EXTRA_ARGS_COMMANDS = {"sweep", "train"}
 
 
 def _register() -> None:

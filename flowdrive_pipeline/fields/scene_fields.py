@@ -38,6 +38,13 @@ from flowdrive_pipeline.navsim.map_api import MapAPI
 from flowdrive_pipeline.navsim.route import baseline_paths, route_lane_ids
 from flowdrive_pipeline.navsim.scene import Annotations, Scene
 
+# sigma's unit. The paper's Table 3 gives sigma = 10 / 20 / 40 with nearly equal scores; read
+# as metres, 40 m would blur every agent of a street into one plateau. We read it in pixels of
+# the TransFuser LiDAR BEV raster (256 px over 64 m, 0.25 m each): 10 px = 2.5 m, the width of a
+# car. benchmarks/risk_target_saturation.py measured the alternatives on the synthetic world.
+BEV_PIXEL_M = 0.25
+SIGMA_UNITS = ("bev_px", "m", "cells")
+
 
 @dataclass(frozen=True)
 class FieldParams:
@@ -45,14 +52,15 @@ class FieldParams:
     eta: float = 1.0  # risk weight of eq. 2
     k_lat: float = 1.0  # lateral weight of eq. 3
     k_lon: float = 10.0  # longitudinal weight of eq. 3
-    sigma_unit: str = "m"  # "m" or "cells" (cells of grid.resolution metres)
+    sigma_unit: str = "bev_px"  # "bev_px" (BEV_PIXEL_M), "m" or "cells" (of grid.resolution)
     grid: FieldGrid = field(default_factory=FieldGrid)
-    risk_scale: float = 2.0  # u_risk = min(U_risk / risk_scale, 1)
+    risk_scale: float = 1.0  # u_risk = min(U_risk / risk_scale, 1)
     lane_scale: float = 1000.0  # u_lane = min((U_lane - min U_lane) / lane_scale, 1)
 
     @property
     def sigma_m(self) -> float:
-        return self.sigma * (self.grid.resolution if self.sigma_unit == "cells" else 1.0)
+        unit = {"m": 1.0, "cells": self.grid.resolution, "bev_px": BEV_PIXEL_M}[self.sigma_unit]
+        return self.sigma * unit
 
 
 def risk_agents(annotations: Annotations) -> np.ndarray:

@@ -18,7 +18,7 @@ from flowdrive_pipeline.cache.store import require_cache
 from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.fields.potentials import FieldGrid
-from flowdrive_pipeline.fields.scene_fields import FieldParams, scene_fields
+from flowdrive_pipeline.fields.scene_fields import SIGMA_UNITS, FieldParams, scene_fields
 from flowdrive_pipeline.manifest import (
     MANIFEST_NAME,
     Manifest,
@@ -37,7 +37,7 @@ from flowdrive_pipeline.storage.rows import (
 )
 from flowdrive_pipeline.workspace import Workspace
 
-BUILDER_VERSION = "fields-1"
+BUILDER_VERSION = "fields-2"  # 2: sigma_unit "bev_px"; risk defaults from measurements
 FIELDS_STORE = "fields.zarr"
 RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failure_rate")
 
@@ -45,17 +45,17 @@ RUNTIME_PARAMS = ("backend", "workers", "ray_address", "flush_every", "max_failu
 @dataclass
 class FieldsConfig:
     split: str = "navtrain"  # cached split whose rows the fields align with
-    sigma: float = 10.0  # eq. 2 spread, in sigma_unit
+    sigma: float = 10.0  # eq. 2 spread, in sigma_unit (10 BEV pixels = 2.5 m)
     eta: float = 1.0  # eq. 2 risk weight
     k_lat: float = 1.0  # eq. 3 lateral weight
     k_lon: float = 10.0  # eq. 3 longitudinal weight
-    sigma_unit: str = "m"  # "m" or "cells"
-    x_min: float = -32.0  # grid extent in the ego frame, metres (axis 0 = x forward)
-    x_max: float = 32.0
+    sigma_unit: str = "bev_px"  # "bev_px" (0.25 m LiDAR BEV pixels), "m" or "cells" (of the grid)
+    x_min: float = -8.0  # grid extent in the ego frame, metres (axis 0 = x forward); reaches
+    x_max: float = 56.0  # the anchors' 4 s end points (up to ~55 m), not only +-32 m
     y_min: float = -32.0  # axis 1 = y left
     y_max: float = 32.0
-    resolution: float = 1.0  # metres per cell (1 m: sigma in m and in cells coincide)
-    risk_scale: float = 2.0  # u_risk = min(U_risk / risk_scale, 1)
+    resolution: float = 0.5  # metres per cell
+    risk_scale: float = 1.0  # u_risk = min(U_risk / risk_scale, 1): one agent peaks at eta = 1
     lane_scale: float = 1000.0  # u_lane = min((U_lane - grid min) / lane_scale, 1)
     shard_size: int = 1024
     flush_every: int = 256
@@ -69,8 +69,8 @@ class FieldsConfig:
             raise ConfigError("fields: sigma, resolution, risk_scale, lane_scale must be > 0")
         if self.x_max <= self.x_min or self.y_max <= self.y_min:
             raise ConfigError("fields: grid extent must have x_max > x_min and y_max > y_min")
-        if self.sigma_unit not in ("m", "cells"):
-            raise ConfigError("fields: sigma_unit must be 'm' or 'cells'")
+        if self.sigma_unit not in SIGMA_UNITS:
+            raise ConfigError(f"fields: sigma_unit must be one of {', '.join(SIGMA_UNITS)}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"fields: backend must be one of {', '.join(BACKENDS)}")
 
@@ -170,6 +170,10 @@ def _describe(config: FieldsConfig) -> dict[str, object]:
                  "frame": "ego (rear axle) of the current frame"},
         "sigma_unit": config.sigma_unit,
         "sigma_m": config.field_params().sigma_m,
+        "risk_choice": "sigma 10 in 0.25 m BEV pixels (2.5 m), risk_scale 1, grid x -8..56 m at "
+                       "0.5 m: chosen by benchmarks/risk_target_saturation.py (0.5 % of cells "
+                       "saturated vs 4.9 % for 10 m / scale 2; target variance within 5 m of "
+                       "an agent x3.8; every anchor end point inside the grid vs 65 %)",
         "risk_agents": "all annotated objects of the current frame except the ego "
                        "(vehicle, pedestrian, bicycle, static objects), box centres",
         "lane_centerlines": "baseline paths of the route lanes and connectors; L - s measured "

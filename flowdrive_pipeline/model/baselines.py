@@ -47,7 +47,7 @@ class TransFuserPlanner(nn.Module):
         return losses
 
     @torch.no_grad()
-    def predict(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> dict:
+    def predict(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> dict:
         poses = self.forward(batch)["poses"]
         return {"poses": poses, "scores": torch.ones(poses.shape[:2], device=poses.device)}
 
@@ -72,6 +72,6 @@ class EgoStatusMLP(nn.Module):
         return {"traj": traj, "total": traj}
 
     @torch.no_grad()
-    def predict(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> dict:
+    def predict(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> dict:
         poses = self.forward(batch)["poses"]
         return {"poses": poses, "scores": torch.ones(poses.shape[:2], device=poses.device)}

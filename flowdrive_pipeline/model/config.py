@@ -15,6 +15,7 @@ from typing import Any, get_type_hints
 from flowdrive_pipeline.errors import ConfigError
 
 MODEL_KINDS = ("flowdrive", "transfuser", "ego-mlp")
+POSITIVES = ("prediction", "kmeans", "refined")
 NUM_POSES = 8  # 4 s at 0.5 s (NAVSIM trajectory sampling)
 STATUS_DIM = 8  # driving command 4 + velocity 2 + acceleration 2 (navsim TransFuser status)
 
@@ -49,6 +50,10 @@ class FlowConfig:
 
     enabled: bool = True  # ablation switch `flow`
     query_hw: tuple[int, int] = (8, 8)  # learnable queries = cells of this grid, then upsampled
+    # F_flow conditions the planner (Sec. 3: "the learned flow features ... condition the
+    # planner", Fig. 3): the flow tokens join the context of the planner's second
+    # cross-attention. False: F_flow reaches the planner only through the refined anchors.
+    condition_planner: bool = True
     field_hw: tuple[int, int] = (0, 0)  # target grid (Hf, Wf); filled from the data at train time
     # per-field standardisation of the targets (U - mean) / std; filled from training data
     risk_mean: float = 0.0
@@ -71,14 +76,21 @@ class PlannerConfig:
     infer_t_start: int = 20  # inference: noise the anchors to t=20, then DDIM 20 -> 10 -> 0
     infer_steps: int = 2
     residual_base: str = "anchor"  # first layer x0 = anchor + offset ("noisy": DiffusionDrive)
-    # y_k of eq. 10: "anchor", the mode of the anchor nearest the GT (DiffusionDrive), or
-    # "prediction", the mode whose predicted trajectory is nearest the GT (eq. 10 as printed).
-    positive: str = "anchor"
-    # y_k of eq. 11 (and the "anchor" positive of eq. 10): the mode whose refined anchor is
-    # nearest the GT ("refined") or whose fixed K-Means anchor is ("kmeans": a mode keeps its
-    # identity from frame to frame). Tiny model, 3 seeds on the demo world (README): these
-    # defaults 84.3 EPDMS on average, prediction + kmeans 85.0 with LK +7; within seed noise.
-    anchor_positive: str = "refined"
+    # y_k of eq. 10 and eq. 11, one positive for both: "prediction", the mode whose (last-layer)
+    # predicted trajectory is nearest the GT (eq. 10 as printed); "kmeans", the mode whose fixed
+    # K-Means anchor is (DiffusionDrive; a mode keeps its identity from frame to frame);
+    # "refined", the mode whose refined anchor is. Always computed on detached tensors.
+    positive: str = "prediction"
+    # eq. 5 offsets bounded: A~0 = A + radius_h * tanh(.), radius_h = offset_radius * (h + 1) / 8
+    # metres at horizon step h (0.5 s ... 4 s), so refinement cannot leave the anchor's corridor
+    offset_radius: float = 5.0
+    # DDIM steps after the first: the residual base of the first decoder layer. "previous": the
+    # previous step's x0 prediction, i.e. the point the query was noised from (as in training,
+    # where the query is the noised base); "anchor": the refined anchor (off-distribution).
+    later_step_base: str = "previous"
+    # heading of the poses: "head", a tanh * pi output trained with a wrapped-angle L1;
+    # "xy", the direction of the xy differences (held where the step is shorter than 5 cm)
+    heading: str = "head"
     mode_loss: str = "bce"  # "bce" (FlowDrive eq. 10), "focal" (DiffusionDrive), "ce" (softmax)
     focal_gamma: float = 2.0  # sigmoid focal loss parameters (DiffusionDrive)
     focal_alpha: float = 0.25
@@ -93,6 +105,7 @@ class LossWeights:
     traj: float = 96.0  # lambda_traj, L1 on the positive mode
     mode: float = 120.0  # lambda_mode, focal/BCE on the mode scores
     anchor: float = 12.0  # lambda_anchor, L1 of the positive refined anchor (eq. 11)
+    anchor_offset: float = 1.0  # light L1 (metres, mean over all K modes) on the eq. 5 offsets
     flow: float = 10.0  # eq. 12 (lambda_traj in the paper; separate here so it can be tuned)
     seg: float = 14.0  # lambda_seg, BEV semantic CE
     det_cls: float = 10.0  # agent BCE
@@ -124,10 +137,14 @@ class ModelConfig:
             raise ConfigError("planner.infer_t_start must divide by infer_steps (DDIM stride)")
         if pl.mode_loss not in ("bce", "focal", "ce"):
             raise ConfigError("planner.mode_loss must be 'bce', 'focal' or 'ce'")
-        if pl.positive not in ("anchor", "prediction"):
-            raise ConfigError("planner.positive must be 'anchor' or 'prediction'")
-        if pl.anchor_positive not in ("kmeans", "refined"):
-            raise ConfigError("planner.anchor_positive must be 'kmeans' or 'refined'")
+        if pl.positive not in POSITIVES:
+            raise ConfigError(f"planner.positive must be one of {POSITIVES}")
+        if pl.later_step_base not in ("previous", "anchor"):
+            raise ConfigError("planner.later_step_base must be 'previous' or 'anchor'")
+        if pl.heading not in ("head", "xy"):
+            raise ConfigError("planner.heading must be 'head' or 'xy'")
+        if pl.offset_radius <= 0:
+            raise ConfigError("planner.offset_radius must be > 0 (metres at 4 s)")
         if pl.residual_base not in ("anchor", "noisy"):
             raise ConfigError("planner.residual_base must be 'anchor' or 'noisy'")
         if not 0 < pl.train_t_max <= pl.num_train_timesteps:

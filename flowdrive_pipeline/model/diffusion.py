@@ -64,6 +64,13 @@ class DiffusionSchedule:
         return ab_prev**0.5 * x0_pred + (1.0 - ab_prev) ** 0.5 * eps
 
 
+def start_noise(num_anchors: int, seed: int) -> Tensor:
+    """The DDIM start noise (K, 8, 2) of inference seed `seed`, the same for every scene, so a
+    plan does not depend on the batch or the position of its scene in the split."""
+    generator = torch.Generator().manual_seed(seed)
+    return torch.randn((num_anchors, 8, 2), generator=generator)
+
+
 def inference_timesteps(t_start: int, steps: int) -> list[tuple[int, int]]:
     """(t, t_prev) pairs of the DDIM chain: 20, 2 -> [(20, 10), (10, -1)] (t_prev -1 = clean)."""
     stride = t_start // steps

@@ -3,7 +3,12 @@
 Every model here has the same three methods:
   forward(batch) -> outputs          (training pass, with noise drawn from torch's global RNG)
   compute_loss(outputs, batch) -> {name: weighted loss tensor, ..., "total": sum}
-  predict(batch, generator) -> {"poses": (B, K, 8, 3), "scores": (B, K) in [0, 1], ...}
+  predict(batch, noise) -> {"poses": (B, K, 8, 3), "scores": (B, K) in [0, 1], ...}
+
+Inference is deterministic and per scene: the DDIM start noise is one (K, 8, 2) tensor
+(`start_noise(K, seed)`) shared by every scene of every batch, so a scene's plan depends on the
+scene and the seed only, never on its batch or its position in the split; adjacent frames, which
+EC compares, start from the same noise.
 
 Ablation switches (Table 2): `flow.enabled` (no FlowFieldHead, no "flow" loss), `planner.
 adaptive_anchors` (no AnchorRefiner, refined anchors = the K-Means anchors, no "anchor" loss),
@@ -25,6 +30,7 @@ from flowdrive_pipeline.model.diffusion import (
     denormalise_xy,
     inference_timesteps,
     normalise_xy,
+    start_noise,
 )
 from flowdrive_pipeline.model.flow import FlowFieldHead
 from flowdrive_pipeline.model.losses import (
@@ -61,24 +67,36 @@ class FlowDriveModel(nn.Module):
         self.register_buffer("anchors", anchors.float().clone())  # A (K, 8, 2) m, in checkpoints
         self.flow = FlowFieldHead(d, p.num_heads, p.ffn_dim, cfg.flow) if cfg.flow.enabled else None
         self.refiner = (
-            AnchorRefiner(d, p.num_heads, p.ffn_dim, pl.num_anchors, pl.refine_layers)
+            AnchorRefiner(
+                d, p.num_heads, p.ffn_dim, pl.num_anchors, pl.refine_layers, pl.offset_radius
+            )
             if pl.adaptive_anchors
             else None
         )
         self.planner = DiffusionPlanner(
-            d, p.num_heads, p.ffn_dim, pl.num_anchors, pl.decoder_layers, pl.motion_decoupling
+            d,
+            p.num_heads,
+            p.ffn_dim,
+            pl.num_anchors,
+            pl.decoder_layers,
+            pl.motion_decoupling,
+            pl.heading,
         )
         self.schedule = DiffusionSchedule(pl.num_train_timesteps)
 
     def encode(self, batch: dict[str, Tensor]) -> dict[str, Any]:
-        """Perception, flow fields (eq. 4) and refined anchors (eq. 5)."""
+        """Perception, flow fields (eq. 4), refined anchors (eq. 5), the planner's context."""
         scene: dict[str, Any] = self.perception(batch)
         scene["bev_features"] = self.bev_proj(scene["bev_map"])  # (B, D, H, W)
         scene["status"] = batch["status"]  # (B, 8)
         scene_tokens = scene["bev_tokens"]
+        context = [scene["agent_queries"], scene["ego_query"]]  # (B, A, D), (B, 1, D)
         if self.flow is not None:
             scene["flow_tokens"], scene["fields"] = self.flow(scene["bev_features"])
             scene_tokens = scene["flow_tokens"]
+            if self.cfg.flow.condition_planner:  # F_flow conditions the planner (Fig. 3)
+                context.append(scene["flow_tokens"])  # (B, N, D)
+        scene["planner_context"] = torch.cat(context, dim=1)  # (B, A+1[+N], D)
         B = scene_tokens.shape[0]
         if self.refiner is None:
             scene["refined_anchors"] = self.anchors.expand(B, -1, -1, -1)  # (B, K, 8, 2)
@@ -90,18 +108,18 @@ class FlowDriveModel(nn.Module):
         """The first decoder layer's residual base: the refined anchors, or None (noisy points)."""
         return scene["refined_anchors"] if self.cfg.planner.residual_base == "anchor" else None
 
-    def _anchor_positive(self, refined: Tensor, gt: Tensor) -> Tensor:
-        """y_k of eq. 11 (B,): the mode whose anchor is nearest the GT, its fixed K-Means anchor
-        (`anchor_positive = "kmeans"`, stable across frames) or its refined one (B, K, 8, 2)."""
-        kmeans = self.cfg.planner.anchor_positive == "kmeans"
-        reference = self.anchors.unsqueeze(0) if kmeans else refined.detach()
-        return positive_mode(reference, gt[..., :2])
-
-    def _positive(self, nearest_anchor: Tensor, poses: Tensor, gt: Tensor) -> Tensor:
-        """y_k of eq. 10: the nearest anchor's mode, or the mode predicting nearest the GT."""
-        if self.cfg.planner.positive == "prediction":
-            return positive_mode(poses[..., :2].detach(), gt[..., :2])
-        return nearest_anchor
+    def positive(self, out: dict[str, Any], gt: Tensor) -> Tensor:
+        """y_k of eq. 10 and eq. 11 (B,), one for both (`planner.positive`), from detached
+        tensors: the last layer's prediction, the K-Means anchor or the refined anchor nearest
+        the GT."""
+        kind = self.cfg.planner.positive
+        if kind == "prediction":
+            reference = out["layers"][-1][1][..., :2]  # (B, K, 8, 2)
+        elif kind == "kmeans":
+            reference = self.anchors.unsqueeze(0)  # (1, K, 8, 2)
+        else:
+            reference = out["refined_anchors"]
+        return positive_mode(reference.detach(), gt[..., :2])
 
     def forward(self, batch: dict[str, Tensor]) -> dict[str, Any]:
         scene = self.encode(batch)
@@ -116,12 +134,11 @@ class FlowDriveModel(nn.Module):
         w, pl = self.cfg.loss, self.cfg.planner
         gt = batch["trajectory"]  # (B, 8, 3)
         refined = out["refined_anchors"]
-        positive = self._anchor_positive(refined, gt)  # y_k of eq. 11 (B,)
+        positive = self.positive(out, gt)  # y_k of eq. 10 and 11 (B,)
         focal = (pl.focal_gamma, pl.focal_alpha)
+        heading_loss = pl.heading == "head"
         per_layer = [  # eq. 10 on every decoder layer: (mode, traj)
-            planning_loss(
-                scores, poses, gt, self._positive(positive, poses, gt), pl.mode_loss, focal
-            )
+            planning_loss(scores, poses, gt, positive, pl.mode_loss, focal, heading_loss)
             for scores, poses in out["layers"]
         ]
         losses: dict[str, Tensor] = {
@@ -131,6 +148,8 @@ class FlowDriveModel(nn.Module):
         if self.refiner is not None:  # eq. 11: L1 of the positive refined anchor
             chosen = refined[torch.arange(gt.shape[0]), positive]  # (B, 8, 2)
             losses["anchor"] = w.anchor * F.l1_loss(chosen, gt[..., :2])
+            offsets = refined - self.anchors.unsqueeze(0)  # (B, K, 8, 2) m, all K modes
+            losses["anchor_offset"] = w.anchor_offset * offsets.abs().mean()
         if self.flow is not None:  # eq. 12: MSE of both fields
             target = self.flow.standardise(batch["u_risk"], batch["u_lane"])
             losses["flow"] = (
@@ -142,21 +161,31 @@ class FlowDriveModel(nn.Module):
         return losses
 
     @torch.no_grad()
-    def predict(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> dict:
-        """Truncated DDIM: noise the refined anchors to t_start, denoise t_start -> ... -> 0."""
+    def predict(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> dict:
+        """Truncated DDIM: noise the refined anchors to t_start, denoise t_start -> ... -> 0.
+
+        noise: the start noise, (K, 8, 2) shared by every scene (default `start_noise(K, 0)`)
+        or (B, K, 8, 2). Later steps use the previous x0 as the residual base
+        (`planner.later_step_base = "previous"`): their query is that x0 noised to t, as in
+        training, where the query is the base noised to t."""
         pl = self.cfg.planner
         scene = self.encode(batch)
         z = normalise_xy(scene["refined_anchors"])  # (B, K, 8, 2)
-        noise = torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
+        if noise is None:
+            noise = start_noise(z.shape[1], 0)
+        noise = noise.to(z).expand_as(z)
         B = z.shape[0]
         x_t = self.schedule.add_noise(
             z, noise, torch.full((B,), pl.infer_t_start, device=z.device)
         ).clamp(-1.0, 1.0)
+        base = self._base(scene)
         for t, t_prev in inference_timesteps(pl.infer_t_start, pl.infer_steps):
             t_batch = torch.full((B,), t, device=z.device)
-            scores, poses = self.planner(denormalise_xy(x_t), t_batch, scene, self._base(scene))[-1]
+            scores, poses = self.planner(denormalise_xy(x_t), t_batch, scene, base)[-1]
             x0 = normalise_xy(poses[..., :2]).clamp(-1.0, 1.0)
             x_t = self.schedule.ddim_step(x_t, x0, t, t_prev)  # eq. 7
+            if base is not None and pl.later_step_base == "previous":
+                base = denormalise_xy(x0)
         probs = scores.softmax(-1) if pl.mode_loss == "ce" else scores.sigmoid()  # (B, K)
         result = {"poses": poses, "scores": probs, "anchors": scene["refined_anchors"]}
         if self.flow is not None:

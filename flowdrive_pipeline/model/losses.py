@@ -41,12 +41,14 @@ def planning_loss(
     positive: Tensor,
     kind: str = "bce",
     focal: tuple[float, float] = (2.0, 0.25),
+    heading: bool = True,
 ) -> tuple[Tensor, Tensor]:
     """Eq. 10 per layer: (mode loss, trajectory L1 of the positive mode).
 
     scores (B, K) logits, poses (B, K, 8, 3), gt (B, 8, 3), positive (B,). The mode loss `kind`:
     "bce" on y_k (eq. 10), "focal" (DiffusionDrive, focal = (gamma, alpha)) or "ce" (softmax
-    cross-entropy over the K modes).
+    cross-entropy over the K modes). The trajectory L1 is over x, y and the wrapped heading
+    difference (`heading`), or over x, y alone (heading derived from xy, not learnt).
     """
     target = F.one_hot(positive, scores.shape[1]).to(scores)  # y_k (B, K)
     if kind == "ce":
@@ -56,7 +58,16 @@ def planning_loss(
     else:
         mode = F.binary_cross_entropy_with_logits(scores, target)
     chosen = poses[torch.arange(poses.shape[0]), positive]  # (B, 8, 3)
-    return mode, F.l1_loss(chosen, gt)
+    errors = (chosen[..., :2] - gt[..., :2]).abs()  # (B, 8, 2)
+    if heading:
+        dh = wrap_angle(chosen[..., 2] - gt[..., 2]).abs()  # (B, 8): pi and -pi coincide
+        errors = torch.cat([errors, dh.unsqueeze(-1)], dim=-1)  # (B, 8, 3)
+    return mode, errors.mean()
+
+
+def wrap_angle(angle: Tensor) -> Tensor:
+    """Angles to (-pi, pi]."""
+    return torch.atan2(angle.sin(), angle.cos())
 
 
 def detection_loss(

@@ -42,14 +42,24 @@ def prepare_inputs(camera: Tensor, lidar: Tensor, cfg: PerceptionConfig) -> tupl
     return cam, lid
 
 
+POSITION_SCALE = 64.0  # normalised coordinate x this = radians at the highest frequency
+
+
 def sine_position_2d(h: int, w: int, dim: int) -> Tensor:
-    """Fixed 2-D sinusoidal embedding (h*w, dim) for flattened feature-map tokens."""
+    """Fixed 2-D sinusoidal embedding (h*w, dim) for flattened feature-map tokens.
+
+    Positions are normalised cell centres, (i + 0.5) / h and (j + 0.5) / w in (0, 1), so grids
+    of different sizes over the same extent agree: query (15, 15) of a 16x16 grid matches memory
+    cells (30..31, 30..31) of a 32x32 grid, not its centre (integer indices would).
+    """
     quarter = dim // 4
     freq = torch.exp(-math.log(10000.0) * torch.arange(quarter) / max(quarter, 1))
-    ys, xs = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
+    ys, xs = torch.meshgrid(
+        (torch.arange(h).float() + 0.5) / h, (torch.arange(w).float() + 0.5) / w, indexing="ij"
+    )
     parts = []
     for coord in (ys.flatten(), xs.flatten()):
-        angles = coord[:, None] * freq[None]  # (h*w, dim/4)
+        angles = coord[:, None] * POSITION_SCALE * freq[None]  # (h*w, dim/4)
         parts += [angles.sin(), angles.cos()]
     emb = torch.cat(parts, dim=1)  # (h*w, 4*quarter)
     return F.pad(emb, (0, dim - emb.shape[1]))

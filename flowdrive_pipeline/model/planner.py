@@ -16,6 +16,16 @@ so the x0 prediction is anchor + offset and the query noise does not leak into t
 the network has learnt to cancel it (our choice for the CPU-budget presets; the noisy points still
 form the query and the BEV sampling locations, and DDIM runs unchanged).
 
+Gradient routing: the query points (embedding and BEV sampling locations) are given detached,
+the residual base with its gradient, so the refined anchors learn from the trajectory loss
+(through x0 = base + offset) and eq. 11, never from the mode loss.
+
+Conditioning context of cross-attention 2: the agent queries, the ego query and, when the flow
+module conditions the planner (`flow.condition_planner`), the flow tokens F_flow.
+
+Heading (`planner.heading`): "head" predicts it (tanh * pi); "xy" takes the direction of the
+xy differences from the ego origin, held where a step is shorter than HOLD_STEP_M (standstill).
+
 BEV attention samples F_BEV at each waypoint with `grid_sample` (DiffusionDrive
 GridSampleCrossBEVAttention), but with `padding_mode="border"`: waypoints beyond the +-32 m BEV
 extent read the nearest border cell instead of zeros (DiffusionDrive's far-waypoint blind spot).
@@ -40,6 +50,21 @@ def sine_embedding(x: Tensor, dim: int) -> Tensor:
     freq = torch.exp(-math.log(10000.0) * torch.arange(half, device=x.device) / half)
     angles = x.float()[..., None] * freq  # (..., dim/2)
     return torch.cat([angles.sin(), angles.cos()], dim=-1)
+
+
+HOLD_STEP_M = 0.05  # shorter xy steps keep the previous heading (atan2 of noise otherwise)
+
+
+def heading_from_xy(xy: Tensor) -> Tensor:
+    """Heading of each pose from the xy differences: (..., 8, 2) m -> (..., 8) rad."""
+    steps = torch.diff(xy, dim=-2, prepend=torch.zeros_like(xy[..., :1, :]))  # (..., 8, 2)
+    angles = torch.atan2(steps[..., 1], steps[..., 0])  # (..., 8)
+    moving = steps.norm(dim=-1) >= HOLD_STEP_M
+    headings, previous = [], torch.zeros_like(angles[..., 0])
+    for i in range(xy.shape[-2]):
+        previous = torch.where(moving[..., i], angles[..., i], previous)
+        headings.append(previous)
+    return torch.stack(headings, dim=-1)
 
 
 def mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
@@ -98,8 +123,17 @@ class Modulation(nn.Module):
 
 
 class PlannerLayer(nn.Module):
-    def __init__(self, d_model: int, heads: int, ffn_dim: int, num_modes: int, decouple: bool):
+    def __init__(
+        self,
+        d_model: int,
+        heads: int,
+        ffn_dim: int,
+        num_modes: int,
+        decouple: bool,
+        heading: str = "head",
+    ) -> None:
         super().__init__()
+        self.heading = heading
         self.bev_attn = BEVPointAttention(d_model)
         self.ln1 = nn.LayerNorm(d_model)
         self.agent_attn = nn.MultiheadAttention(d_model, heads, batch_first=True)
@@ -120,7 +154,7 @@ class PlannerLayer(nn.Module):
         """query (B, K, D), points xy and residual base (B, K, 8, 2) m -> scores (B, K),
         poses (B, K, 8, 3)."""
         h1 = self.ln1(query + self.bev_attn(query, xy, scene["bev_features"]))
-        context = torch.cat([scene["agent_queries"], scene["ego_query"]], dim=1)  # (B, A+1, D)
+        context = scene["planner_context"]  # (B, A+1[+N], D): agents, ego[, flow tokens]
         h2 = self.ln2(h1 + self.agent_attn(h1, context, context, need_weights=False)[0])
         h3 = self.ln3(h2 + self.ffn(h2))
         if self.decouple:
@@ -131,7 +165,10 @@ class PlannerLayer(nn.Module):
         scores = self.mode_head(mode_feat).squeeze(-1)  # (B, K) logits
         out = self.traj_head(traj_feat).view(*xy.shape[:2], NUM_POSES, 3)
         poses_xy = base + out[..., :2]  # x0 = base + predicted offsets
-        heading = out[..., 2:].tanh() * math.pi
+        if self.heading == "xy":
+            heading = heading_from_xy(poses_xy).unsqueeze(-1)  # (B, K, 8, 1)
+        else:
+            heading = out[..., 2:].tanh() * math.pi
         return scores, torch.cat([poses_xy, heading], dim=-1)
 
 
@@ -139,7 +176,14 @@ class DiffusionPlanner(nn.Module):
     """tau_theta (eq. 8): noisy anchors (B, K, 8, 2) m + timestep -> per-layer (scores, poses)."""
 
     def __init__(
-        self, d_model: int, heads: int, ffn_dim: int, num_modes: int, layers: int, decouple: bool
+        self,
+        d_model: int,
+        heads: int,
+        ffn_dim: int,
+        num_modes: int,
+        layers: int,
+        decouple: bool,
+        heading: str = "head",
     ) -> None:
         super().__init__()
         self.d_model = d_model
@@ -150,7 +194,8 @@ class DiffusionPlanner(nn.Module):
         )
         self.status_encoding = nn.Linear(STATUS_DIM, d_model)
         self.layers = nn.ModuleList(
-            PlannerLayer(d_model, heads, ffn_dim, num_modes, decouple) for _ in range(layers)
+            PlannerLayer(d_model, heads, ffn_dim, num_modes, decouple, heading)
+            for _ in range(layers)
         )
 
     def embed_points(self, xy: Tensor) -> Tensor:
@@ -163,14 +208,15 @@ class DiffusionPlanner(nn.Module):
         self, noisy_xy: Tensor, t: Tensor, scene: dict[str, Tensor], anchor_xy: Tensor | None = None
     ):
         """Per layer (scores, poses). The first layer's offsets are added to `anchor_xy` when
-        given (residual base "anchor"), else to the noisy points (DiffusionDrive)."""
+        given (residual base "anchor"), else to the noisy points (DiffusionDrive). The query
+        path reads `noisy_xy` detached; the base keeps its gradient."""
         # trajectory queries: the noisy points, conditioned on the ego (TransFuser ego query and
         # the ego status directly, so the mode head sees the speed from the first step)
         ego = scene["ego_query"] + self.status_encoding(scene["status"]).unsqueeze(1)  # (B, 1, D)
-        query = self.embed_points(noisy_xy) + ego  # (B, K, D)
+        xy = noisy_xy.detach()  # no mode-loss gradient into the (refined) anchors
+        query = self.embed_points(xy) + ego  # (B, K, D)
         time_emb = self.time_mlp(sine_embedding(t, self.d_model))  # (B, D)
         outputs = []
-        xy = noisy_xy
         base = noisy_xy if anchor_xy is None else anchor_xy
         for layer in self.layers:
             scores, poses = layer(query, xy, base, scene, time_emb)

@@ -52,3 +52,34 @@ def flops_per_sample(model: nn.Module, batch: dict[str, Any], train: bool = Fals
     model.train(was_training)
     model.zero_grad(set_to_none=True)
     return counter.get_total_flops() / len(batch["token"])
+
+
+# Published ResNet-34 (He et al. 2016, Table 1): 3.6 G multiply-adds at 224 x 224 and 21.8 M
+# parameters with the 1000-class classifier (its fc layer: 513 k). FlowDrive Sec. 4.2 resizes
+# the images to 2048 x 512.
+PAPER_R34 = {"params_m": 21.8, "fc_params_m": 0.513, "gmacs_224": 3.6}
+PAPER_INPUT_HW = (512, 2048)
+
+
+def image_backbone_figures(cfg: ModelConfig) -> list[tuple[str, float, float]]:
+    """(input, M parameters, G multiply-adds) of the preset's image backbone alone, at 224 x 224,
+    at the preset's camera size and at the paper's 2048 x 512 (stem + 4 stages, no classifier).
+    """
+    from flowdrive_pipeline.model.backbone import build_backbone
+
+    p = cfg.perception
+    net = build_backbone(p.backbone, 3, p.widths, p.image_depths).eval()
+    params = count_parameters(net) / 1e6
+    rows = []
+    for label, (h, w) in (
+        ("224x224", (224, 224)),
+        (f"{p.camera_hw[1]}x{p.camera_hw[0]} (preset)", tuple(p.camera_hw)),
+        ("2048x512 (paper)", PAPER_INPUT_HW),
+    ):
+        counter = FlopCounterMode(display=False)
+        with torch.no_grad(), counter:
+            x = net.stem(torch.zeros(1, 3, h, w))
+            for stage in net.stages:
+                x = stage(x)
+        rows.append((label, params, counter.get_total_flops() / 2e9))  # FLOPs = 2 x MACs
+    return rows

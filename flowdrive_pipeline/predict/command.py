@@ -1,6 +1,7 @@
 """`flowdrive predict`: all modes and scores of a trained run on a cached split.
 
 flowdrive predict --run NAME --split navtest [--figures 4] [--submission]
+    [--seed 0] [--tokens T1,T2,... | --tokens @tokens.txt] [--out other.parquet]
 """
 
 from __future__ import annotations
@@ -29,6 +30,16 @@ def predict(
     ] = False,
     batch_size: Annotated[int | None, typer.Option("--batch-size")] = None,
     checkpoint: Annotated[str | None, typer.Option("--checkpoint")] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option("--seed", help="DDIM start noise: one draw, the same for every scene."),
+    ] = None,
+    tokens: Annotated[
+        str | None, typer.Option("--tokens", help="Only these: T1,T2,... or @file.")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Predictions parquet (default: the run's).")
+    ] = None,
     workspace: Workspace_ = Path("data"),
 ) -> None:
     """Predict all modes + scores for a split: data/runs/<run>/predictions/<split>.parquet."""
@@ -41,6 +52,9 @@ def predict(
         "submission": submission or None,
         "batch_size": batch_size,
         "checkpoint": checkpoint,
+        "seed": seed,
+        "tokens": tokens,
+        "out": str(out) if out else None,
     }
     cfg = load_stage_config(PredictConfig, "predict", overrides)
     ws = Workspace.at(workspace)

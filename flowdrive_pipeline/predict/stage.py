@@ -1,6 +1,9 @@
 """Inference over a cached split: predictions parquet, navsim-style submission pickle, figures.
 
 The model and its config come from the checkpoint alone (`torch.load(weights_only=True)`).
+Inference is deterministic per scene: every scene starts DDIM from the same (K, 8, 2) noise of
+`--seed` (`model.diffusion.start_noise`), so a plan depends on the scene and the seed only, not on
+the batch it falls in or on which tokens (`--tokens`) are predicted.
 The submission pickle follows navsim's layout without navsim classes: each trajectory is stored
 as a plain (8, 3) float32 numpy array of (x, y, heading) poses, not a `Trajectory` object.
 """
@@ -13,11 +16,13 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Subset
 from tqdm import tqdm
 
 from flowdrive_pipeline import atomic
+from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model
+from flowdrive_pipeline.model.diffusion import start_noise
 from flowdrive_pipeline.predictions import write_predictions
 from flowdrive_pipeline.train.checkpoint import load_checkpoint
 from flowdrive_pipeline.train.config import ExperimentConfig, PredictConfig, experiment_from_dict
@@ -51,12 +56,13 @@ def predict_dataset(
         num_workers=cfg.num_workers,
         generator=torch.Generator().manual_seed(cfg.seed),
     )
-    generator = torch.Generator(device).manual_seed(cfg.seed)
+    planner = getattr(model.cfg, "planner", None)
+    noise = start_noise(planner.num_anchors, cfg.seed).to(device) if planner else None
     tokens: list[str] = []
     poses, scores, kept = [], [], []
     for batch in tqdm(loader, desc="predict", dynamic_ncols=True):
         batch = to_device(batch, device)
-        out = model.predict(batch, generator)
+        out = model.predict(batch, noise)  # the same start noise for every scene
         tokens += list(batch["token"])
         poses.append(out["poses"].float().cpu().numpy())  # (B, K, 8, 3)
         scores.append(out["scores"].float().cpu().numpy())  # (B, K)
@@ -69,6 +75,41 @@ def predict_dataset(
         "scores": np.concatenate(scores),
         "figures": kept,
     }
+
+
+def parse_tokens(spec: str) -> list[str]:
+    """`--tokens`: "T1,T2,..." or "@file" (one token per line; blank lines and # comments
+    skipped) -> tokens in the given order, duplicates dropped."""
+    if spec.startswith("@"):
+        path = Path(spec[1:])
+        if not path.is_file():
+            raise ConfigError(f"--tokens {spec}: file {path} not found")
+        lines = [line.split("#", 1)[0].strip() for line in path.read_text().splitlines()]
+        tokens = [line for line in lines if line]
+    else:
+        tokens = [t.strip() for t in spec.split(",") if t.strip()]
+    if not tokens:
+        raise ConfigError(f"--tokens {spec!r}: no tokens given")
+    return list(dict.fromkeys(tokens))
+
+
+def dataset_tokens(dataset: Dataset) -> list[str]:
+    """Token of every sample; a CacheDataset answers from its index without reading sensors."""
+    if hasattr(dataset, "tokens_all") and hasattr(dataset, "rows"):
+        return [dataset.tokens_all[row] for row in dataset.rows]
+    return [dataset[i]["token"] for i in range(len(dataset))]
+
+
+def token_subset(dataset: Dataset, tokens: list[str]) -> Subset:
+    """The samples of `tokens` (in that order); a token the split lacks is a ConfigError."""
+    index = {token: i for i, token in enumerate(dataset_tokens(dataset))}
+    missing = [t for t in tokens if t not in index]
+    if missing:
+        raise ConfigError(
+            f"--tokens: {len(missing)} token(s) not among the valid cached scenes of the split "
+            f"(first {missing[0]})"
+        )
+    return Subset(dataset, [index[t] for t in tokens])
 
 
 def _figure_inputs(batch: dict[str, Any], out: dict[str, Any], i: int) -> dict[str, Any]:
@@ -106,17 +147,23 @@ def run_prediction(
     device: torch.device,
     field_extent: tuple[float, float, float, float] = BEV_EXTENT,
 ) -> dict[str, Path]:
-    """Predict `dataset` with the run's checkpoint; write parquet (+ pickle, + figures)."""
+    """Predict `dataset` (or its `cfg.tokens`) with the run's checkpoint; write parquet to
+    `cfg.out` or runs/<run>/predictions/<split>.parquet (+ pickle, + figures)."""
     model, _ = load_trained_model(run_dir / "checkpoints" / cfg.checkpoint, device)
+    if cfg.tokens:
+        dataset = token_subset(dataset, parse_tokens(cfg.tokens))
     result = predict_dataset(model, dataset, cfg, device, keep=cfg.figures)
     selected = result["scores"].argmax(axis=1)  # (T,)
-    written = {"predictions": run_dir / "predictions" / f"{cfg.split}.parquet"}
+    default = run_dir / "predictions" / f"{cfg.split}.parquet"
+    written = {"predictions": Path(cfg.out) if cfg.out else default}
     write_predictions(
         written["predictions"], result["tokens"], result["poses"], result["scores"], selected
     )
     if cfg.submission:
         chosen = result["poses"][np.arange(len(selected)), selected]  # (T, 8, 3)
-        written["submission"] = run_dir / "predictions" / f"{cfg.split}_submission.pkl"
+        written["submission"] = written["predictions"].with_name(
+            written["predictions"].stem + "_submission.pkl"
+        )
         atomic.write_bytes(
             written["submission"], pickle.dumps(submission(result["tokens"], chosen, cfg))
         )

@@ -25,8 +25,10 @@ class TrainConfig:
     """Optimisation and data settings (defaults: stages/train.toml [params])."""
 
     train_split: str = "navtrain"  # cache split to train on
-    val_split: str = "navtest"  # cache split for the per-epoch validation loss ("" = held out)
-    val_fraction: float = 0.05  # held-out part of the train split when val_split has no cache
+    # validation: a held-out part of the train split ("", the default: navtest is only
+    # predicted and evaluated, never looked at while choosing) or another cached split
+    val_split: str = ""
+    val_fraction: float = 0.1  # held-out part of the train split (blocks of 10 rows, seed 0)
     max_train_samples: int = 0  # 0 = all valid cache rows
     max_val_samples: int = 256  # validation loss on at most this many samples
     anchors_k: int = 20  # anchors from data/anchors/k<K>/anchors.npy
@@ -52,8 +54,8 @@ class TrainConfig:
             raise ConfigError("train.epochs and train.batch_size must be >= 1")
         if self.lr <= 0 or self.min_lr < 0 or self.warmup_steps < 0:
             raise ConfigError("train.lr must be > 0, min_lr and warmup_steps >= 0")
-        if not 0.0 <= self.val_fraction < 1.0:
-            raise ConfigError("train.val_fraction must be in [0, 1)")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ConfigError("train.val_fraction must be in (0, 1)")
 
 
 @dataclass
@@ -168,8 +170,10 @@ class PredictConfig:
     email: str = "none"
     institution: str = "none"
     country: str = "none"
-    seed: int = 0  # DDIM start noise
+    seed: int = 0  # DDIM start noise: one (K, 8, 2) draw of this seed, shared by every scene
     num_workers: int = 0
+    tokens: str = ""  # predict only these: "T1,T2,..." or "@file" (one per line); "" = all
+    out: str = ""  # predictions parquet path; "" = runs/<run>/predictions/<split>.parquet
 
     def validate(self) -> None:
         if self.batch_size < 1 or self.figures < 0:

@@ -132,12 +132,27 @@ def field_statistics(dataset: Dataset, max_samples: int = 64) -> dict[str, float
     return stats
 
 
-def split_held_out(dataset: Dataset, fraction: float, seed: int) -> tuple[Subset, Subset]:
-    """(train, validation) subsets: a seeded `fraction` of the rows held out."""
+VAL_SPLIT_SEED = 0  # the held-out part does not move with the training seed
+VAL_BLOCK_ROWS = 10  # held out in runs of 10 consecutive cache rows (5 s of one log at 2 Hz)
+
+
+def split_held_out(
+    dataset: Dataset, fraction: float, seed: int = VAL_SPLIT_SEED, block: int = VAL_BLOCK_ROWS
+) -> tuple[Subset, Subset]:
+    """(train, validation) subsets: a seeded `fraction` of the rows held out, in blocks of
+    `block` consecutive rows (cache rows run in time order per log), so most held-out frames
+    are not the 0.5 s neighbours of a training frame."""
     n = len(dataset)  # type: ignore[arg-type]
-    order = torch.randperm(n, generator=torch.Generator().manual_seed(seed)).tolist()
+    blocks = [list(range(i, min(i + block, n))) for i in range(0, n, block)]
+    order = torch.randperm(len(blocks), generator=torch.Generator().manual_seed(seed)).tolist()
     n_val = max(1, int(round(n * fraction)))
-    return Subset(dataset, sorted(order[n_val:])), Subset(dataset, sorted(order[:n_val]))
+    val: list[int] = []
+    for b in order:
+        if len(val) >= n_val:
+            break
+        val += blocks[b]
+    held = set(val)
+    return Subset(dataset, [i for i in range(n) if i not in held]), Subset(dataset, sorted(val))
 
 
 def spread_subset(dataset: Dataset, n: int) -> Dataset:

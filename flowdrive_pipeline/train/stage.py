@@ -66,7 +66,7 @@ def training_datasets(ws: Workspace, config: ExperimentConfig) -> tuple[Any, Any
         except DataError as exc:  # no fields for the val split: hold out part of train instead
             print(f"validation on a held-out part of {cfg.train_split} ({exc})")
     if val is None:
-        train, val = split_held_out(train, cfg.val_fraction, cfg.seed)
+        train, val = split_held_out(train, cfg.val_fraction)  # the same for every seed
     train = spread_subset(train, cfg.max_train_samples)
     val = spread_subset(val, cfg.max_val_samples)
     if cfg.preload:

@@ -16,7 +16,8 @@ from flowdrive_pipeline.navsim.scene import Scene
 
 from .conftest import AGENTS, CONNECTOR_LENGTH, route_map, route_scene
 
-PARAMS = FieldParams(sigma=10.0, eta=1.0, k_lat=1.0, k_lon=10.0)
+PARAMS = FieldParams(sigma=10.0, eta=1.0, k_lat=1.0, k_lon=10.0, sigma_unit="m",
+                     risk_scale=2.0)
 
 
 def _cell(grid: FieldGrid, x: float, y: float) -> tuple[int, int]:
@@ -83,6 +84,17 @@ def test_sigma_in_cells_scales_with_resolution(route: tuple[Scene, MapAPI]) -> N
     in_cells = scene_fields(scene, map_api, FieldParams(sigma=5.0, sigma_unit="cells", grid=grid))
     in_m = scene_fields(scene, map_api, FieldParams(sigma=10.0, sigma_unit="m", grid=grid))
     np.testing.assert_allclose(in_cells["u_risk_raw"], in_m["u_risk_raw"])
+
+
+def test_sigma_in_bev_pixels_is_a_quarter_metre_each(route: tuple[Scene, MapAPI]) -> None:
+    """The default unit: 10 pixels of the 0.25 m TransFuser BEV raster = 2.5 m, whatever the
+    field grid's own resolution."""
+    scene, map_api = route
+    grid = FieldGrid(resolution=2.0)
+    in_px = scene_fields(scene, map_api, FieldParams(sigma=10.0, sigma_unit="bev_px", grid=grid))
+    in_m = scene_fields(scene, map_api, FieldParams(sigma=2.5, sigma_unit="m", grid=grid))
+    np.testing.assert_allclose(in_px["u_risk_raw"], in_m["u_risk_raw"])
+    assert FieldParams().sigma_unit == "bev_px" and FieldParams().sigma_m == 2.5
 
 
 def test_scene_without_route_fails_with_a_reason() -> None:

@@ -47,7 +47,8 @@ def test_fields_artifact_rows_failures_and_noop(workspace: Workspace, cached: li
     manifest = read_manifest(folder)
     assert manifest is not None and manifest.counts == {"scenes": 3, "valid": 2, "failed": 1}
     assert "no route lanes" in manifest.failures["scene-1"]
-    assert manifest.extra["sigma_unit"] == "m" and manifest.extra["grid"]["shape"] == [64, 64]
+    assert manifest.extra["sigma_unit"] == "bev_px"
+    assert manifest.extra["grid"]["shape"] == [128, 128]
     store = RowStore(folder, fields_schema(config))
     np.testing.assert_array_equal(store.valid(), [True, False, True])
     direct = scene_fields(cached[2], route_map(), config.field_params())
@@ -87,7 +88,7 @@ def test_dataset_serves_fields_of_rows_valid_in_both(workspace: Workspace,
     dataset = CacheDataset(workspace, "navtrain", fields=result.param_id)
     assert len(dataset) == 1
     sample = dataset[0]
-    assert sample["token"] == "scene-0" and tuple(sample["u_risk"].shape) == (64, 64)
+    assert sample["token"] == "scene-0" and tuple(sample["u_risk"].shape) == (128, 128)
     stored = RowStore(workspace.fields_dir(result.param_id), fields_schema(config)).read_row(0)
     np.testing.assert_array_equal(sample["u_lane"].numpy(), stored["u_lane"])
     assert len(CacheDataset(workspace, "navtrain")) == 2

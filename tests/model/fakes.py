@@ -74,7 +74,12 @@ def micro_config(kind: str = "flowdrive", **planner: Any):
     perception = PerceptionConfig(
         widths=(8, 16, 16, 32), d_model=32, num_heads=4, ffn_dim=64, bev_channels=16, gpt_heads=4
     )
-    flow = FlowConfig(enabled=planner.pop("flow", True), query_hw=(4, 4), field_hw=FIELD_HW)
+    flow = FlowConfig(
+        enabled=planner.pop("flow", True),
+        condition_planner=planner.pop("condition_planner", True),
+        query_hw=(4, 4),
+        field_hw=FIELD_HW,
+    )
     return ModelConfig(
         kind=kind, perception=perception, flow=flow, planner=PlannerConfig(**planner)
     )

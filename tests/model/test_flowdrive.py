@@ -7,6 +7,7 @@ import torch
 
 from flowdrive_pipeline.model import build_model
 from flowdrive_pipeline.model.backbone import BasicBlock, ResNetBackbone
+from flowdrive_pipeline.model.diffusion import start_noise
 from flowdrive_pipeline.model.planner import LayerGate
 from tests.model.fakes import FIELD_HW, fake_anchors, fake_batch, micro_config
 
@@ -32,14 +33,18 @@ def test_flowdrive_shapes(batch: dict) -> None:
     for scores, poses in out["layers"]:
         assert scores.shape == (2, 20) and poses.shape == (2, 20, 8, 3)
     losses = model.compute_loss(out, batch)
-    assert set(losses) == {"mode", "traj", "anchor", "flow", "seg", "det_cls", "det_box", "total"}
+    assert set(losses) == {
+        "mode", "traj", "anchor", "anchor_offset", "flow", "seg", "det_cls", "det_box", "total"
+    }  # fmt: skip
     parts = sum(float(v.detach()) for k, v in losses.items() if k != "total")
     assert abs(float(losses["total"].detach()) - parts) < 1e-3 * max(1.0, parts)
-    pred = model.eval().predict(batch, torch.Generator().manual_seed(0))
+    pred = model.eval().predict(batch, start_noise(20, 0))
     assert pred["poses"].shape == (2, 20, 8, 3)
     assert ((pred["scores"] >= 0) & (pred["scores"] <= 1)).all()
-    again = model.predict(batch, torch.Generator().manual_seed(0))
-    assert torch.equal(pred["poses"], again["poses"])  # seeded DDIM start noise
+    again = model.predict(batch)
+    assert torch.equal(pred["poses"], again["poses"])  # default: the noise of seed 0
+    other = model.predict(batch, start_noise(20, 1))
+    assert not torch.equal(pred["poses"], other["poses"])
 
 
 def test_no_flow_removes_module_params_and_loss(batch: dict) -> None:
@@ -124,9 +129,8 @@ def test_positive_by_prediction_picks_the_best_predicted_mode() -> None:
     poses[0, 7, :, 0] = 5.0
     gt = torch.zeros(1, 8, 3)
     gt[0, :, 0] = 5.5
-    nearest_anchor = torch.tensor([3])
-    assert model._positive(nearest_anchor, poses, gt).tolist() == [7]
-    assert _model(positive="anchor")._positive(nearest_anchor, poses, gt).tolist() == [3]
+    out = {"layers": [(None, poses)], "refined_anchors": fake_anchors().unsqueeze(0)}
+    assert model.positive(out, gt).tolist() == [7]
 
 
 def test_kmeans_positive_ignores_the_refinement() -> None:
@@ -138,5 +142,6 @@ def test_kmeans_positive_ignores_the_refinement() -> None:
     refined = anchors.unsqueeze(0).clone()
     refined[0, 2] += 3.0  # refinement pushes anchor 2 away ...
     refined[0, 5] = gt[0, :, :2]  # ... and mode 5 onto the GT
-    assert _model(anchor_positive="kmeans")._anchor_positive(refined, gt).tolist() == [2]
-    assert _model(anchor_positive="refined")._anchor_positive(refined, gt).tolist() == [5]
+    out = {"layers": [], "refined_anchors": refined}
+    assert _model(positive="kmeans").positive(out, gt).tolist() == [2]
+    assert _model(positive="refined").positive(out, gt).tolist() == [5]

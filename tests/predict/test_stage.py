@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.predict.stage import run_prediction
 from flowdrive_pipeline.predictions import read_predictions
 from flowdrive_pipeline.train.config import ExperimentConfig, PredictConfig, TrainConfig
@@ -59,3 +60,34 @@ def test_projection_puts_straight_ahead_on_the_front_camera_centre() -> None:
     assert len(uv) == 2  # the point behind the camera is dropped
     assert np.allclose(uv[:, 0], (1088 + 960) / 4)  # centre column of the f0 crop
     assert uv[0, 1] > uv[1, 1]  # nearer ground points are lower in the image
+
+
+def test_tokens_subset_and_out_give_the_same_plans_as_the_full_split(
+    trained_run: Path, tmp_path: Path
+) -> None:
+    """--seed fixes one start noise for every scene: a token's plan is the same whether it is
+    predicted with the whole split (batch 2) or alone, in another order, written elsewhere."""
+    full = run_prediction(
+        trained_run, FakeCache(5), PredictConfig(batch_size=2), torch.device("cpu")
+    )
+    token_file = tmp_path / "tokens.txt"
+    token_file.write_text("tok0003  # a comment\n\ntok0001\n")
+    out = tmp_path / "elsewhere" / "subset.parquet"
+    cfg = PredictConfig(batch_size=3, tokens=f"@{token_file}", out=str(out))
+    subset = run_prediction(trained_run, FakeCache(5), cfg, torch.device("cpu"))
+    assert subset["predictions"] == out and out.exists()
+    a, b = read_predictions(full["predictions"]), read_predictions(out)
+    assert sorted(set(b.token)) == ["tok0001", "tok0003"]
+    for tok in ("tok0001", "tok0003"):
+        np.testing.assert_allclose(b.poses[b.token == tok], a.poses[a.token == tok], atol=1e-5)
+    other_seed = PredictConfig(batch_size=2, seed=1, out=str(tmp_path / "s1.parquet"))
+    c = read_predictions(
+        run_prediction(trained_run, FakeCache(5), other_seed, torch.device("cpu"))["predictions"]
+    )
+    assert not np.allclose(c.poses, a.poses)
+
+
+def test_unknown_token_is_a_clear_error(trained_run: Path) -> None:
+    cfg = PredictConfig(tokens="tok0001,nope")
+    with pytest.raises(ConfigError, match="not among the valid cached scenes.*nope"):
+        run_prediction(trained_run, FakeCache(3), cfg, torch.device("cpu"))

@@ -64,7 +64,9 @@ def test_overrides_and_unknown_keys(tmp_path: Path) -> None:
         load_experiment(bad)
 
 
-@pytest.mark.parametrize("key,value", [("positive", "kmeans"), ("anchor_positive", "nearest")])
+@pytest.mark.parametrize(
+    "key,value", [("positive", "anchor"), ("heading", "yaw"), ("later_step_base", "noisy")]
+)
 def test_unknown_positive_choice_is_refused(tmp_path: Path, key: str, value: str) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text(f'extends = "tiny"\n[planner]\n{key} = "{value}"\n')
