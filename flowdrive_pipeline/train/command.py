@@ -14,6 +14,8 @@ from typing import Annotated
 import torch
 import typer
 
+from flowdrive_pipeline.cli_common import stage_options
+from flowdrive_pipeline.config import field_flags
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model, needs_anchors
 from flowdrive_pipeline.model.profile import (
@@ -23,12 +25,13 @@ from flowdrive_pipeline.model.profile import (
     flops_per_sample,
     image_backbone_figures,
 )
-from flowdrive_pipeline.train.config import ExperimentConfig, load_experiment
-from flowdrive_pipeline.train.stage import train_stage
+from flowdrive_pipeline.train.config import ExperimentConfig, TrainConfig, load_experiment
+from flowdrive_pipeline.train.stage import run_train
 from flowdrive_pipeline.workspace import Workspace
 
 ConfigOption = Annotated[Path, typer.Option("--config", help="manifests/experiments/<name>.toml")]
 Workspace_ = Annotated[Path, typer.Option("--workspace", "-w", help="Workspace root.")]
+option = stage_options("train")
 
 
 def _dry_run(config: ExperimentConfig) -> None:
@@ -53,14 +56,12 @@ def _dry_run(config: ExperimentConfig) -> None:
 
 def parse_seeds(first: list[int] | None, extra: list[str]) -> list[int]:
     """`--seeds 0 1 2`: typer takes the first value, the rest arrive as extra arguments."""
-    seeds = list(first or [])
     for arg in extra:
-        if not arg.lstrip("-").isdigit() or arg.startswith("--"):
+        if arg.startswith("--") or not arg.lstrip("-").isdigit():
             raise ConfigError(f"train: unexpected argument {arg!r} (only --seeds takes several)")
-        seeds.append(int(arg))
     if extra and not first:
         raise ConfigError(f"train: unexpected arguments {extra} (did you mean --seeds?)")
-    return list(dict.fromkeys(seeds))
+    return list(dict.fromkeys([*(first or []), *(int(a) for a in extra)]))
 
 
 def train(
@@ -77,59 +78,49 @@ def train(
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="Print params and FLOPs only.")
     ] = False,
-    epochs: Annotated[int | None, typer.Option("--epochs")] = None,
-    batch_size: Annotated[int | None, typer.Option("--batch-size")] = None,
-    max_train_samples: Annotated[int | None, typer.Option("--max-train-samples")] = None,
-    anchors_k: Annotated[int | None, typer.Option("--anchors-k")] = None,
-    fields: Annotated[
-        str | None,
-        typer.Option("--fields", help="Fields param-id to train on (default: the split's newest)."),
-    ] = None,
-    val_fraction: Annotated[
-        float | None,
-        typer.Option("--val-fraction", help="Held-out part of the train split for validation."),
-    ] = None,
-    val_split: Annotated[
-        str | None, typer.Option("--val-split", help="Validate on this split instead.")
-    ] = None,
-    seeds: Annotated[
-        list[int] | None,
-        typer.Option("--seeds", help="Train one run per seed: --seeds 0 1 2 -> <run>-s0 ..."),
-    ] = None,
+    epochs: Annotated[int | None, option("epochs", "Training epochs.", "--epochs")] = None,
+    batch_size: Annotated[int | None, option("batch_size", "Samples per step.",
+                                             "--batch-size")] = None,
+    max_train_samples: Annotated[int | None, option(
+        "max_train_samples", "Train on at most this many samples (0: all).",
+        "--max-train-samples")] = None,
+    anchors_k: Annotated[int | None, option("anchors_k", "Anchors from data/anchors/k<K>/.",
+                                            "--anchors-k")] = None,
+    fields: Annotated[str | None, option(
+        "fields", "Fields param-id to train on (auto: the split's newest).", "--fields")] = None,
+    val_fraction: Annotated[float | None, option(
+        "val_fraction", "Held-out part of the train split for validation.",
+        "--val-fraction")] = None,
+    val_split: Annotated[str | None, option(
+        "val_split", "Validate on this cached split instead (default: held out).",
+        "--val-split")] = None,
+    seeds: Annotated[list[int] | None, typer.Option(
+        "--seeds", help="One run per seed: --seeds 0 1 2 -> <run>-s0, <run>-s1, ...")] = None,
     workspace: Workspace_ = Path("data"),
 ) -> None:
-    """Train FlowDrive (or a baseline); checkpoints and metrics under data/runs/<run>/."""
+    """Train FlowDrive (or a baseline); checkpoints and metrics under data/runs/<run>/.
+
+    A flag wins over the experiment's [train] table, which wins over stages/train.toml (the
+    defaults shown here).
+    """
+    flags = field_flags(TrainConfig, locals())
     seed_list = parse_seeds(seeds, list(ctx.args))
-    overrides = {
-        "epochs": epochs,
-        "batch_size": batch_size,
-        "anchors_k": anchors_k,
-        "max_train_samples": max_train_samples,
-        "fields": fields,
-        "val_fraction": val_fraction,
-        "val_split": val_split,
-    }
     if not seed_list:
-        _train_one(config, overrides, run, resume, dry_run, workspace)
+        _train_one(config, flags, run, resume, dry_run, workspace)
         return
+    base = run or load_experiment(config, flags).name
     for seed in seed_list:
-        name = f"{run or load_experiment(config, overrides).name}-s{seed}"
-        _train_one(config, {**overrides, "seed": seed}, name, resume, dry_run, workspace)
+        _train_one(config, {**flags, "seed": seed}, f"{base}-s{seed}", resume, dry_run, workspace)
 
 
 def _train_one(
-    config: Path,
-    overrides: dict,
-    run: str | None,
-    resume: bool,
-    dry_run: bool,
-    workspace: Path,
+    config: Path, flags: dict, run: str | None, resume: bool, dry_run: bool, workspace: Path
 ) -> None:
-    experiment = load_experiment(config, overrides)
+    experiment = load_experiment(config, flags)
     if dry_run:
         _dry_run(experiment)
         return
-    result = train_stage(Workspace.at(workspace), experiment, run or experiment.name, resume)
+    result = run_train(experiment, Workspace.at(workspace), run or experiment.name, resume)
     if int(os.environ.get("RANK", "0")) != 0:
         return
     if result.skipped:
@@ -141,3 +132,4 @@ def _train_one(
         f"train {last.get('train/total', float('nan')):.4g}, "
         f"val {last.get('val/total', float('nan')):.4g}"
     )
+
