@@ -76,11 +76,15 @@ class PlannerConfig:
     infer_t_start: int = 20  # inference: noise the anchors to t=20, then DDIM 20 -> 10 -> 0
     infer_steps: int = 2
     residual_base: str = "anchor"  # first layer x0 = anchor + offset ("noisy": DiffusionDrive)
-    # y_k of eq. 10 and eq. 11, one positive for both: "prediction", the mode whose (last-layer)
-    # predicted trajectory is nearest the GT (eq. 10 as printed); "kmeans", the mode whose fixed
-    # K-Means anchor is (DiffusionDrive; a mode keeps its identity from frame to frame);
-    # "refined", the mode whose refined anchor is. Always computed on detached tensors.
-    positive: str = "prediction"
+    # y_k of eq. 10 and eq. 11, one positive for both, always from detached tensors: "kmeans",
+    # the mode whose fixed K-Means anchor is nearest the GT (DiffusionDrive's label); "prediction",
+    # the mode whose last-layer predicted trajectory is nearest (eq. 10 as printed); "refined",
+    # the mode whose refined anchor is. Default "kmeans", a deviation from eq. 10's wording: it
+    # is the only label not defined by what is being learned (issue 10 item 2), so the mode
+    # classifier has a target the scene alone determines and a mode keeps its identity from
+    # frame to frame. On held-out navtrain of an 8-log world the two did not differ beyond noise
+    # (validation mode CE of both rose with training: the classifier memorises that world).
+    positive: str = "kmeans"
     # eq. 5 offsets bounded: A~0 = A + radius_h * tanh(.), radius_h = offset_radius * (h + 1) / 8
     # metres at horizon step h (0.5 s ... 4 s), so refinement cannot leave the anchor's corridor
     offset_radius: float = 5.0
