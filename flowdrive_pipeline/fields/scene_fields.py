@@ -44,6 +44,11 @@ from flowdrive_pipeline.navsim.scene import Annotations, Scene
 # car. benchmarks/risk_target_saturation.py measured the alternatives on the synthetic world.
 BEV_PIXEL_M = 0.25
 SIGMA_UNITS = ("bev_px", "m", "cells")
+# Bump when what `scene_fields` stores changes for the same parameters (eq. 2 / eq. 3 terms,
+# agents, route path, normalisation): fields folders of another version are rebuilt. Then run
+# scripts/regen_golden.py (tests/golden/ holds a scene's fields of this version).
+# fields-2: sigma_unit "bev_px"; default risk target (sigma 10 px, scale 1, x -8..56 m at 0.5 m).
+FIELDS_VERSION = "fields-2"
 
 
 @dataclass(frozen=True)

@@ -18,13 +18,22 @@ from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
-from flowdrive_pipeline.metrics.agents import AGENTS, write_agent_predictions
+from flowdrive_pipeline.metrics.agents import write_agent_predictions
 from flowdrive_pipeline.metrics.stage import EvaluateConfig, run_evaluate
+from flowdrive_pipeline.metrics.submetrics import METRICS
+from flowdrive_pipeline.metrics.two_stage_evaluate import (
+    describe,
+    evaluate_two_stage,
+    two_stage_split,
+)
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
+from flowdrive_pipeline.planners import RULE_BASED
 from flowdrive_pipeline.workspace import RunFolder, Workspace
 
 option = stage_options("evaluate")
 Backend, Workers, RayAddress, MaxFailureRate = runner_options("evaluate")
+HumanFilter = Annotated[bool | None, option("human_filter", "navsim's human false-positive filter.",
+                                            "--human-filter/--no-human-filter")]
 
 
 def resolve_predictions(
@@ -38,8 +47,6 @@ def resolve_predictions(
         return Path(predictions)
     if run is not None:
         return ws.run(run).predictions(split)
-    if agent not in AGENTS:
-        raise ConfigError(f"evaluate: --agent must be one of {', '.join(AGENTS)}")
     path = ws.run(agent).predictions(split)
     write_agent_predictions(agent, MetricCacheStore(ws.metric_cache_dir(split)).load_all(), path)
     return path
@@ -53,7 +60,7 @@ def evaluate(
         str | None, typer.Option(help="Score data/runs/<run>/predictions/<split>.parquet.")
     ] = None,
     agent: Annotated[
-        str | None, typer.Option(help="Baseline agent: human | constant-velocity.")
+        str | None, typer.Option(help=f"Baseline agent: {' | '.join(RULE_BASED)}.")
     ] = None,
     backend: Backend = None,
     workers: Workers = None,
@@ -66,9 +73,7 @@ def evaluate(
             help="If the split has no metric cache yet, build it from raw/ first (no features).",
         ),
     ] = False,
-    human_filter: Annotated[bool | None, option(
-        "human_filter", "navsim's human false-positive filter.",
-        "--human-filter/--no-human-filter")] = None,
+    human_filter: HumanFilter = None,
 ) -> None:
     """EPDMS per token (9 sub-metrics) -> eval/<split>.parquet, .csv, _summary.json."""
     ws = Workspace.at(workspace)
@@ -78,6 +83,11 @@ def evaluate(
         typer.echo(f"metric cache {split}: {count} scenes -> {ws.metric_cache_dir(split)}")
     path = resolve_predictions(ws, split, predictions, run, agent)
     eval_dir = RunFolder.of_predictions(path).eval_dir
+    two_stage = two_stage_split(ws, split)
+    if two_stage is not None:  # navhard-like: stage 1 x weighted stage 2, reactive traffic
+        summary = evaluate_two_stage(ws, two_stage, path, eval_dir, config)
+        typer.echo(describe(summary, split, eval_dir))
+        return
     summary = run_evaluate(ws.metric_cache_dir(split), path, eval_dir, split, config)
     if summary.get("skipped"):
         typer.echo(f"evaluate {split}: up to date ({eval_dir}), EPDMS {summary['epdms']:.4f}")
@@ -91,7 +101,7 @@ def evaluate(
         "  "
         + "  ".join(
             f"{k.upper()} {means[k]:.3f}"
-            for k in ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")
+            for k in METRICS
         )
     )
     if summary["num_invalid"]:
@@ -115,9 +125,7 @@ def score_vocab(
     workers: Workers = None,
     ray_address: RayAddress = None,
     max_failure_rate: MaxFailureRate = None,
-    human_filter: Annotated[bool | None, option(
-        "human_filter", "navsim's human false-positive filter.",
-        "--human-filter/--no-human-filter")] = None,
+    human_filter: HumanFilter = None,
 ) -> None:
     """Score every vocabulary trajectory in every cached scene (distillation targets)."""
     ws = Workspace.at(workspace)
