@@ -2,9 +2,8 @@
 
 On the held-out part of navtrain (the validation rows of `flowdrive train`, never navtest) it
 predicts with the run's checkpoint under
-  anchor     later steps add the offsets to the refined anchor (before issue 10)
-  previous   later steps add them to the previous step's x0, the point the query was noised
-             from, as in training (the default, `planner.later_step_base = "previous"`)
+  anchor     later steps add the offsets to the refined anchor (the default)
+  previous   later steps add them to the previous step's x0 (`later_step_base = "previous"`)
   one-step   a single DDIM step from t_start (no second step at all)
 and prints the selected plan's ADE / FDE and the best mode's ADE (m), with ratios against
 "anchor", measured in the same run.

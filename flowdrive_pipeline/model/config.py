@@ -88,10 +88,13 @@ class PlannerConfig:
     # eq. 5 offsets bounded: A~0 = A + radius_h * tanh(.), radius_h = offset_radius * (h + 1) / 8
     # metres at horizon step h (0.5 s ... 4 s), so refinement cannot leave the anchor's corridor
     offset_radius: float = 5.0
-    # DDIM steps after the first: the residual base of the first decoder layer. "previous": the
-    # previous step's x0 prediction, i.e. the point the query was noised from (as in training,
-    # where the query is the noised base); "anchor": the refined anchor (off-distribution).
-    later_step_base: str = "previous"
+    # DDIM steps after the first: the residual base of the first decoder layer. "anchor": the
+    # refined anchor, as in training. With t_start 20 the DDIM update keeps x_10 ~ 0.34 x0 +
+    # 0.66 anchor + noise (eps_hat absorbs anchor - x0), so the query still sits at the anchor
+    # and "anchor" is the consistent base; "previous" (the previous x0) adds anchor-relative
+    # offsets to x0. Measured (benchmarks/ddim_later_step.py, held-out navtrain, tiny and
+    # all-off): selected-plan ADE equal within 0.3 %, best-of-K ADE 3-5 % worse with "previous".
+    later_step_base: str = "anchor"
     # heading of the poses: "head", a tanh * pi output trained with a wrapped-angle L1;
     # "xy", the direction of the xy differences (held where the step is shorter than 5 cm)
     heading: str = "head"

@@ -165,9 +165,8 @@ class FlowDriveModel(nn.Module):
         """Truncated DDIM: noise the refined anchors to t_start, denoise t_start -> ... -> 0.
 
         noise: the start noise, (K, 8, 2) shared by every scene (default `start_noise(K, 0)`)
-        or (B, K, 8, 2). Later steps use the previous x0 as the residual base
-        (`planner.later_step_base = "previous"`): their query is that x0 noised to t, as in
-        training, where the query is the base noised to t."""
+        or (B, K, 8, 2). Later steps add the offsets to the refined anchor (default) or to the
+        previous x0 (`planner.later_step_base = "previous"`)."""
         pl = self.cfg.planner
         scene = self.encode(batch)
         z = normalise_xy(scene["refined_anchors"])  # (B, K, 8, 2)

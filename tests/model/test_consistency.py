@@ -87,11 +87,11 @@ def test_each_switch_changes_the_forward_pass(switch: dict) -> None:
 
 def test_later_step_base_switch_changes_the_second_ddim_step() -> None:
     batch = fake_batch(2)
-    previous = _model().eval().predict(batch)["poses"]
-    anchor = _model(later_step_base="anchor").eval().predict(batch)["poses"]
+    previous = _model(later_step_base="previous").eval().predict(batch)["poses"]
+    anchor = _model().eval().predict(batch)["poses"]
     one_step = _model(infer_steps=1).eval().predict(batch)["poses"]
     assert not torch.allclose(previous, anchor, atol=1e-5)
-    assert not torch.allclose(previous, one_step, atol=1e-5)
+    assert not torch.allclose(anchor, one_step, atol=1e-5)
 
 
 def test_positive_switch_changes_the_loss() -> None:
