@@ -139,18 +139,18 @@ VAL_BLOCK_ROWS = 10  # held out in runs of 10 consecutive cache rows (5 s of one
 def split_held_out(
     dataset: Dataset, fraction: float, seed: int = VAL_SPLIT_SEED, block: int = VAL_BLOCK_ROWS
 ) -> tuple[Subset, Subset]:
-    """(train, validation) subsets: a seeded `fraction` of the rows held out, in blocks of
-    `block` consecutive rows (cache rows run in time order per log), so most held-out frames
-    are not the 0.5 s neighbours of a training frame."""
+    """(train, validation) subsets: a seeded `fraction` of the rows (at least one) held out, in
+    blocks of `block` consecutive rows (cache rows run in time order per log), so most held-out
+    frames are not the 0.5 s neighbours of a training frame."""
     n = len(dataset)  # type: ignore[arg-type]
     blocks = [list(range(i, min(i + block, n))) for i in range(0, n, block)]
     order = torch.randperm(len(blocks), generator=torch.Generator().manual_seed(seed)).tolist()
     n_val = max(1, int(round(n * fraction)))
     val: list[int] = []
     for b in order:
+        val += blocks[b][: n_val - len(val)]  # the last block cut to hold out exactly n_val
         if len(val) >= n_val:
             break
-        val += blocks[b]
     held = set(val)
     return Subset(dataset, [i for i in range(n) if i not in held]), Subset(dataset, sorted(val))
 

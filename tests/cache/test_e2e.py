@@ -75,7 +75,7 @@ def test_stages_through_the_cli(world: Path, tmp_path: Path) -> None:
     assert (ws.fields_dir(first) / "preview" / f"{token}.png").stat().st_size > 10_000
     dataset = CacheDataset(ws, "navtrain", fields=first)
     sample = dataset[4]
-    assert sample["token"] == token and tuple(sample["u_lane"].shape) == (64, 64)
+    assert sample["token"] == token and tuple(sample["u_lane"].shape) == (128, 128)
     assert (ws.metric_cache_dir("navtrain")).is_dir()
 
 

@@ -29,3 +29,8 @@ def test_held_out_part_is_blocks_of_rows_and_does_not_move_with_the_seed() -> No
     assert val.indices == list(range(val.indices[0], val.indices[0] + 10))  # one block
     assert not set(train.indices) & set(val.indices)
     assert split_held_out(data, 0.25, block=10)[1].indices == val.indices  # seed-independent
+
+
+def test_a_small_split_holds_out_exactly_its_fraction() -> None:
+    train, val = split_held_out(FakeCache(13), 0.1, block=10)
+    assert len(val.indices) == 1 and len(train.indices) == 12
