@@ -4,6 +4,7 @@
     flowdrive cache --split navtest --backend ray --address auto
     flowdrive cache --split navtrain --verify
     flowdrive cache --split navtrain --camera-codec jpeg --camera-level 95
+    flowdrive cache --split navtest --reference ours   # our PDM-Closed variant (a deviation)
 """
 
 from __future__ import annotations
@@ -43,7 +44,11 @@ def cache(
         "flush_every", "Samples buffered per durable flush.")] = None,
     metric_cache: Annotated[bool | None, option(
         "metric_cache", "Also build the metric cache.", "--metric-cache/--no-metric-cache")] = None,
+    reference: Annotated[str | None, option(
+        "reference", "Metric-cache PDM-Closed: navsim (its own) or ours (a deviation).")] = None,
     verify: Annotated[bool, typer.Option("--verify", help="Re-read every sample.")] = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Rebuild the whole split, even when it is up to date.")] = False,
 ) -> None:
     """Cache camera, LiDAR BEV, status, trajectory, boxes, BEV semantics and the metric cache."""
     ws = Workspace.at(workspace)
@@ -55,7 +60,7 @@ def cache(
         typer.echo(f"verify {config.split}: {len(corrupt)} corrupt samples"
                    + ("; rerun `flowdrive cache` to rebuild them" if corrupt else ""))
         raise typer.Exit(1 if corrupt else 0)
-    result = run_cache(config, ws)
+    result = run_cache(config, ws, force=force)
     folder = ws.cache_dir(config.split)
     if result.skipped:
         typer.echo(f"cache {config.split}: up to date ({folder})")
