@@ -1,7 +1,7 @@
 """`flowdrive synth` and `flowdrive show`: write the synthetic NAVSIM world, preview a scene.
 
-flowdrive synth --logs 8 --seed 0                 # maps, logs, 3 cameras + LiDAR, splits
-flowdrive synth --logs 200 --no-cameras --no-lidar   # metric-only world (fast)
+flowdrive synth --logs 8 --seed 0                 # maps, logs, 8 cameras + LiDAR, splits
+flowdrive synth --logs 200 --no-cameras --no-lidar   # metric-only world (fast, empty clouds)
 flowdrive show <token> --split navtest --out scene.png
 """
 
@@ -35,7 +35,7 @@ def synth(
     no_cameras: Annotated[
         bool, typer.Option("--no-cameras", help="Render no camera images (--cameras '').")
     ] = False,
-    lidar: Annotated[bool | None, option("lidar", "Write LiDAR point clouds.",
+    lidar: Annotated[bool | None, option("lidar", "Write LiDAR sweeps (else empty clouds).",
                                          "--lidar/--no-lidar")] = None,
     preview: Annotated[int | None, option("preview", "Write this many scene previews.")] = None,
     workers: Annotated[int | None, option("workers", "Worker processes (0: all cores).")] = None,
@@ -53,8 +53,13 @@ def synth(
     counts = manifest.counts
     typer.echo(
         f"synth: {counts.get('logs', 0)} logs, {counts.get('navtrain', 0)} navtrain + "
-        f"{counts.get('navtest', 0)} navtest scenes in {ws.raw}"
+        f"{counts.get('navtest', 0)} navtest scenes in {ws.raw} (uncurated: "
+        f"`flowdrive curate` filters them)"
     )
+    scenes = counts.get("navtrain", 0) + counts.get("navtest", 0)
+    if scenes:
+        typer.echo(f"  standstill starts (< 0.5 m/s): "
+                   f"{counts.get('standstill_scenes', 0) / scenes:.1%} of all scenes")
     if config.preview:
         for path in write_previews(ws, config.preview):
             typer.echo(f"preview: {path}")
