@@ -14,6 +14,10 @@ The TOML format (documented in manifests/splits/README.md) mirrors navsim's `sce
     frame_interval = 1           # or "none": non-overlapping scenes (navsim `null`)
     has_route = true
 
+    [curation]                   # optional: how a curated split was filtered (flowdrive curate)
+    source = "navtest_all"       # the uncurated split it filters
+    cv_threshold = 0.8           # ... and the thresholds and counts of its rules
+
 A two-stage split (navsim `navhard_two_stage.yaml`) also names the folder of its synthetic
 follow-up scenes and navsim's `reactive_all_mapping` (now, prev, [[syn_now, syn_prev], ...]):
 
@@ -58,6 +62,10 @@ class SplitSpec:
     has_route: bool = True
     description: str = ""
     source: Path | None = None  # the TOML it was read from
+    # The `[curation]` table of a curated split (source split, thresholds, scenes each rule
+    # removed); None for lists not made by `flowdrive curate`.
+    curation: dict[str, str | int | float] | None = None
+
     synthetic_scenes: str | None = None  # folder of stage-2 scenes (two-stage splits only)
     reactive_all_mapping: tuple[TwoStageGroup, ...] | None = None
 
@@ -125,9 +133,13 @@ def read_split(path: Path, name: str | None = None) -> SplitSpec:
     """Parse one split TOML."""
     path = Path(path)
     try:
-        table = tomllib.loads(path.read_text())["split"]
+        document = tomllib.loads(path.read_text())
+        table = document["split"]
     except (OSError, tomllib.TOMLDecodeError, KeyError) as exc:
         raise DataError(path, f"not a split manifest with a [split] table ({exc!r})") from None
+    curation = document.get("curation")
+    if curation is not None and not isinstance(curation, dict):
+        raise DataError(path, "[curation] must be a table")
     unknown = set(table) - _KEYS
     if unknown or "data_split" not in table:
         raise DataError(path, f"[split] needs data_split; unknown keys {sorted(unknown)}")
@@ -143,6 +155,7 @@ def read_split(path: Path, name: str | None = None) -> SplitSpec:
             has_route=bool(table.get("has_route", True)),
             description=str(table.get("description", "")),
             source=path,
+            curation=curation,
             synthetic_scenes=table.get("synthetic_scenes"),
             reactive_all_mapping=_mapping(table.get("reactive_all_mapping"), path),
         )
@@ -186,7 +199,18 @@ def write_split(path: Path, spec: SplitSpec) -> None:
             for now, prev, pairs in spec.reactive_all_mapping
         )
         lines.append(f"reactive_all_mapping = [\n{groups}]")
+    if spec.curation is not None:
+        lines += ["", "[curation]"]
+        lines += [f"{key} = {_toml_scalar(value)}" for key, value in spec.curation.items()]
     write_text(path, "\n".join(lines) + "\n")
+
+
+def _toml_scalar(value: str | int | float | bool) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    return json.dumps(str(value))
 
 
 def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = True,
