@@ -42,7 +42,9 @@ from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
 PENDING = ".synth_pending.json"
-BUILDER_VERSION = "2"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "3"  # bump when the generated world changes for the same parameters
+# 2: scenario director and tags; 3: string roadblock ids, `lidar_info` PCD field, clouds always
+#    written, visible signal heads, uncurated navtrain_all / navtest_all lists
 MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene
 
 
@@ -56,7 +58,10 @@ class SynthConfig:
     test_fraction: float = 0.2  # share of logs in the `test` data split (navtest)
     width: int = 640  # camera image size (px)
     height: int = 360
-    cameras: str = "CAM_L0,CAM_F0,CAM_R0"  # cameras rendered (all 8 are listed in the logs)
+    # Cameras rendered; every frame lists all 8 (navsim `Cameras.from_camera_dict` needs all 8
+    # keys and opens only those its sensor config names), so a subset loads with a config
+    # naming only rendered cameras.
+    cameras: str = ",".join(CAMERA_NAMES)
     lidar: bool = True  # write MergedPointCloud .pcd files
     preview: int = 0  # scene previews written to raw/previews/
     workers: int = 0  # worker processes (0: all cores)
@@ -189,6 +194,7 @@ def run_synth(config: SynthConfig, workspace: Workspace) -> Manifest:
         "logs": len(summaries),
         "frames": sum(len(s["tokens"]) for s in summaries),
         "lane_changes": sum(s["lane_changes"] for s in summaries),
+        "standstill_scenes": sum(s["standstill_scenes"] for s in summaries),
         **counts,
     }
     expected.failures = failures
