@@ -1,6 +1,7 @@
 """`flowdrive predict`: all modes and scores of a trained run on a cached split.
 
 flowdrive predict --run NAME --split navtest [--figures 4] [--submission]
+    [--seed 0] [--tokens T1,T2,... | --tokens @tokens.txt] [--out other.parquet]
 """
 
 from __future__ import annotations
@@ -29,7 +30,13 @@ def predict(
                                              "--batch-size")] = None,
     checkpoint: Annotated[str | None, option("checkpoint", "File under checkpoints/.",
                                              "--checkpoint")] = None,
-    seed: Annotated[int | None, option("seed", "DDIM start-noise seed.", "--seed")] = None,
+    seed: Annotated[int | None, option(
+        "seed", "DDIM start noise: one draw, the same for every scene.", "--seed")] = None,
+    tokens: Annotated[str | None, option(
+        "tokens", "Only these tokens: T1,T2,... or @file (one per line).", "--tokens")] = None,
+    out: Annotated[str | None, option(
+        "out", "Predictions parquet (default: the run's predictions/<split>.parquet).",
+        "--out")] = None,
     workspace: WorkspaceOption = Path("data"),
 ) -> None:
     """Predict all modes + scores for a split: data/runs/<run>/predictions/<split>.parquet."""

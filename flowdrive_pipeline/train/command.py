@@ -1,6 +1,7 @@
 """`flowdrive train`.
 
 flowdrive train --config manifests/experiments/tiny.toml [--run NAME] [--resume] [--dry-run]
+flowdrive train --config manifests/experiments/tiny.toml --seeds 0 1 2   # runs tiny-s0, -s1, -s2
 torchrun --nproc_per_node=2 -m flowdrive_pipeline.cli train --config ... --run NAME
 """
 
@@ -15,8 +16,15 @@ import typer
 
 from flowdrive_pipeline.cli_common import stage_options
 from flowdrive_pipeline.config import field_flags
+from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model, needs_anchors
-from flowdrive_pipeline.model.profile import count_parameters, example_batch, flops_per_sample
+from flowdrive_pipeline.model.profile import (
+    PAPER_R34,
+    count_parameters,
+    example_batch,
+    flops_per_sample,
+    image_backbone_figures,
+)
 from flowdrive_pipeline.train.config import ExperimentConfig, TrainConfig, load_experiment
 from flowdrive_pipeline.train.stage import run_train
 from flowdrive_pipeline.workspace import Workspace
@@ -36,9 +44,28 @@ def _dry_run(config: ExperimentConfig) -> None:
         f"{flops_per_sample(model, batch) / 1e9:.3f} GFLOPs/sample inference, "
         f"{flops_per_sample(model, batch, train=True) / 1e9:.3f} GFLOPs/sample train step"
     )
+    paper = PAPER_R34
+    typer.echo(
+        f"image backbone vs the paper's ResNet-34 (He et al. 2016: {paper['params_m']} M params "
+        f"with its {paper['fc_params_m']} M classifier, {paper['gmacs_224']} G multiply-adds at "
+        "224x224; FlowDrive Sec. 4.2 feeds 2048x512 images):"
+    )
+    for label, params, gmacs in image_backbone_figures(cfg):
+        typer.echo(f"  {label:>24s}: {params:6.2f} M params, {gmacs:8.2f} G multiply-adds")
+
+
+def parse_seeds(first: list[int] | None, extra: list[str]) -> list[int]:
+    """`--seeds 0 1 2`: typer takes the first value, the rest arrive as extra arguments."""
+    for arg in extra:
+        if arg.startswith("--") or not arg.lstrip("-").isdigit():
+            raise ConfigError(f"train: unexpected argument {arg!r} (only --seeds takes several)")
+    if extra and not first:
+        raise ConfigError(f"train: unexpected arguments {extra} (did you mean --seeds?)")
+    return list(dict.fromkeys([*(first or []), *(int(a) for a in extra)]))
 
 
 def train(
+    ctx: typer.Context,
     config: ConfigOption,
     run: Annotated[
         str | None,
@@ -61,6 +88,14 @@ def train(
                                             "--anchors-k")] = None,
     fields: Annotated[str | None, option(
         "fields", "Fields param-id to train on (auto: the split's newest).", "--fields")] = None,
+    val_fraction: Annotated[float | None, option(
+        "val_fraction", "Held-out part of the train split for validation.",
+        "--val-fraction")] = None,
+    val_split: Annotated[str | None, option(
+        "val_split", "Validate on this cached split instead (default: held out).",
+        "--val-split")] = None,
+    seeds: Annotated[list[int] | None, typer.Option(
+        "--seeds", help="One run per seed: --seeds 0 1 2 -> <run>-s0, <run>-s1, ...")] = None,
     workspace: Workspace_ = Path("data"),
 ) -> None:
     """Train FlowDrive (or a baseline); checkpoints and metrics under data/runs/<run>/.
@@ -68,7 +103,20 @@ def train(
     A flag wins over the experiment's [train] table, which wins over stages/train.toml (the
     defaults shown here).
     """
-    experiment = load_experiment(config, field_flags(TrainConfig, locals()))
+    flags = field_flags(TrainConfig, locals())
+    seed_list = parse_seeds(seeds, list(ctx.args))
+    if not seed_list:
+        _train_one(config, flags, run, resume, dry_run, workspace)
+        return
+    base = run or load_experiment(config, flags).name
+    for seed in seed_list:
+        _train_one(config, {**flags, "seed": seed}, f"{base}-s{seed}", resume, dry_run, workspace)
+
+
+def _train_one(
+    config: Path, flags: dict, run: str | None, resume: bool, dry_run: bool, workspace: Path
+) -> None:
+    experiment = load_experiment(config, flags)
     if dry_run:
         _dry_run(experiment)
         return
