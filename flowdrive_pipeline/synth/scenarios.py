@@ -51,7 +51,7 @@ START_MINUTES = 0.5  # the start places each kind with probability rate x this
 ARM_TIMEOUT = 30.0  # s an armed cut-in / lead brake waits for its moment
 COOLDOWN = 6.0  # s between two scenarios of one kind
 STRIP_OFFSET = LANE_WIDTH / 2 + PARKING_WIDTH / 2  # outer lane centre -> parking strip centre
-START_SHARE = 0.6  # logs that start with a cut-in or lead-brake car near the ego
+START_SHARE = 0.8  # logs that start with a cut-in or lead-brake car near the ego
 KINDS = ("cut_in", "lead_brake", "jaywalker", "blocked_lane", "carpark_exit")
 
 
@@ -59,13 +59,13 @@ KINDS = ("cut_in", "lead_brake", "jaywalker", "blocked_lane", "carpark_exit")
 class ScenarioRates:
     """How often each scenario is set up (per minute of simulated driving)."""
 
-    cut_in: float = 2.0
-    lead_brake: float = 1.5
+    cut_in: float = 3.0
+    lead_brake: float = 2.0
     jaywalker: float = 1.5
     occluded_share: float = 0.5  # jaywalkers stepping out from between parked cars
-    blocked_lane: float = 1.2
-    carpark_exit: float = 1.5
-    left_weight: float = 2.0  # ego's left-turn connector weight (straight 2, right 1)
+    blocked_lane: float = 1.5
+    carpark_exit: float = 2.0
+    left_weight: float = 3.0  # ego's left-turn connector weight (straight 2, right 1)
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes: float = 0.5  # per traffic vehicle and minute
 
@@ -196,8 +196,8 @@ def place_slow_car(sim: SimState, occupied: dict, neighbour: bool) -> int:
 
 
 def _place_escort(sim: SimState, occupied: dict, neighbour: bool) -> int:
-    """At the start (unlogged): a car driving with the ego, a little ahead of it in its lane
-    (to brake later) or beside it (to cut in later), as fast as the ego."""
+    """At the start (unlogged): a car driving with the ego a little ahead of it, in its lane (to
+    brake later) or in the lane beside it (to cut in later)."""
     fleet, network, rng = sim.fleet, sim.network, sim.rng
     seg = network.segments[int(fleet.seg[0])]
     lane = seg.fid
@@ -205,12 +205,18 @@ def _place_escort(sim: SimState, occupied: dict, neighbour: bool) -> int:
         lane = seg.right if seg.right is not None else seg.left
         if lane is None:
             return -1
-    gap = float(rng.uniform(14.0, 22.0) if neighbour else rng.uniform(18.0, 28.0))
     dims = _car_dims(rng)
-    s = tr.station_on(network, float(fleet.s[0]), seg.fid, lane) + EGO_FRONT + gap + dims[0] / 2
-    if s > network.segments[lane].stop_s - 60.0 or not lane_free(sim, occupied, lane, s, 12.0):
+    s = tr.station_on(network, float(fleet.s[0]), seg.fid, lane)
+    if neighbour:  # close to the ego's pace, so it is still a little ahead when cut-ins start
+        s += EGO_FRONT + float(rng.uniform(15.0, 25.0)) + dims[0] / 2
+        scale = 0.97
+    else:
+        s += EGO_FRONT + float(rng.uniform(18.0, 28.0)) + dims[0] / 2
+        scale = 0.9  # a leader a little slower than the limit
+    if not 0.0 <= s <= network.segments[lane].stop_s - 60.0:
         return -1
-    scale = 1.0 if neighbour else 0.9  # a leader a little slower than the limit
+    if not lane_free(sim, occupied, lane, s, 12.0):
+        return -1
     return fleet.append(lane, s, float(fleet.v[0]), dims, v0_scale=scale)
 
 
@@ -250,15 +256,15 @@ def try_cut_in(sim: SimState, occupied: dict) -> bool:
             )
             dv = max(v_e - v_j, 0.0)
             need = max(5.0, 0.5 * v_e) + dv * dv / 4.0 + 0.8 * dv
-            length = max(20.0, 2.5 * v_j)
+            length = max(15.0, 2.5 * v_j)
             room = network.segments[other].stop_s - sj
-            if not (need <= gap <= need + 12.0) or room < length + 10.0 or v_j < 2.0:
+            if not (need <= gap <= need + 20.0) or room < length + 5.0 or v_j < 2.0:
                 continue
             ahead, _, _, _ = tr.lane_change_gaps(fleet, j, lane.fid, network, occupied)
             if ahead < max(6.0, 0.8 * v_j + 2.0):
                 continue
             tr.start_lane_change(fleet, j, lane.fid, network, length)
-            fleet.v0_scale[j] = 1.0  # it wanted the faster lane
+            fleet.v0_scale[j] = max(float(fleet.v0_scale[j]), 1.0)  # it wanted the faster lane
             return True
     return False
 
@@ -533,7 +539,9 @@ def _accelerated(v: float, duration: float) -> tuple[float, float]:
 
 # --------------------------------------------------------------------------- left turns
 def serve_left_turn(sim: SimState, occupied: dict) -> None:
-    """Oncoming cars on the opposite approach for the ego's coming left turn."""
+    """Oncoming cars for the ego's coming unprotected left turn: once the ego is within 60 m of
+    its stop line on green, two cars 60-80 m apart on the opposite approach (>= SPAWN_CLEAR m
+    away), so the ego turns through the gap between them."""
     fleet, network, expert = sim.fleet, sim.network, sim.expert
     conn_fid = expert.target_connector
     if conn_fid < 0 or conn_fid in sim.served_lefts:
@@ -542,28 +550,27 @@ def serve_left_turn(sim: SimState, occupied: dict) -> None:
     lane = network.segments[int(fleet.seg[0])]
     if conn.turn != "left" or lane.is_connector or lane.junction != conn.junction:
         return
-    if lane.stop_s - fleet.s[0] > 100.0:
+    if (
+        lane.stop_s - fleet.s[0] > 60.0
+        or sim.plans[conn.junction].time_to_red(conn.arm, sim.t) < 8.0
+    ):
         return
     sim.served_lefts.add(conn_fid)
-    if sim.rng.random() >= sim.rates.oncoming_share:
-        return
     lanes = network.junctions[conn.junction].incoming.get((conn.arm + 2) % 4, [])
+    if not lanes or sim.rng.random() >= sim.rates.oncoming_share:
+        return
     ego_xy = lane.line.pose_at(float(fleet.s[0]))[:2]
-    taken: list[float] = []
-    for _ in range(int(sim.rng.integers(1, 4))):
-        fid = lanes[int(sim.rng.integers(len(lanes)))] if lanes else -1
-        if fid < 0:
-            return
+    first = float(sim.rng.uniform(70.0, 95.0))
+    for back in (first, first + float(sim.rng.uniform(60.0, 80.0))):
+        fid = lanes[int(sim.rng.integers(len(lanes)))]
         opp = network.segments[fid]
-        s = opp.stop_s - float(sim.rng.uniform(25.0, 120.0))
-        xy = opp.line.pose_at(max(s, 0.0))[:2]
-        if s < 5.0 or np.linalg.norm(xy - ego_xy) < SPAWN_CLEAR:
+        s = opp.stop_s - back
+        if s < 5.0 or np.linalg.norm(opp.line.pose_at(s)[:2] - ego_xy) < SPAWN_CLEAR:
             continue
-        if any(abs(s - t) < 18.0 for t in taken) or not lane_free(sim, occupied, fid, s, 15.0):
+        if not lane_free(sim, occupied, fid, s, 15.0):
             continue
-        taken.append(s)
         sim.count("oncoming:car")
-        fleet.append(fid, s, float(sim.rng.uniform(8.0, 11.0)), _car_dims(sim.rng))
+        fleet.append(fid, s, float(sim.rng.uniform(9.0, 12.0)), _car_dims(sim.rng))
 
 
 # --------------------------------------------------------------------------- traffic
@@ -576,6 +583,8 @@ def traffic_lane_changes(sim: SimState, occupied: dict, gaps: np.ndarray, lead: 
         blocked = bool(lead[i] >= 0 and still[lead[i]] and gaps[i] < 40.0)
         if not (blocked or whim[i]) or not _free_to_manoeuvre(fleet, i):
             continue
+        if not blocked and i in sim.helper.values():
+            continue  # a car placed for a scenario keeps its lane
         if fleet.hold_until[i] > sim.t:
             continue
         lane = network.segments[int(fleet.seg[i])]

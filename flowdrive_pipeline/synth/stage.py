@@ -62,13 +62,13 @@ class SynthConfig:
     workers: int = 0  # worker processes (0: all cores)
     max_failure_rate: float = 0.0  # share of logs that may fail before the stage fails
     # interactive scenarios (synth/scenarios.py), set up per minute of driving
-    cut_ins_per_min: float = 2.0
-    lead_brakes_per_min: float = 1.5
+    cut_ins_per_min: float = 3.0
+    lead_brakes_per_min: float = 2.0
     jaywalkers_per_min: float = 1.5
     occluded_share: float = 0.5  # jaywalkers stepping out from between parked cars
-    blockages_per_min: float = 1.2  # cone zones, broken-down and double-parked cars
-    carpark_exits_per_min: float = 1.5
-    left_turn_weight: float = 2.0  # ego's unprotected left turns (straight 2, right 1)
+    blockages_per_min: float = 1.5  # cone zones, broken-down and double-parked cars
+    carpark_exits_per_min: float = 2.0
+    left_turn_weight: float = 3.0  # ego's unprotected left turns (straight 2, right 1)
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes_per_min: float = 0.5  # per traffic vehicle
 

@@ -76,12 +76,37 @@ class SimRecord:
     timeline: list[tuple[float, str]] = field(default_factory=list)  # (sim time s, event)
 
 
-def spawn_fleet(network: RoadNetwork, params: WorldParams, rng: np.random.Generator) -> tr.Fleet:
+def ego_start(
+    network: RoadNetwork, params: WorldParams, rng: np.random.Generator, plans: list[SignalPlan]
+) -> tuple[int, float]:
+    """(lane, station) of the ego: 60-140 m before a stop line that it reaches, at ~9 m/s after
+    the warm-up, on green with >= 6 s to spare, so a log of 30 s sees it cross a junction
+    rather than wait out a red (a junction's approach is green only ~36 % of its cycle)."""
+    lanes = [lane for lane in network.lanes if lane.stop_s > 150.0]
+    for _ in range(50):
+        lane = lanes[int(rng.integers(len(lanes)))]
+        ahead = float(rng.uniform(60.0, 140.0))
+        arrival = params.warmup_s + ahead / 9.0
+        if plans[lane.junction].time_to_red(lane.arm, arrival) >= 6.0:
+            break
+    return lane.fid, lane.stop_s - ahead
+
+
+def spawn_fleet(
+    network: RoadNetwork,
+    params: WorldParams,
+    rng: np.random.Generator,
+    plans: list[SignalPlan] | None = None,
+) -> tr.Fleet:
     lanes = network.lanes
     total_km = sum(l.line.length for l in lanes) / 1000.0
     n = 1 + int(params.vehicles_per_lane_km * total_km)
     seg: list[int] = []
     s: list[float] = []
+    if plans is not None:
+        first, pos = ego_start(network, params, rng, plans)
+        seg.append(first)
+        s.append(pos)
     for _ in range(n * 5):
         if len(seg) == n:
             break
@@ -291,7 +316,7 @@ def start_world(
     rates: ScenarioRates = ScenarioRates(),
 ) -> WorldState:
     plans = signal_plans([j.arms for j in network.junctions], rng)
-    fleet = spawn_fleet(network, params, rng)
+    fleet = spawn_fleet(network, params, rng, plans)
     peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
     statics = place_static_objects(network, params.parked, params.static_objects, rng)
     expert = ex.Expert(rng, left_weight=rates.left_weight)
@@ -305,8 +330,8 @@ def start_world(
         rates,
         np.random.default_rng(rng.integers(2**63)),
     )
-    # cut-ins and hard braking after the first scene's history (1.5 s) and then some
-    scenarios.active_from = params.warmup_s + 3.0
+    # cut-ins and hard braking after the first scene's current frame (1.5 s into the log)
+    scenarios.active_from = params.warmup_s + 2.0
     return WorldState(
         plans,
         fleet,

@@ -123,3 +123,25 @@ def test_route_starts_where_the_ego_is_and_reaches_beyond_the_log(
             assert len(frame.roadblock_ids) >= 3  # roadblock, connector, roadblock at least
             first = blocks[frame.roadblock_ids[0]].buffer(0.5)
             assert first.contains(shapely.Point(frame.ego.pose[:2])), frame.token
+
+
+def test_every_scenario_is_set_up_and_tagged(expert_world: Workspace) -> None:
+    """The generator makes each scenario happen, and the tags (from the logs) see them."""
+    import json
+
+    from flowdrive_pipeline.navsim.scenarios import read_scenario_tags
+
+    extra = json.loads((expert_world.raw / "manifest.json").read_text())["extra"]
+    events = extra["scenario_events"]
+    for event in (
+        "cut_in:done",
+        "lead_brake:done",
+        "jaywalker:steps_out",
+        "blocked_lane:placed",
+        "carpark_exit:pulls_out",
+    ):
+        assert events.get(event, 0) > 0, event
+    tags = read_scenario_tags(expert_world)
+    seen = {t for scene_tags in tags.values() for t in scene_tags}
+    assert {"cut_in", "lead_brake", "jaywalker", "blocked_lane", "carpark_exit"} <= seen
+    assert {"lane_change", "cruise", "stop"} <= seen

@@ -1,0 +1,127 @@
+"""Scenario mechanics with known answers: lateral manoeuvres, lane occupancy and gaps, cone
+zones, stopping distances, and the rates' validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.synth import traffic as tr
+from flowdrive_pipeline.synth.roads import LANE_WIDTH
+from flowdrive_pipeline.synth.scenarios import (
+    ScenarioRates,
+    _accelerated,
+    ego_stop_distance,
+)
+from flowdrive_pipeline.synth.town import build_network
+from flowdrive_pipeline.synth.world import cone_zone_boxes, fleet_poses
+
+NETWORK = build_network("sg-one-north")
+INNER = next(s for s in NETWORK.lanes if s.right is not None and s.line.length > 150.0)
+OUTER = NETWORK.segments[INNER.right]
+
+
+def _fleet(lanes: list[int], s: list[float], v: list[float]) -> tr.Fleet:
+    n = len(lanes)
+    ones = np.ones(n)
+    return tr.Fleet(
+        np.array(lanes),
+        np.array(s),
+        np.array(v),
+        np.zeros(n),
+        4.0 * ones,
+        2.0 * ones,
+        1.5 * ones,
+        2.0 * ones,
+        2.0 * ones,
+        [[] for _ in range(n)],
+    )
+
+
+def test_lane_change_keeps_the_pose_and_ends_on_the_new_lane() -> None:
+    fleet = _fleet([INNER.fid], [40.0], [10.0])
+    table = tr.SegmentTable(NETWORK)
+    before = fleet_poses(fleet, table)[0]
+    tr.start_lane_change(fleet, 0, OUTER.fid, NETWORK, 30.0)
+    after = fleet_poses(fleet, table)[0]
+    assert fleet.seg[0] == OUTER.fid and fleet.lat0[0] == pytest.approx(LANE_WIDTH)
+    assert np.allclose(before[:2], after[:2], atol=0.05)  # no jump sideways
+    for _ in range(40):  # 40 m at 10 m/s > 30 m
+        fleet.s = fleet.s + fleet.v * tr.DT
+        tr.update_lateral(fleet)
+    assert fleet.lat0[0] == 0.0 and fleet.old_lane[0] == -1
+    d, slope = tr.lateral_offsets(fleet)
+    assert d[0] == 0.0 and slope[0] == 0.0
+
+
+def test_a_lane_changer_holds_its_old_lane_until_most_of_the_move() -> None:
+    fleet = _fleet([INNER.fid, INNER.fid], [40.0, 10.0], [10.0, 10.0])
+    tr.start_lane_change(fleet, 0, OUTER.fid, NETWORK, 30.0)
+    occupied = tr.occupancy(fleet, NETWORK)
+    assert 0 in [j for j, _ in occupied[INNER.fid]] and 0 in [j for j, _ in occupied[OUTER.fid]]
+    fleet.lat_travel[0] = 0.8 * 30.0  # past OLD_LANE_RELEASE of the move
+    occupied = tr.occupancy(fleet, NETWORK)
+    assert 0 not in [j for j, _ in occupied[INNER.fid]]
+    # a car parked in the strip is on no lane
+    fleet.parked[1] = True
+    assert 1 not in [j for j, _ in tr.occupancy(fleet, NETWORK).get(INNER.fid, [])]
+
+
+def test_lane_change_gaps_and_safety() -> None:
+    fleet = _fleet([INNER.fid, OUTER.fid, OUTER.fid], [50.0, 40.0, 90.0], [10.0, 12.0, 10.0])
+    occupied = tr.occupancy(fleet, NETWORK)
+    ahead, behind, v_b, j_b = tr.lane_change_gaps(fleet, 0, OUTER.fid, NETWORK, occupied)
+    s_t = tr.station_on(NETWORK, 50.0, INNER.fid, OUTER.fid)
+    assert j_b == 1 and v_b == 12.0
+    assert behind == pytest.approx(s_t - 2.0 - (40.0 + 2.0))
+    assert ahead == pytest.approx(90.0 - 2.0 - (s_t + 2.0))
+    assert not tr.lane_change_safe(fleet, 0, OUTER.fid, NETWORK, occupied)  # 6 m behind: no
+    fleet.s[1] = 5.0
+    assert tr.lane_change_safe(fleet, 0, OUTER.fid, NETWORK, tr.occupancy(fleet, NETWORK))
+
+
+def test_leader_index_and_the_vehicle_appended() -> None:
+    fleet = _fleet([INNER.fid], [10.0], [5.0])
+    j = fleet.append(INNER.fid, 40.0, 0.0, (10.0, 2.6, 1.0), kind=1, blocker=True)
+    assert (
+        j == 1
+        and len(fleet) == 2
+        and len(fleet.plan) == 2
+        and fleet.blocker.tolist()
+        == [
+            False,
+            True,
+        ]
+    )
+    chains = [tr.path_chain(fleet, i, NETWORK) for i in range(2)]
+    gap, _, leader = tr.leader_gaps(fleet, chains, tr.occupancy(fleet, NETWORK))
+    assert leader[0] == 1 and gap[0] == pytest.approx(40.0 - 5.0 - 10.0 - 2.0)
+
+
+def test_cone_zone_closes_the_lane_and_stays_in_it() -> None:
+    pose = np.array([10.0, 5.0, 0.3])
+    boxes = cone_zone_boxes(pose, 10.0, 2.6)
+    assert boxes.shape == (11, 7)
+    rel = boxes[:, :2] - pose[:2]
+    along = rel @ np.array([np.cos(0.3), np.sin(0.3)])
+    across = rel @ np.array([-np.sin(0.3), np.cos(0.3)])
+    assert np.all(np.abs(along) <= 5.0) and np.all(np.abs(across) <= 1.3)
+
+
+def test_stopping_and_accelerating_distances() -> None:
+    assert ego_stop_distance(0.0) == 0.0
+    for v in (3.0, 8.0, 13.0):
+        pure = v * v / (2 * 3.0)  # at the 3 m/s^2 plateau from the first instant
+        assert pure < ego_stop_distance(v) < pure + 1.3 * v  # plus the jerk-limited ramp
+    assert _accelerated(0.0, 2.0) == pytest.approx((0.5 * 1.2 * 4.0, 2.4))
+    distance, v = _accelerated(13.0, 2.0)  # near the limit: capped at 13.4 m/s
+    assert v == pytest.approx(13.4) and distance < 13.4 * 2.0
+
+
+def test_rates_are_validated() -> None:
+    ScenarioRates().validate()
+    with pytest.raises(ConfigError, match="cut_in"):
+        ScenarioRates(cut_in=-1.0).validate()
+    with pytest.raises(ConfigError, match="occluded_share"):
+        ScenarioRates(occluded_share=1.5).validate()
