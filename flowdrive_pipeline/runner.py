@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from flowdrive_pipeline.config import check_numbers
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.parallel import BACKENDS, check_failure_rate, run_items
 
@@ -27,6 +28,7 @@ class RunnerConfig:
     max_failure_rate: float = 0.1  # the stage fails when more items than this fraction fail
 
     def validate_runner(self, stage: str) -> None:
+        check_numbers(self, stage)  # every number of the stage config is finite
         if self.backend not in BACKENDS:
             raise ConfigError(f"{stage}: backend must be one of {', '.join(BACKENDS)}, "
                               f"got {self.backend!r}")  # fmt: skip

@@ -2,7 +2,9 @@
 
 flowdrive evaluate --agent human --split navtest          # data/runs/human/eval/navtest.*
 flowdrive evaluate --run tiny --split navtest      # runs/tiny/predictions/navtest.parquet
-flowdrive evaluate --predictions X/predictions/navtest.parquet --split navtest   # -> X/eval/
+flowdrive evaluate --predictions data/runs/X/predictions/navtest.parquet   # -> data/runs/X/eval/
+flowdrive evaluate --predictions elsewhere/p.parquet   # -> data/eval/p-<hash>/navtest.*
+flowdrive evaluate --run tiny --out data/eval/tiny-check --strict   # exit 2 on any invalid row
 flowdrive score-vocab --split navtrain --anchors data/anchors/k8192/anchors.npy --out vocab.parquet
 """
 
@@ -15,20 +17,20 @@ import typer
 
 from flowdrive_pipeline.cli_common import WorkspaceOption, runner_options, stage_options
 from flowdrive_pipeline.config import config_from_flags
-from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.errors import ConfigError, StageFailed
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import write_agent_predictions
-from flowdrive_pipeline.metrics.stage import EvaluateConfig, run_evaluate
+from flowdrive_pipeline.metrics.stage import EvaluateConfig, results_location, run_evaluate
+from flowdrive_pipeline.metrics.submetrics import METRICS
 from flowdrive_pipeline.metrics.two_stage_evaluate import (
     describe,
     evaluate_two_stage,
     two_stage_split,
 )
-from flowdrive_pipeline.metrics.submetrics import METRICS
 from flowdrive_pipeline.metrics.vocab import score_vocabulary
 from flowdrive_pipeline.planners import RULE_BASED
-from flowdrive_pipeline.workspace import RunFolder, Workspace
+from flowdrive_pipeline.workspace import Workspace
 
 option = stage_options("evaluate")
 Backend, Workers, RayAddress, MaxFailureRate = runner_options("evaluate")
@@ -74,6 +76,14 @@ def evaluate(
         ),
     ] = False,
     human_filter: HumanFilter = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Results folder (default: the run's eval/, else "
+                          "<workspace>/eval/<predictions name>-<hash>/)."),
+    ] = None,
+    strict: Annotated[
+        bool, typer.Option("--strict", help="Exit 2 when any row is invalid (missing, bad).")
+    ] = False,
 ) -> None:
     """EPDMS per token (9 sub-metrics) -> eval/<split>.parquet, .csv, _summary.json."""
     ws = Workspace.at(workspace)
@@ -82,34 +92,31 @@ def evaluate(
         count = build_split_metric_cache(ws, split, config.backend, config.workers or None)
         typer.echo(f"metric cache {split}: {count} scenes -> {ws.metric_cache_dir(split)}")
     path = resolve_predictions(ws, split, predictions, run, agent)
-    eval_dir = RunFolder.of_predictions(path).eval_dir
+    eval_dir, base = results_location(ws.root, split, path, out)
     two_stage = two_stage_split(ws, split)
     if two_stage is not None:  # navhard-like: stage 1 x weighted stage 2, reactive traffic
         summary = evaluate_two_stage(ws, two_stage, path, eval_dir, config)
         typer.echo(describe(summary, split, eval_dir))
         return
-    summary = run_evaluate(ws.metric_cache_dir(split), path, eval_dir, split, config)
-    if summary.get("skipped"):
-        typer.echo(f"evaluate {split}: up to date ({eval_dir}), EPDMS {summary['epdms']:.4f}")
-        return
-    means = summary["means"]
-    typer.echo(
-        f"evaluate {split}: EPDMS {summary['epdms']:.4f} over {summary['num_valid']} valid -> "
-        f"{eval_dir}"
-    )
-    typer.echo(
-        "  "
-        + "  ".join(
-            f"{k.upper()} {means[k]:.3f}"
-            for k in METRICS
-        )
-    )
+    summary = run_evaluate(ws.metric_cache_dir(split), path, eval_dir, split, config, base)
+    state = "up to date" if summary.get("skipped") else "scored"
+    typer.echo(f"evaluate {split}: {headline(summary)} ({state}) -> {eval_dir}")
+    if not summary.get("skipped"):
+        means = summary["means"]
+        typer.echo("  " + "  ".join(f"{k.upper()} {means[k]:.3f}" for k in METRICS))
     if summary["num_invalid"]:
-        typer.echo(
-            f"  WARNING: {summary['num_invalid']} invalid rows (valid=False): "
-            f"{summary['invalid_reasons']}; EPDMS counting them as 0: "
-            f"{summary['epdms_invalid_as_zero']:.4f}"
-        )
+        typer.echo(f"  invalid rows: {summary['invalid_reasons']}")
+    if strict and summary["num_invalid"]:
+        raise StageFailed(f"evaluate {split} --strict: {summary['num_invalid']} of "
+                          f"{summary['num_rows']} rows invalid ({summary['invalid_reasons']}) "
+                          f"-> {eval_dir}")
+
+
+def headline(summary: dict) -> str:
+    """EPDMS with invalid rows as 0 (the comparable number) beside the valid-only mean."""
+    return (f"EPDMS {summary['epdms_invalid_as_zero']:.4f} (invalid rows as 0), "
+            f"{summary['epdms']:.4f} over the {summary['num_valid']}/{summary['num_rows']} "
+            "valid rows")
 
 
 def score_vocab(

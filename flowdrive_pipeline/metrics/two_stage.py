@@ -28,8 +28,6 @@ import numpy as np
 from flowdrive_pipeline.geometry import local_to_global
 from flowdrive_pipeline.metric_cache.cache import MetricCache
 from flowdrive_pipeline.metrics.epdms import (
-    FILTERED,
-    METRICS,
     epdms,
     extended_comfort,
     scene_references,
@@ -38,6 +36,7 @@ from flowdrive_pipeline.metrics.epdms import (
 from flowdrive_pipeline.metrics.reactive_traffic import reactive_cache
 from flowdrive_pipeline.metrics.scorer import ScenePrep
 from flowdrive_pipeline.metrics.simulation import initial_state_array, simulate_lqr_bicycle
+from flowdrive_pipeline.metrics.submetrics import FILTERED, METRICS
 from flowdrive_pipeline.navsim.map_api import MapAPI
 
 SIGMA_SQUARED = 0.1  # m², scene_aggregator.py SceneAggregator.sigma_squared
@@ -54,6 +53,7 @@ class StageScore:
     metrics: dict[str, float] = field(default_factory=dict)  # METRICS + epdms
     endpoint: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))  # global xy
     start: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))  # rear axle xy
+    heading: float = float("nan")  # of the ego at the start (figures)
     states: np.ndarray | None = None  # (41, 11) the agent's simulated states (EC)
 
     def value(self, column: str) -> float:
@@ -86,7 +86,8 @@ def score_stage(
     """A valid StageScore without EC (set per pair by `pair_comfort`)."""
     metrics, states = reactive_metrics(cache, map_api, poses, human_filter)
     endpoint = local_to_global(np.asarray(poses[-1:], np.float64), cache.ego_state[:3])[0, :2]
-    return StageScore(cache.token, True, "", metrics, endpoint, cache.ego_state[:2].copy(), states)
+    start, heading = cache.ego_state[:2].copy(), float(cache.ego_state[2])
+    return StageScore(cache.token, True, "", metrics, endpoint, start, heading, states)
 
 
 def pair_comfort(now: StageScore, prev: StageScore) -> None:
