@@ -38,6 +38,8 @@ from flowdrive_pipeline.synth.scenarios import (
 from flowdrive_pipeline.synth.signals import SignalPlan, signal_plans
 
 STEPS_PER_FRAME = 5  # 10 Hz simulation, 2 Hz log
+
+
 @dataclass(frozen=True)
 class WorldParams:
     warmup_s: float = 6.0
@@ -359,15 +361,16 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
     ex.avoid_blockage(expert, fleet, network, blocked)
     for i in range(len(fleet)):
         tr.extend_plan(fleet, i, network, rng)
-    direct_scenarios(sim, fleet_poses(fleet, world.table), tr.occupancy(fleet, network))
+    poses, occupied = fleet_poses(fleet, world.table), tr.occupancy(fleet, network)
+    before = _fleet_layout(fleet)
+    direct_scenarios(sim, poses, occupied)
     world.statics = sim.statics
-    if len(world.v0_cache) < len(fleet):
+    if _fleet_layout(fleet) != before:  # vehicles added, a lane change or pull-out started
+        for i in range(before[0], len(fleet)):
+            tr.extend_plan(fleet, i, network, rng)
         grown = np.full(len(fleet) - len(world.v0_cache), np.nan)
         world.v0_cache = np.concatenate([world.v0_cache, grown])
-    for i in range(len(fleet)):
-        tr.extend_plan(fleet, i, network, rng)  # vehicles just added
-    occupied = tr.occupancy(fleet, network)
-    poses = fleet_poses(fleet, world.table)
+        poses, occupied = fleet_poses(fleet, world.table), tr.occupancy(fleet, network)
     peds = world.peds
     walking = peds.poses()[on_road_pedestrians(peds) & (peds.crosswalk != WALKER), :2]
     acc, gaps, lead = accelerations(
@@ -379,6 +382,11 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
     acc[0] = ex.smooth_acceleration(expert, acc[0], tr.DT)
     acc = np.maximum(acc, -fleet.v / tr.DT)  # a vehicle stops, it does not reverse
     return poses, acc
+
+
+def _fleet_layout(fleet: tr.Fleet) -> tuple[int, int, int, float]:
+    """What poses and lane occupancy depend on, besides motion (which the director leaves)."""
+    return len(fleet), int(fleet.seg.sum()), int(fleet.parked.sum()), float(fleet.lat0.sum())
 
 
 def finish_step(
