@@ -36,6 +36,7 @@ app = typer.Typer(
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("synth", "flowdrive_pipeline.synth.command", "synth"),
     ("show", "flowdrive_pipeline.synth.command", "show"),
+    ("curate", "flowdrive_pipeline.curation.command", "curate"),
     ("synth-followups", "flowdrive_pipeline.synth.followups_command", "synth_followups"),
     ("cache", "flowdrive_pipeline.cache.command", "cache"),
     ("anchors", "flowdrive_pipeline.anchors.command", "anchors"),
@@ -50,8 +51,9 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("run", "flowdrive_pipeline.experiments.command", "run"),
     ("status", "flowdrive_pipeline.experiments.command", "status"),
 )
-# The sweep's grid flags take several values each (`--sigma 10 20 40`), parsed by the command.
-EXTRA_ARGS_COMMANDS = {"sweep"}
+# The sweep's grid flags take several values each (`--sigma 10 20 40`), as does train's
+# `--seeds 0 1 2`; the commands parse their extra arguments themselves.
+EXTRA_ARGS_COMMANDS = {"sweep", "train"}
 
 
 def _register() -> None:

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # `make demo`: the whole pipeline on a fresh synthetic NAVSIM-format world, ending in the report.
-#   synth -> `flowdrive run manifests/experiments/demo.toml`: cache (navtrain, navtest) -> anchors
+#   synth -> curate -> `flowdrive run manifests/experiments/demo.toml`: cache (navtrain, navtest) -> anchors
 #   -> fields (σ 10 and 20) -> baselines -> train ego MLP, FlowDrive, its all-off variant and the
 #   σ = 20 point -> predict -> evaluate -> report (tables with 95 % CIs, figures)
 # Every step is skipped when its record says it is current, so a rerun is cheap and a killed demo
@@ -20,6 +20,8 @@ step() { printf '\n== %s\n' "$*"; }
 
 step "synthetic world: $LOGS logs x $FRAMES frames"
 $FD synth -w "$WS" --logs "$LOGS" --frames-per-log "$FRAMES" --seed 0 --preview 2
+step "curate navtrain / navtest (drop scenes constant velocity solves or the human fails)"
+$FD curate -w "$WS" --workers "$WORKERS"
 step "experiment plan manifests/experiments/demo.toml (status, then run)"
 $FD status -w "$WS" manifests/experiments/demo.toml | tail -1
 $FD run -w "$WS" manifests/experiments/demo.toml --workers "$WORKERS" "${epochs_flag[@]}"

@@ -16,6 +16,8 @@ from flowdrive_pipeline.cache.command import cache
 from flowdrive_pipeline.cache.stage import CacheConfig
 from flowdrive_pipeline.cli_common import _shown
 from flowdrive_pipeline.config import stage_defaults
+from flowdrive_pipeline.curation.command import curate
+from flowdrive_pipeline.curation.stage import CurateConfig
 from flowdrive_pipeline.fields.command import fields
 from flowdrive_pipeline.fields.stage import FieldsConfig
 from flowdrive_pipeline.metrics.command import evaluate, score_vocab
@@ -40,6 +42,7 @@ STAGES: dict[str, tuple[type, tuple[Callable[..., Any], ...]]] = {
     "train": (TrainConfig, (train,)),
     "predict": (PredictConfig, (predict,)),
     "evaluate": (EvaluateConfig, (evaluate, score_vocab)),
+    "curate": (CurateConfig, (curate,)),
 }
 
 

@@ -16,6 +16,7 @@ from flowdrive_pipeline.config import check_field_types, check_numbers
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.planners import LEARNED
 
+POSITIVES = ("prediction", "kmeans", "refined")
 NUM_POSES = 8  # 4 s at 0.5 s (NAVSIM trajectory sampling)
 STATUS_DIM = 8  # driving command 4 + velocity 2 + acceleration 2 (navsim TransFuser status)
 
@@ -50,6 +51,10 @@ class FlowConfig:
 
     enabled: bool = True  # ablation switch `flow`
     query_hw: tuple[int, int] = (8, 8)  # learnable queries = cells of this grid, then upsampled
+    # F_flow conditions the planner (Sec. 3: "the learned flow features ... condition the
+    # planner", Fig. 3): the flow tokens join the context of the planner's second
+    # cross-attention. False: F_flow reaches the planner only through the refined anchors.
+    condition_planner: bool = True
     field_hw: tuple[int, int] = (0, 0)  # target grid (Hf, Wf); filled from the data at train time
     # per-field standardisation of the targets (U - mean) / std; filled from training data
     risk_mean: float = 0.0
@@ -72,14 +77,28 @@ class PlannerConfig:
     infer_t_start: int = 20  # inference: noise the anchors to t=20, then DDIM 20 -> 10 -> 0
     infer_steps: int = 2
     residual_base: str = "anchor"  # first layer x0 = anchor + offset ("noisy": DiffusionDrive)
-    # y_k of eq. 10: "anchor", the mode of the anchor nearest the GT (DiffusionDrive), or
-    # "prediction", the mode whose predicted trajectory is nearest the GT (eq. 10 as printed).
-    positive: str = "anchor"
-    # y_k of eq. 11 (and the "anchor" positive of eq. 10): the mode whose refined anchor is
-    # nearest the GT ("refined") or whose fixed K-Means anchor is ("kmeans": a mode keeps its
-    # identity from frame to frame). Tiny model, 3 seeds on the demo world (README): these
-    # defaults 84.3 EPDMS on average, prediction + kmeans 85.0 with LK +7; within seed noise.
-    anchor_positive: str = "refined"
+    # y_k of eq. 10 and eq. 11, one positive for both, always from detached tensors: "kmeans",
+    # the mode whose fixed K-Means anchor is nearest the GT (DiffusionDrive's label); "prediction",
+    # the mode whose last-layer predicted trajectory is nearest (eq. 10 as printed); "refined",
+    # the mode whose refined anchor is. Default "kmeans", a deviation from eq. 10's wording: it
+    # is the only label not defined by what is being learned (issue 10 item 2), so the mode
+    # classifier has a target the scene alone determines and a mode keeps its identity from
+    # frame to frame. On held-out navtrain of an 8-log world the two did not differ beyond noise
+    # (validation mode CE of both rose with training: the classifier memorises that world).
+    positive: str = "kmeans"
+    # eq. 5 offsets bounded: A~0 = A + radius_h * tanh(.), radius_h = offset_radius * (h + 1) / 8
+    # metres at horizon step h (0.5 s ... 4 s), so refinement cannot leave the anchor's corridor
+    offset_radius: float = 5.0
+    # DDIM steps after the first: the residual base of the first decoder layer. "anchor": the
+    # refined anchor, as in training. With t_start 20 the DDIM update keeps x_10 ~ 0.34 x0 +
+    # 0.66 anchor + noise (eps_hat absorbs anchor - x0), so the query still sits at the anchor
+    # and "anchor" is the consistent base; "previous" (the previous x0) adds anchor-relative
+    # offsets to x0. Measured (benchmarks/ddim_later_step.py, held-out navtrain, tiny and
+    # all-off): selected-plan ADE equal within 0.3 %, best-of-K ADE 3-5 % worse with "previous".
+    later_step_base: str = "anchor"
+    # heading of the poses: "head", a tanh * pi output trained with a wrapped-angle L1;
+    # "xy", the direction of the xy differences (held where the step is shorter than 5 cm)
+    heading: str = "head"
     mode_loss: str = "bce"  # "bce" (FlowDrive eq. 10), "focal" (DiffusionDrive), "ce" (softmax)
     focal_gamma: float = 2.0  # sigmoid focal loss parameters (DiffusionDrive)
     focal_alpha: float = 0.25
@@ -94,6 +113,7 @@ class LossWeights:
     traj: float = 96.0  # lambda_traj, L1 on the positive mode
     mode: float = 120.0  # lambda_mode, focal/BCE on the mode scores
     anchor: float = 12.0  # lambda_anchor, L1 of the positive refined anchor (eq. 11)
+    anchor_offset: float = 1.0  # light L1 (metres, mean over all K modes) on the eq. 5 offsets
     flow: float = 10.0  # eq. 12 (lambda_traj in the paper; separate here so it can be tuned)
     seg: float = 14.0  # lambda_seg, BEV semantic CE
     det_cls: float = 10.0  # agent BCE
@@ -129,10 +149,14 @@ class ModelConfig:
             raise ConfigError("planner.infer_t_start must divide by infer_steps (DDIM stride)")
         if pl.mode_loss not in ("bce", "focal", "ce"):
             raise ConfigError("planner.mode_loss must be 'bce', 'focal' or 'ce'")
-        if pl.positive not in ("anchor", "prediction"):
-            raise ConfigError("planner.positive must be 'anchor' or 'prediction'")
-        if pl.anchor_positive not in ("kmeans", "refined"):
-            raise ConfigError("planner.anchor_positive must be 'kmeans' or 'refined'")
+        if pl.positive not in POSITIVES:
+            raise ConfigError(f"planner.positive must be one of {POSITIVES}")
+        if pl.later_step_base not in ("previous", "anchor"):
+            raise ConfigError("planner.later_step_base must be 'previous' or 'anchor'")
+        if pl.heading not in ("head", "xy"):
+            raise ConfigError("planner.heading must be 'head' or 'xy'")
+        if pl.offset_radius <= 0:
+            raise ConfigError("planner.offset_radius must be > 0 (metres at 4 s)")
         if pl.residual_base not in ("anchor", "noisy"):
             raise ConfigError("planner.residual_base must be 'anchor' or 'noisy'")
         if not 0 < pl.train_t_max <= pl.num_train_timesteps:

@@ -4,6 +4,9 @@ submission pickle, figures.
     written = run_predict(PredictConfig(split="navtest"), Workspace.at("data"), "tiny")
 
 The model and its config come from the checkpoint alone (`torch.load(weights_only=True)`).
+Inference is deterministic per scene: every scene starts DDIM from the same (K, 8, 2) noise of
+`--seed` (`model.diffusion.start_noise`), so a plan depends on the scene and the seed only, not on
+the batch it falls in or on which tokens (`--tokens`) are predicted.
 The submission pickle is navsim's: its trajectories unpickle as navsim's own `Trajectory`
 objects (predict/submission.py writes them without importing navsim).
 """
@@ -16,13 +19,14 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Subset
 from tqdm import tqdm
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.config import check_numbers
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model
+from flowdrive_pipeline.model.diffusion import start_noise
 from flowdrive_pipeline.navsim.synthetic import is_synthetic_token
 from flowdrive_pipeline.predict.submission import SubmissionInfo, submission_bytes
 from flowdrive_pipeline.predictions import write_predictions
@@ -48,8 +52,10 @@ class PredictConfig:
     email: str = "none"
     institution: str = "none"
     country: str = "none"
-    seed: int = 0  # DDIM start noise
+    seed: int = 0  # DDIM start noise: one (K, 8, 2) draw of this seed, shared by every scene
     num_workers: int = 0
+    tokens: str = ""  # predict only these: "T1,T2,..." or "@file" (one per line); "" = all
+    out: str = ""  # predictions parquet path; "" = runs/<run>/predictions/<split>.parquet
 
     def validate(self) -> None:
         check_numbers(self, "predict", non_negative=("seed", "num_workers"))
@@ -83,12 +89,13 @@ def predict_dataset(
         num_workers=cfg.num_workers,
         generator=torch.Generator().manual_seed(cfg.seed),
     )
-    generator = torch.Generator(device).manual_seed(cfg.seed)
+    planner = getattr(model.cfg, "planner", None)
+    noise = start_noise(planner.num_anchors, cfg.seed).to(device) if planner else None
     tokens: list[str] = []
     poses, scores, kept = [], [], []
     for batch in tqdm(loader, desc="predict", dynamic_ncols=True):
         batch = to_device(batch, device)
-        out = model.predict(batch, generator)
+        out = model.predict(batch, noise)  # the same start noise for every scene
         tokens += list(batch["token"])
         poses.append(out["poses"].float().cpu().numpy())  # (B, K, 8, 3)
         scores.append(out["scores"].float().cpu().numpy())  # (B, K)
@@ -101,6 +108,41 @@ def predict_dataset(
         "scores": np.concatenate(scores),
         "figures": kept,
     }
+
+
+def parse_tokens(spec: str) -> list[str]:
+    """`--tokens`: "T1,T2,..." or "@file" (one token per line; blank lines and # comments
+    skipped) -> tokens in the given order, duplicates dropped."""
+    if spec.startswith("@"):
+        path = Path(spec[1:])
+        if not path.is_file():
+            raise ConfigError(f"--tokens {spec}: file {path} not found")
+        lines = [line.split("#", 1)[0].strip() for line in path.read_text().splitlines()]
+        tokens = [line for line in lines if line]
+    else:
+        tokens = [t.strip() for t in spec.split(",") if t.strip()]
+    if not tokens:
+        raise ConfigError(f"--tokens {spec!r}: no tokens given")
+    return list(dict.fromkeys(tokens))
+
+
+def dataset_tokens(dataset: Dataset) -> list[str]:
+    """Token of every sample; a CacheDataset answers from its index without reading sensors."""
+    if hasattr(dataset, "tokens_all") and hasattr(dataset, "rows"):
+        return [dataset.tokens_all[row] for row in dataset.rows]
+    return [dataset[i]["token"] for i in range(len(dataset))]
+
+
+def token_subset(dataset: Dataset, tokens: list[str]) -> Subset:
+    """The samples of `tokens` (in that order); a token the split lacks is a ConfigError."""
+    index = {token: i for i, token in enumerate(dataset_tokens(dataset))}
+    missing = [t for t in tokens if t not in index]
+    if missing:
+        raise ConfigError(
+            f"--tokens: {len(missing)} token(s) not among the valid cached scenes of the split "
+            f"(first {missing[0]})"
+        )
+    return Subset(dataset, [index[t] for t in tokens])
 
 
 def _figure_inputs(batch: dict[str, Any], out: dict[str, Any], i: int) -> dict[str, Any]:
@@ -145,18 +187,25 @@ def run_prediction(
     device: torch.device,
     field_extent: tuple[float, float, float, float] = BEV_EXTENT,
 ) -> dict[str, Path]:
-    """Predict `dataset` with the run's checkpoint; write parquet (+ pickle, + figures)."""
+    """Predict `dataset` (or its `cfg.tokens`) with the run's checkpoint; write parquet to
+    `cfg.out` or runs/<run>/predictions/<split>.parquet (+ pickle, + figures)."""
     folder = RunFolder(run_dir)
     model, _ = load_trained_model(folder.checkpoint(cfg.checkpoint), device)
+    if cfg.tokens:
+        dataset = token_subset(dataset, parse_tokens(cfg.tokens))
     result = predict_dataset(model, dataset, cfg, device, keep=cfg.figures)
     selected = result["scores"].argmax(axis=1)  # (T,)
-    written = {"predictions": folder.predictions(cfg.split)}
+    written = {"predictions": Path(cfg.out) if cfg.out else folder.predictions(cfg.split)}
     write_predictions(
         written["predictions"], result["tokens"], result["poses"], result["scores"], selected
     )
     if cfg.submission:
         chosen = result["poses"][np.arange(len(selected)), selected]  # (T, 8, 3)
-        written["submission"] = folder.submission(cfg.split)
+        written["submission"] = (
+            Path(cfg.out).with_name(Path(cfg.out).stem + "_submission.pkl")
+            if cfg.out
+            else folder.submission(cfg.split)
+        )
         info = SubmissionInfo(
             team_name=cfg.team_name,
             authors=[a.strip() for a in cfg.authors.split(",")],

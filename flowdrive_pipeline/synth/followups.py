@@ -151,7 +151,8 @@ def _retoken(
         frame["sample_prev"] = tokens[j - 1] if j else None
         frame["sample_next"] = tokens[j + 1] if j + 1 < len(tokens) else None
         frame["cams"] = camera_entries(log, tokens[j], rigs)
-        sensors = job.lidar and j < SENSOR_FRAMES
+        # history frames always get a cloud (empty without LiDAR: DESIGN.md navsim interop)
+        sensors = j < SENSOR_FRAMES
         frame["lidar_path"] = f"{log}/MergedPointCloud/{tokens[j]}.pcd" if sensors else None
         pose = record.ego_pose[j * STEPS_PER_FRAME]
         frame["anns"] = annotations(record.snapshots[j], pose, tokens[j], log)
@@ -171,7 +172,7 @@ def write_branch(
     network = build_network(job.log.ident.map_location)
     record = record_world(world, network, fork_step, BRANCH_FRAMES, WorldParams().tail_s)
     rigs = default_camera_rigs(job.log.width, job.log.height)
-    frames = log_frames(record, network, job.log.ident, rigs, job.log.lidar)
+    frames = log_frames(record, network, job.log.ident, rigs)
     _retoken(frames, record, job.log, group, job.perturbations[branch])
     sensor_job = dataclasses.replace(job.log, data_split=SYNTHETIC_NAME)
     head = dataclasses.replace(record, snapshots=record.snapshots[:SENSOR_FRAMES])

@@ -60,6 +60,8 @@ class Snapshot:
     velocities: np.ndarray  # (N, 2)
     track_ids: list[int]  # stable per agent
     lights: list[tuple[int, bool]]
+    # (junction, approach arm) -> "green" / "yellow" / "red": what the signal heads show
+    signal_states: dict[tuple[int, int], str] = field(default_factory=dict)
 
 
 @dataclass
@@ -290,7 +292,9 @@ def snapshot(
         + zone_ids
     )
     lights = [(c.fid, plans[c.junction].is_red(c.arm, t)) for c in network.connectors]
-    return Snapshot(boxes, names, velocities, track_ids, lights)
+    states = {(j.index, arm): plans[j.index].state(arm, t) for j in network.junctions
+              for arm in j.incoming}
+    return Snapshot(boxes, names, velocities, track_ids, lights, states)
 
 
 @dataclass
