@@ -1,4 +1,5 @@
-"""End to end on a `flowdrive synth` world: the human agent scores near 1, constant velocity lower.
+"""End to end on a `flowdrive synth` world: the human agent scores near 1 on every multiplier
+and above curation's human threshold, constant velocity lower.
 
 .venv/bin/pytest tests/metrics/test_synth_world.py -m slow     # ~30 s
 """
@@ -59,5 +60,9 @@ def test_human_beats_constant_velocity_on_a_synth_world(tmp_path: Path) -> None:
     human, cv = summaries["human"], summaries["constant-velocity"]
     assert human["num_invalid"] == 0 and human["num_valid"] > 0
     assert all(human["means"][k] >= 0.98 for k in ("nc", "dac", "ddc", "tlc", "lk"))
-    assert human["epdms"] >= 0.9
+    # Uncurated scenes: where the expert yields (jaywalkers, blockages, braking leaders) navsim's
+    # EP scores it against PDM-Closed's progress, so the human's EPDMS here is ~0.86; NAVSIM-style
+    # curation (`flowdrive curate`, human threshold 0.8) removes such scenes, and the curated demo
+    # navtest scores the human at 0.95. Here: above that curation threshold.
+    assert human["epdms"] >= 0.8
     assert cv["epdms"] < human["epdms"] - 0.05
