@@ -100,7 +100,9 @@ def _array(value: Any, *shape: int) -> np.ndarray:
     return np.asarray(value, dtype=np.float64).reshape(shape)
 
 
-def _cameras(cams: Mapping[str, Any]) -> dict[str, Camera]:
+def parse_cameras(cams: Mapping[str, Any]) -> dict[str, Camera]:
+    """The cameras of an OpenScene frame dict that have an image (navsim writes `{}` for a
+    camera without one, e.g. in synthetic scene pickles)."""
     return {
         name: Camera(
             data_path=str(cam["data_path"]),
@@ -110,6 +112,7 @@ def _cameras(cams: Mapping[str, Any]) -> dict[str, Camera]:
             distortion=_array(cam.get("distortion", np.zeros(5)), -1),
         )
         for name, cam in cams.items()
+        if cam
     }
 
 
@@ -127,7 +130,7 @@ def parse_frame(raw: Mapping[str, Any], path: Path) -> Frame:
         ego=_ego_status(raw),
         annotations=_annotations(raw["anns"]),
         lidar_path=None if lidar_path is None else str(lidar_path),
-        cameras=_cameras(raw.get("cams") or {}),
+        cameras=parse_cameras(raw.get("cams") or {}),
         lidar2ego=_lidar2ego(raw),
     )
 

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.navsim.logs import normalise_map_name
+from flowdrive_pipeline.navsim.logs import normalise_map_name, parse_cameras
 from flowdrive_pipeline.navsim.safe_pickle import load_pickle
-from flowdrive_pipeline.navsim.scene import Annotations, Camera, EgoStatus, Frame, Scene
+from flowdrive_pipeline.navsim.scene import Annotations, EgoStatus, Frame, Scene
 
 SYNTHETIC_TOKEN_LENGTH = 17  # navsim metric_cache_processor.py: len(token) == 17 is synthetic
 TOP_KEYS = ("scene_metadata", "frames", "extended_traffic_light_data", "extended_detections_tracks")
@@ -31,25 +31,6 @@ METADATA_KEYS = ("log_name", "scene_token", "map_name", "initial_token", "num_hi
 
 def is_synthetic_token(token: str) -> bool:
     return len(token) == SYNTHETIC_TOKEN_LENGTH
-
-
-def _array(value: Any, *shape: int) -> np.ndarray:
-    return np.asarray(value, dtype=np.float64).reshape(shape)
-
-
-def _cameras(camera_dict: Mapping[str, Any]) -> dict[str, Camera]:
-    """Cameras with an image; navsim writes `{}` for a camera without one."""
-    return {
-        name: Camera(
-            data_path=str(cam["data_path"]),
-            sensor2lidar_rotation=_array(cam["sensor2lidar_rotation"], 3, 3),
-            sensor2lidar_translation=_array(cam["sensor2lidar_translation"], 3),
-            intrinsic=_array(cam["cam_intrinsic"], 3, 3),
-            distortion=_array(cam.get("distortion", np.zeros(5)), -1),
-        )
-        for name, cam in camera_dict.items()
-        if cam
-    }
 
 
 def _frame(raw: Mapping[str, Any], meta: Mapping[str, Any], map_name: str) -> Frame:
@@ -77,7 +58,7 @@ def _frame(raw: Mapping[str, Any], meta: Mapping[str, Any], map_name: str) -> Fr
             instance_tokens=tuple(str(t) for t in anns.get("instance_tokens", ())),
         ),
         lidar_path=None if lidar_path is None else str(lidar_path),
-        cameras=_cameras(raw.get("camera_dict") or {}),
+        cameras=parse_cameras(raw.get("camera_dict") or {}),
     )
 
 
