@@ -27,7 +27,6 @@ from flowdrive_pipeline.config import check_numbers
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model
 from flowdrive_pipeline.model.diffusion import start_noise
-from flowdrive_pipeline.navsim.synthetic import is_synthetic_token
 from flowdrive_pipeline.predict.submission import SubmissionInfo, submission_bytes
 from flowdrive_pipeline.predictions import write_predictions
 from flowdrive_pipeline.train.checkpoint import load_checkpoint
@@ -158,26 +157,6 @@ def _figure_inputs(batch: dict[str, Any], out: dict[str, Any], i: int) -> dict[s
     semantic = batch.get("bev_semantic")
     item["semantic"] = semantic[i].cpu().numpy() if semantic is not None else None
     return item
-
-
-def submission(tokens: list[str], poses: np.ndarray, cfg: PredictConfig) -> dict[str, Any]:
-    """navsim submission layout; trajectories as (8, 3) float32 arrays (no navsim classes)."""
-    return {
-        "team_name": cfg.team_name,
-        "authors": [a.strip() for a in cfg.authors.split(",")],
-        "email": cfg.email,
-        "institution": cfg.institution,
-        "country / region": cfg.country,
-        # navsim run_create_submission_pickle.py: synthetic (17-hex) scenes are stage two
-        "first_stage_predictions": [
-            {t: np.asarray(p, np.float32) for t, p in zip(tokens, poses, strict=True)
-             if not is_synthetic_token(t)}
-        ],
-        "second_stage_predictions": [
-            {t: np.asarray(p, np.float32) for t, p in zip(tokens, poses, strict=True)
-             if is_synthetic_token(t)}
-        ],
-    }  # fmt: skip
 
 
 def run_prediction(
