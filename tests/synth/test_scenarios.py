@@ -16,31 +16,17 @@ from flowdrive_pipeline.synth.scenarios import (
 )
 from flowdrive_pipeline.synth.town import build_network
 from flowdrive_pipeline.synth.world import cone_zone_boxes, fleet_poses
+from tests.synth.fleets import make_fleet
 
 NETWORK = build_network("sg-one-north")
 INNER = next(s for s in NETWORK.lanes if s.right is not None and s.line.length > 150.0)
 OUTER = NETWORK.segments[INNER.right]
 
 
-def _fleet(lanes: list[int], s: list[float], v: list[float]) -> tr.Fleet:
-    n = len(lanes)
-    ones = np.ones(n)
-    return tr.Fleet(
-        np.array(lanes),
-        np.array(s),
-        np.array(v),
-        np.zeros(n),
-        4.0 * ones,
-        2.0 * ones,
-        1.5 * ones,
-        2.0 * ones,
-        2.0 * ones,
-        [[] for _ in range(n)],
-    )
 
 
 def test_lane_change_keeps_the_pose_and_ends_on_the_new_lane() -> None:
-    fleet = _fleet([INNER.fid], [40.0], [10.0])
+    fleet = make_fleet([INNER.fid], [40.0], [10.0])
     table = tr.SegmentTable(NETWORK)
     before = fleet_poses(fleet, table)[0]
     tr.start_lane_change(fleet, 0, OUTER.fid, NETWORK, 30.0)
@@ -56,7 +42,7 @@ def test_lane_change_keeps_the_pose_and_ends_on_the_new_lane() -> None:
 
 
 def test_a_lane_changer_holds_its_old_lane_until_most_of_the_move() -> None:
-    fleet = _fleet([INNER.fid, INNER.fid], [40.0, 10.0], [10.0, 10.0])
+    fleet = make_fleet([INNER.fid, INNER.fid], [40.0, 10.0], [10.0, 10.0])
     tr.start_lane_change(fleet, 0, OUTER.fid, NETWORK, 30.0)
     occupied = tr.occupancy(fleet, NETWORK)
     assert 0 in [j for j, _ in occupied[INNER.fid]] and 0 in [j for j, _ in occupied[OUTER.fid]]
@@ -69,7 +55,7 @@ def test_a_lane_changer_holds_its_old_lane_until_most_of_the_move() -> None:
 
 
 def test_lane_change_gaps_and_safety() -> None:
-    fleet = _fleet([INNER.fid, OUTER.fid, OUTER.fid], [50.0, 40.0, 90.0], [10.0, 12.0, 10.0])
+    fleet = make_fleet([INNER.fid, OUTER.fid, OUTER.fid], [50.0, 40.0, 90.0], [10.0, 12.0, 10.0])
     occupied = tr.occupancy(fleet, NETWORK)
     ahead, behind, v_b, j_b = tr.lane_change_gaps(fleet, 0, OUTER.fid, NETWORK, occupied)
     s_t = tr.station_on(NETWORK, 50.0, INNER.fid, OUTER.fid)
@@ -82,7 +68,7 @@ def test_lane_change_gaps_and_safety() -> None:
 
 
 def test_leader_index_and_the_vehicle_appended() -> None:
-    fleet = _fleet([INNER.fid], [10.0], [5.0])
+    fleet = make_fleet([INNER.fid], [10.0], [5.0])
     j = fleet.append(INNER.fid, 40.0, 0.0, (10.0, 2.6, 1.0), kind=1, blocker=True)
     assert (
         j == 1

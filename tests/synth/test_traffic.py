@@ -1,10 +1,10 @@
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.town import build_network
+from tests.synth.fleets import make_fleet
 
 
 def test_idm_free_road_and_standstill() -> None:
@@ -22,28 +22,13 @@ def test_travel_time() -> None:
     assert tr.travel_time(30.0, 10.0, 1.0, 10.0) == pytest.approx(3.0)
 
 
-def _fleet(network, lanes: list[int], s: list[float], v: list[float]) -> tr.Fleet:
-    n = len(lanes)
-    ones = np.ones(n)
-    return tr.Fleet(
-        np.array(lanes),
-        np.array(s),
-        np.array(v),
-        np.zeros(n),
-        4.0 * ones,
-        2.0 * ones,
-        1.5 * ones,
-        2.0 * ones,
-        2.0 * ones,
-        [[] for _ in range(n)],
-    )
 
 
 def test_leader_gap_along_lane_and_onto_next_segment() -> None:
     network = build_network("sg-one-north")
     lane = network.lanes[0]
     conn = network.segments[lane.successors[0]]
-    fleet = _fleet(network, [lane.fid, lane.fid, conn.fid], [10.0, 30.0, 5.0], [5.0, 3.0, 2.0])
+    fleet = make_fleet([lane.fid, lane.fid, conn.fid], [10.0, 30.0, 5.0], [5.0, 3.0, 2.0])
     fleet.plan = [[conn.fid], [conn.fid], []]
     chains = [tr.path_chain(fleet, i, network) for i in range(3)]
     gap, speed, leader = tr.leader_gaps(fleet, chains, tr.occupancy(fleet, network))
@@ -59,7 +44,7 @@ def test_red_light_stops_a_vehicle_at_the_stop_line() -> None:
     network = build_network("sg-one-north")
     lane = network.lanes[0]
     conn = network.segments[lane.successors[0]]
-    fleet = _fleet(network, [lane.fid], [20.0], [8.0])
+    fleet = make_fleet([lane.fid], [20.0], [8.0])
     fleet.plan = [[conn.fid, conn.successors[0]]]
     chain = tr.path_chain(fleet, 0, network)
     view = tr.next_junction(fleet, 0, chain, network, tr.TRAFFIC_DRIVER)
