@@ -161,3 +161,16 @@ def check_numbers(config: Any, where: str, *, positive: Iterable[str] = (),
     for name in fraction:
         if not 0.0 <= getattr(config, name) <= 1.0:
             raise ConfigError(f"{where}: {name} = {getattr(config, name)} must be in [0, 1]")
+
+
+def toml_value(value: Any) -> str:
+    """A TOML literal for a config value (bool, number, string, list of these)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    raise ConfigError(f"cannot write {type(value).__name__} to TOML")

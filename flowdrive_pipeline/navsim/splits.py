@@ -36,6 +36,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from flowdrive_pipeline.atomic import write_text
+from flowdrive_pipeline.config import toml_value
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.navsim.logs import log_paths, log_scenes
 from flowdrive_pipeline.navsim.scene import NUM_FUTURE_FRAMES, NUM_HISTORY_FRAMES, Scene
@@ -201,16 +202,8 @@ def write_split(path: Path, spec: SplitSpec) -> None:
         lines.append(f"reactive_all_mapping = [\n{groups}]")
     if spec.curation is not None:
         lines += ["", "[curation]"]
-        lines += [f"{key} = {_toml_scalar(value)}" for key, value in spec.curation.items()]
+        lines += [f"{key} = {toml_value(value)}" for key, value in spec.curation.items()]
     write_text(path, "\n".join(lines) + "\n")
-
-
-def _toml_scalar(value: str | int | float | bool) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    return json.dumps(str(value))
 
 
 def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = True,

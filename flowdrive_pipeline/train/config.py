@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from flowdrive_pipeline.config import check_numbers, stage_defaults
+from flowdrive_pipeline.config import check_numbers, stage_defaults, toml_value
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model.config import ModelConfig, from_dict, to_dict
 from flowdrive_pipeline.workspace import EXPERIMENTS_DIR
@@ -158,20 +158,8 @@ def to_toml(values: dict[str, Any], prefix: str = "") -> str:
     scalars = {k: v for k, v in values.items() if not isinstance(v, dict)}
     tables = {k: v for k, v in values.items() if isinstance(v, dict)}
     lines = [f"[{prefix}]"] if prefix and scalars else []
-    lines += [f"{k} = {_toml_value(v)}" for k, v in scalars.items()]
+    lines += [f"{k} = {toml_value(v)}" for k, v in scalars.items()]
     text = "\n".join(lines) + ("\n" if lines else "")
     for key, table in tables.items():
         text += "\n" + to_toml(table, f"{prefix}.{key}" if prefix else key)
     return text
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise ConfigError(f"cannot write {type(value).__name__} to TOML")
