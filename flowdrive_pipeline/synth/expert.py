@@ -26,15 +26,22 @@ from flowdrive_pipeline.synth.traffic import (
     start_lane_change,
 )
 
+# A careful driver: the two-second rule, 3 m behind a standing car, and braking early and
+# gently for vehicles (comfortable 1.5 m/s^2; 2 m/s^2 for stop lines and pedestrians, whose
+# place is known). Behind a car slowing to a stop it keeps room rather than closing in at up
+# to twice the car's speed (IDM with 1.5 s / 2.5 m / 2 m/s^2 does), room a planner
+# forecasting that car at constant velocity (navsim's PDM-Closed) then has for its forecast
+# error (tests/synth/test_expert.py).
 EGO_DRIVER = DriverParams(
     a_max=1.2,
-    b_comf=2.0,
+    b_comf=1.5,
     b_max=3.5,
-    headway=1.5,
-    min_gap=2.5,
+    headway=2.0,
+    min_gap=3.0,
     a_lat=2.0,
     b_preview=0.8,
     clear_margin=0.5,
+    clear_before_red=True,
 )
 JERK_UP = 1.5  # m/s^3 (HC bound: |lon jerk| < 4.13)
 JERK_DOWN = 3.0

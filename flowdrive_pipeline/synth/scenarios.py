@@ -18,7 +18,8 @@ sensors' and annotations' reach, so nothing pops into view:
 - `carpark_exit`: a car parked in the parking strip (a carpark area) ahead pulls out into the
   lane when the gap to the vehicle behind allows it.
 - unprotected left turns: the ego picks left turns `left_weight` times as often as a right turn
-  and gets oncoming traffic (1-3 cars on the opposite approach) in `oncoming_share` of them.
+  and gets an oncoming car, timed so the ego turns in the gap in front of it, in
+  `oncoming_share` of them.
 Traffic also changes lanes at random (`traffic_lane_changes` per vehicle-minute) and to get past
 a blockage. Every scripted manoeuvre checks that the vehicles around can stop in time; the tags
 (synth/tags.py) record what the log then shows.
@@ -32,7 +33,7 @@ import numpy as np
 
 from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.agents import CAR_SIZE, JAYWALKER, Pedestrians, StaticObjects
-from flowdrive_pipeline.synth.expert import EGO_FRONT, Expert
+from flowdrive_pipeline.synth.expert import EGO_DRIVER, EGO_FRONT, Expert
 from flowdrive_pipeline.synth.polyline import Polyline, resample
 from flowdrive_pipeline.synth.roads import (
     KERB_HALF,
@@ -62,15 +63,16 @@ CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
 class ScenarioRates:
     """How often each scenario is set up (per minute of simulated driving)."""
 
-    cut_in: float = 3.0
+    cut_in: float = 4.0
     lead_brake: float = 2.0
-    jaywalker: float = 1.5
-    occluded_share: float = 0.5  # jaywalkers stepping out from between parked cars
+    jaywalker: float = 2.5
+    occluded_share: float = 0.7  # jaywalkers stepping out from between parked cars
     blocked_lane: float = 1.5
     carpark_exit: float = 2.0
-    left_weight: float = 3.0  # ego's left-turn connector weight (straight 2, right 1)
+    left_weight: float = 4.0  # ego's left-turn connector weight (straight 2, right 1)
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes: float = 0.5  # per traffic vehicle and minute
+    red_start: float = 0.25  # logs whose ego meets its first light on red (world.ego_start)
 
     def validate(self) -> None:
         from flowdrive_pipeline.errors import ConfigError
@@ -78,7 +80,7 @@ class ScenarioRates:
         for name, value in vars(self).items():
             if value < 0:
                 raise ConfigError(f"synth scenario rate {name} must be >= 0, got {value}")
-        for name in ("occluded_share", "oncoming_share"):
+        for name in ("occluded_share", "oncoming_share", "red_start"):
             if getattr(self, name) > 1.0:
                 raise ConfigError(f"synth {name} must be in [0, 1], got {getattr(self, name)}")
 
@@ -106,6 +108,7 @@ class SimState:
     rng: np.random.Generator
     t: float = 0.0
     active_from: float = 0.0  # s: cut-ins and hard braking only from here (the logged part)
+    red_start: bool = False  # the ego meets its first light on red: nothing placed ahead of it
     armed: dict[str, float] = field(default_factory=dict)  # kind -> time armed
     next_arm: dict[str, float] = field(default_factory=dict)  # kind -> earliest next arming
     helper: dict[str, int] = field(default_factory=dict)  # kind -> slow car placed for it
@@ -206,6 +209,8 @@ def _place_escort(sim: SimState, occupied: dict, neighbour: bool) -> int:
         lane = seg.right if seg.right is not None else seg.left
         if lane is None:
             return -1
+    elif sim.red_start:
+        return -1  # it would only lead the ego into a stop at the red light
     dims = _car_dims(rng)
     s = tr.station_on(network, float(fleet.s[0]), seg.fid, lane)
     if neighbour:  # close to the ego's pace, so it is still a little ahead when cut-ins start
@@ -540,38 +545,46 @@ def _accelerated(v: float, duration: float) -> tuple[float, float]:
 
 # --------------------------------------------------------------------------- left turns
 def serve_left_turn(sim: SimState, occupied: dict) -> None:
-    """Oncoming cars for the ego's coming unprotected left turn: once the ego is within 60 m of
-    its stop line on green, two cars 60-80 m apart on the opposite approach (>= SPAWN_CLEAR m
-    away), so the ego turns through the gap between them."""
+    """An oncoming car for the ego's unprotected left turn: the moment the ego commits to the
+    turn (it has accepted the gap), a car on the opposite approach (>= SPAWN_CLEAR m away)
+    going straight at a steady 5-11 m/s, placed to reach the ego's path 1-4 s after the ego's
+    clearing time + traffic.FOLLOW_UP, so the ego turns in front of it while it comes."""
     fleet, network, expert = sim.fleet, sim.network, sim.expert
     conn_fid = expert.target_connector
     if conn_fid < 0 or conn_fid in sim.served_lefts:
         return
     conn = network.segments[conn_fid]
     lane = network.segments[int(fleet.seg[0])]
-    if conn.turn != "left" or lane.is_connector or lane.junction != conn.junction:
+    if conn.turn != "left" or lane.is_connector or int(fleet.commit_conn[0]) != conn_fid:
         return
-    if (
-        lane.stop_s - fleet.s[0] > 60.0
-        or sim.plans[conn.junction].time_to_red(conn.arm, sim.t) < 8.0
-    ):
+    view = tr.next_junction(fleet, 0, tr.path_chain(fleet, 0, network), network, EGO_DRIVER)
+    if view is None or view.connector != conn_fid:
         return
     sim.served_lefts.add(conn_fid)
     lanes = network.junctions[conn.junction].incoming.get((conn.arm + 2) % 4, [])
     if not lanes or sim.rng.random() >= sim.rates.oncoming_share:
         return
+    clear = tr.travel_time(
+        view.clear_distance, float(fleet.v[0]), EGO_DRIVER.a_max, view.connector_speed
+    )
+    arrive = clear + tr.FOLLOW_UP + float(sim.rng.uniform(1.0, 4.0))
+    fid = lanes[int(sim.rng.integers(len(lanes)))]
+    opp = network.segments[fid]
+    straight = [c for c in opp.successors if network.segments[c].turn == "straight"]
+    # its front reaches the ego's path about half-way into the box (as traffic.oncoming_traffic);
+    # slower on a short approach, so that it starts on it
+    reach = opp.line.length - 7.5 + tr.JUNCTION_HALF / 2
+    v = min(float(sim.rng.uniform(7.0, 11.0)), reach / arrive)
+    s = opp.line.length - (v * arrive - tr.JUNCTION_HALF / 2) - 2.5
+    if v < 5.0:
+        return
     ego_xy = lane.line.pose_at(float(fleet.s[0]))[:2]
-    first = float(sim.rng.uniform(70.0, 95.0))
-    for back in (first, first + float(sim.rng.uniform(60.0, 80.0))):
-        fid = lanes[int(sim.rng.integers(len(lanes)))]
-        opp = network.segments[fid]
-        s = opp.stop_s - back
-        if s < 5.0 or np.linalg.norm(opp.line.pose_at(s)[:2] - ego_xy) < SPAWN_CLEAR:
-            continue
-        if not lane_free(sim, occupied, fid, s, 15.0):
-            continue
-        sim.count("oncoming:car")
-        fleet.append(fid, s, float(sim.rng.uniform(9.0, 12.0)), _car_dims(sim.rng))
+    if not straight or s < 5.0 or np.linalg.norm(opp.line.pose_at(s)[:2] - ego_xy) < SPAWN_CLEAR:
+        return
+    if not lane_free(sim, occupied, fid, s, 15.0):
+        return
+    sim.count("oncoming:car")
+    fleet.append(fid, s, v, _car_dims(sim.rng), v0_scale=v / opp.speed_limit, plan=straight[:1])
 
 
 # --------------------------------------------------------------------------- traffic

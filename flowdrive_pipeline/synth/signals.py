@@ -22,7 +22,7 @@ import numpy as np
 
 from flowdrive_pipeline.synth.roads import ARM_VECTORS, JUNCTION_HALF, KERB_HALF, RoadNetwork
 
-GREEN_S = 16.0
+GREEN_S = 24.0
 YELLOW_S = 3.0
 ALL_RED_S = 1.5
 WALK_S = 12.0

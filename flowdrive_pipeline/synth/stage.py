@@ -67,15 +67,16 @@ class SynthConfig:
     workers: int = 0  # worker processes (0: all cores)
     max_failure_rate: float = 0.0  # share of logs that may fail before the stage fails
     # interactive scenarios (synth/scenarios.py), set up per minute of driving
-    cut_ins_per_min: float = 3.0
+    cut_ins_per_min: float = 4.0
     lead_brakes_per_min: float = 2.0
-    jaywalkers_per_min: float = 1.5
-    occluded_share: float = 0.5  # jaywalkers stepping out from between parked cars
+    jaywalkers_per_min: float = 2.5
+    occluded_share: float = 0.7  # jaywalkers stepping out from between parked cars
     blockages_per_min: float = 1.5  # cone zones, broken-down and double-parked cars
     carpark_exits_per_min: float = 2.0
-    left_turn_weight: float = 3.0  # ego's unprotected left turns (straight 2, right 1)
+    left_turn_weight: float = 4.0  # ego's unprotected left turns (straight 2, right 1)
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes_per_min: float = 0.5  # per traffic vehicle
+    red_start_share: float = 0.25  # logs whose ego meets its first light on red
 
     @property
     def scenario_rates(self) -> ScenarioRates:
@@ -89,6 +90,7 @@ class SynthConfig:
             self.left_turn_weight,
             self.oncoming_share,
             self.traffic_lane_changes_per_min,
+            self.red_start_share,
         )
 
     @property

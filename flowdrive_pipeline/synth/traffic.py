@@ -14,12 +14,13 @@ runs a red light nor brakes hard at a yellow one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import cache
 
 import numpy as np
 
-from flowdrive_pipeline.synth.roads import LANE_WIDTH, STOP_SETBACK, RoadNetwork
-from flowdrive_pipeline.synth.signals import SignalPlan
+from flowdrive_pipeline.synth.roads import JUNCTION_HALF, LANE_WIDTH, STOP_SETBACK, RoadNetwork
+from flowdrive_pipeline.synth.signals import ALL_RED_S, SignalPlan
 
 DT = 0.1  # s, simulation step (10 Hz as navsim's scoring simulation)
 LOOKAHEAD = 80.0  # m of planned path kept ahead of every vehicle
@@ -28,6 +29,13 @@ FAR = 1e3  # "no obstacle" gap
 # (3.5 m lanes: 0.7 leaves ~2.45 m between centres, two half-widths and a margin).
 OLD_LANE_RELEASE = 0.7
 HANG_BACK = 7.0  # m, extra standstill gap behind a vehicle that will not move (room to pull out)
+BOX_SLACK = 2.0  # s of the next phase a vehicle that entered before red may still need
+# Left turns accept a gap in oncoming traffic when the oncoming vehicle reaches the junction
+# this long after the turner has cleared its connector (follow-up time; HCM's critical gap for a
+# left turn from a major road is ~4.1 s, here it is the clearing time + 2 s, longer).
+FOLLOW_UP = 2.0
+DRIVING_OFF = 3.0  # m/s: a leader this fast beyond the junction will make room
+EXPERT_DRIVING_OFF = 5.0
 
 
 @dataclass(frozen=True)
@@ -40,6 +48,22 @@ class DriverParams:
     a_lat: float = 2.5  # m/s^2, lateral acceleration allowed in curves
     b_preview: float = 1.0  # m/s^2, deceleration planned ahead of curves
     clear_margin: float = 0.5  # s, light must stay non-red this much longer than needed
+    # The expert clears its connector before red (navsim's TLC fails any overlap of the ego with
+    # a red connector); traffic, as drivers do, enters before red and clears the box in the
+    # all-red gap or the first seconds of the next phase (whose vehicles wait while a connector
+    # they cross is occupied: `occupied_connectors`).
+    clear_before_red: bool = False
+    b_stop: float = 2.0  # m/s^2, IDM comfortable deceleration for stop lines and pedestrians
+
+    @property
+    def at_stops(self) -> DriverParams:
+        """The parameters for a fixed stopping point (a stop line, a pedestrian)."""
+        return _at_stops(self)
+
+
+@cache
+def _at_stops(p: DriverParams) -> DriverParams:
+    return replace(p, b_comf=p.b_stop)
 
 
 TRAFFIC_DRIVER = DriverParams()
@@ -221,6 +245,12 @@ def path_chain(fleet: Fleet, i: int, network: RoadNetwork) -> list[tuple[int, fl
     return chain
 
 
+# Turn choice of traffic at a junction (urban counts run ~60-70 % straight): left turners wait
+# for oncoming gaps in the inner lane, so a uniform choice (half of that lane turning left)
+# would queue it behind them most of each green.
+TURN_WEIGHTS = {"straight": 3.0, "right": 1.0, "left": 1.0}
+
+
 def extend_plan(
     fleet: Fleet,
     i: int,
@@ -228,15 +258,23 @@ def extend_plan(
     rng: np.random.Generator,
     lookahead: float = LOOKAHEAD,
 ) -> None:
-    """Random successors until the plan reaches `lookahead` m past the current segment."""
+    """Successors (connectors weighted by TURN_WEIGHTS) until the plan reaches `lookahead` m
+    past the current segment."""
     plan = fleet.plan[i]
     last = plan[-1] if plan else int(fleet.seg[i])
     ahead = sum(network.segments[f].line.length for f in plan)
     while ahead < lookahead:
-        options = network.segments[last].successors
-        last = options[int(rng.integers(len(options)))]
+        last = choose_successor(network, last, rng)
         plan.append(last)
         ahead += network.segments[last].line.length
+
+
+def choose_successor(network: RoadNetwork, fid: int, rng: np.random.Generator) -> int:
+    options = network.segments[fid].successors
+    if len(options) == 1:
+        return options[0]
+    w = np.array([TURN_WEIGHTS.get(network.segments[c].turn, 1.0) for c in options])
+    return options[int(rng.choice(len(options), p=w / w.sum()))]
 
 
 def sample_chain(
@@ -433,18 +471,29 @@ def oncoming_traffic(
     view: JunctionView,
     plans: list[SignalPlan],
     t: float,
+    p: DriverParams,
 ) -> bool:
-    """A yielding (left) turn: any vehicle within 70 m heading for a crossing connector on green."""
+    """A yielding (left) turn: an oncoming vehicle heading for a crossing connector on green
+    that reaches vehicle i's path before i has cleared its connector + FOLLOW_UP s. Oncoming
+    left turners are ignored: they yield in turn."""
     crossing = network.conflicts[view.connector]
+    clear = travel_time(max(view.clear_distance, 0.0), float(fleet.v[i]), p.a_max,
+                        view.connector_speed)
     for j, f in enumerate(fleet.seg.tolist()):
         seg = network.segments[f]
         if j == i or seg.is_connector or seg.junction != view.junction or not fleet.plan[j]:
             continue
-        if (
-            fleet.plan[j][0] in crossing
-            and seg.line.length - fleet.s[j] < 70.0
-            and not plans[view.junction].is_red(seg.arm, t)
-        ):
+        nxt = fleet.plan[j][0]
+        if nxt not in crossing or network.segments[nxt].turn == "left":
+            continue
+        if plans[view.junction].is_red(seg.arm, t) or fleet.parked[j] or fleet.blocker[j]:
+            continue
+        # to where its lanes cross the turner's path, about half-way into the box
+        to_path = seg.line.length - float(fleet.s[j]) - float(fleet.front[j]) + JUNCTION_HALF / 2
+        # at its speed; a slow or standing one (a queue moving off) speeding up to 8 m/s
+        v_j = float(fleet.v[j])
+        arrival = travel_time(max(to_path, 0.0), v_j, TRAFFIC_DRIVER.a_max, max(v_j, 8.0))
+        if arrival < clear + FOLLOW_UP:
             return True
     return False
 
@@ -458,21 +507,34 @@ def may_enter(
     t: float,
     p: DriverParams,
     network: RoadNetwork,
+    lead_speed: float = 0.0,
 ) -> bool:
-    """Light long enough non-red to clear the connector, no crossing vehicle in the junction
-    (nor oncoming, for a left turn), and room after the junction."""
-    time_needed = travel_time(
-        max(view.clear_distance, 0.0), float(fleet.v[i]), p.a_max, view.connector_speed
-    )
-    if plans[view.junction].time_to_red(view.arm, t) < time_needed + p.clear_margin:
+    """Light long enough non-red (see `DriverParams.clear_before_red`), no crossing vehicle in
+    the junction (nor an oncoming one in time, for a left turn), and room after the junction."""
+    v = float(fleet.v[i])
+    to_red = plans[view.junction].time_to_red(view.arm, t)
+    time_clear = travel_time(max(view.clear_distance, 0.0), v, p.a_max, view.connector_speed)
+    if p.clear_before_red:
+        light_ok = to_red >= time_clear + p.clear_margin
+    else:
+        into_box = max(view.stop_gap, 0.0) + STOP_SETBACK
+        time_enter = travel_time(into_box, v, p.a_max, view.connector_speed)
+        light_ok = to_red >= time_enter + p.clear_margin and (
+            to_red + ALL_RED_S + BOX_SLACK >= time_clear
+        )
+    if not light_ok:
         return False
     if occupied_connectors(fleet, network, view.junction, i) & network.conflicts[view.connector]:
         return False
     if network.segments[view.connector].turn == "left" and oncoming_traffic(
-        fleet, network, i, view, plans, t
+        fleet, network, i, view, plans, t, p
     ):
         return False
-    return gap_after > view.clear_distance - fleet.front[i] + fleet.length[i] + 2.0
+    if gap_after > view.clear_distance - fleet.front[i] + fleet.length[i] + 2.0:
+        return True  # room for it after the junction
+    # or a leader driving off makes room, as drivers assume; the expert, never to be caught in
+    # the box when its light turns red, only behind a brisk one
+    return lead_speed >= (EXPERT_DRIVING_OFF if p.clear_before_red else DRIVING_OFF)
 
 
 def signal_gap(
@@ -484,11 +546,13 @@ def signal_gap(
     t: float,
     p: DriverParams,
     network: RoadNetwork,
+    lead_speed: float = 0.0,
 ) -> float:
-    """Gap to the stop line when vehicle i must stop there, else FAR; updates commitment."""
+    """Gap to the stop line when vehicle i must stop there, else FAR; updates commitment.
+    `gap_after`: reference point to the leader's rear; `lead_speed`: the leader's speed."""
     if view is None or view.stop_gap < -0.5 or fleet.committed[i] == view.junction:
         return FAR
-    go = may_enter(fleet, i, view, gap_after, plans, t, p, network)
+    go = may_enter(fleet, i, view, gap_after, plans, t, p, network, lead_speed)
     v = float(fleet.v[i])
     commit_distance = v * v / (2.0 * 1.5) + 2.0
     if go and view.stop_gap <= commit_distance:

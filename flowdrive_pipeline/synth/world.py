@@ -79,17 +79,25 @@ class SimRecord:
 
 
 def ego_start(
-    network: RoadNetwork, params: WorldParams, rng: np.random.Generator, plans: list[SignalPlan]
+    network: RoadNetwork,
+    params: WorldParams,
+    rng: np.random.Generator,
+    plans: list[SignalPlan],
+    red: bool = False,
 ) -> tuple[int, float]:
     """(lane, station) of the ego: 60-140 m before a stop line that it reaches, at ~9 m/s after
     the warm-up, on green with >= 6 s to spare, so a log of 30 s sees it cross a junction
-    rather than wait out a red (a junction's approach is green only ~36 % of its cycle)."""
+    rather than wait out a red (a junction's approach is green only ~39 % of its cycle); with
+    `red`, one it reaches on red with >= 8 s of red left, so it has to stop for the light."""
     lanes = [lane for lane in network.lanes if lane.stop_s > 150.0]
     for _ in range(50):
         lane = lanes[int(rng.integers(len(lanes)))]
         ahead = float(rng.uniform(60.0, 140.0))
         arrival = params.warmup_s + ahead / 9.0
-        if plans[lane.junction].time_to_red(lane.arm, arrival) >= 6.0:
+        plan = plans[lane.junction]
+        if red and plan.is_red(lane.arm, arrival) and plan.is_red(lane.arm, arrival + 8.0):
+            break
+        if not red and plan.time_to_red(lane.arm, arrival) >= 6.0:
             break
     return lane.fid, lane.stop_s - ahead
 
@@ -99,14 +107,18 @@ def spawn_fleet(
     params: WorldParams,
     rng: np.random.Generator,
     plans: list[SignalPlan] | None = None,
+    red_start: bool = False,
 ) -> tr.Fleet:
+    """Traffic at `vehicles_per_lane_km`, with the ego (index 0) first when `plans` are given:
+    40 m kept clear around it on its roadblock; on a red start (`ego_start`) also its lane up
+    to the stop line, so the ego itself meets the light, not a queue."""
     lanes = network.lanes
     total_km = sum(l.line.length for l in lanes) / 1000.0
     n = 1 + int(params.vehicles_per_lane_km * total_km)
     seg: list[int] = []
     s: list[float] = []
     if plans is not None:
-        first, pos = ego_start(network, params, rng, plans)
+        first, pos = ego_start(network, params, rng, plans, red_start)
         seg.append(first)
         s.append(pos)
     for _ in range(n * 5):
@@ -118,7 +130,8 @@ def spawn_fleet(
         if seg:  # keep 40 m clear around the ego (index 0) on its roadblock
             ego_lane = network.segments[seg[0]]
             near_ego = lane.group == ego_lane.group and abs(pos - s[0]) < 40.0
-            crowded = crowded or near_ego
+            ahead_of_ego = red_start and lane.fid == seg[0] and pos > s[0]
+            crowded = crowded or near_ego or ahead_of_ego
         if not crowded:
             seg.append(lane.fid)
             s.append(pos)
@@ -201,7 +214,9 @@ def accelerations(
         v = float(fleet.v[i])
         gap = gaps[i] - (tr.HANG_BACK if lead[i] >= 0 and still[lead[i]] else 0.0)
         view = tr.next_junction(fleet, i, chain, network, p)
-        stop = tr.signal_gap(fleet, i, view, gaps[i] + fleet.front[i], plans, t, p, network)
+        stop = tr.signal_gap(
+            fleet, i, view, gaps[i] + fleet.front[i], plans, t, p, network, float(lead_v[i])
+        )
         ped = tr.pedestrian_gap(
             chain, network, peds_xy[near_peds[i]], fleet.width[i] / 2, fleet.front[i]
         )
@@ -209,7 +224,7 @@ def accelerations(
             v0_cache[i] = tr.desired_speed(chain, network, p) * fleet.v0_scale[i]
         v0 = v0_cache[i]
         a = tr.idm_acceleration(v, v0, gap, v - lead_v[i], p)
-        a = min(a, tr.idm_acceleration(v, v0, min(stop, ped), v, p))
+        a = min(a, tr.idm_acceleration(v, v0, min(stop, ped), v, p.at_stops))
         b_max = p.b_max
         if fleet.brake_until[i] > t:  # a scripted hard stop (synth/scenarios.py lead_brake)
             b_max = max(b_max, float(fleet.brake[i]))
@@ -320,7 +335,8 @@ def start_world(
     rates: ScenarioRates = ScenarioRates(),
 ) -> WorldState:
     plans = signal_plans([j.arms for j in network.junctions], rng)
-    fleet = spawn_fleet(network, params, rng, plans)
+    red_start = bool(rng.random() < rates.red_start)
+    fleet = spawn_fleet(network, params, rng, plans, red_start)
     peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
     statics = place_static_objects(network, params.parked, params.static_objects, rng)
     expert = ex.Expert(rng, left_weight=rates.left_weight)
@@ -336,6 +352,7 @@ def start_world(
     )
     # cut-ins and hard braking after the first scene's current frame (1.5 s into the log)
     scenarios.active_from = params.warmup_s + 2.0
+    scenarios.red_start = red_start
     return WorldState(
         plans,
         fleet,

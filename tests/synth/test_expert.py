@@ -144,4 +144,66 @@ def test_every_scenario_is_set_up_and_tagged(expert_world: Workspace) -> None:
     tags = read_scenario_tags(expert_world)
     seen = {t for scene_tags in tags.values() for t in scene_tags}
     assert {"cut_in", "lead_brake", "jaywalker", "blocked_lane", "carpark_exit"} <= seen
-    assert {"lane_change", "cruise", "stop"} <= seen
+    assert {"occluded_pedestrian", "unprotected_left"} <= seen
+    assert {"turn", "lane_change", "cruise", "stop"} <= seen
+
+
+def _follow_to_a_stop(v_init: float, extra_gap: float) -> np.ndarray:
+    """1-D: a traffic car brakes (IDM) for a stop line 150 m ahead, the expert follows it (IDM,
+    jerk-limited, as in the world). (T, 4) leader front position and speed, ego rear axle
+    position and speed at 10 Hz."""
+    from flowdrive_pipeline.synth import expert as ex
+    from flowdrive_pipeline.synth import traffic as tr
+
+    dt, half_length = 0.1, 2.4
+    xl, vl, xe, ve = 30.0 + extra_gap, v_init, 0.0, v_init
+    expert = ex.Expert(np.random.default_rng(0))
+    rows = []
+    for _ in range(400):
+        al = max(tr.idm_acceleration(vl, 13.4, 150.0 - xl, vl, tr.TRAFFIC_DRIVER), -4.0)
+        gap = xl - half_length - xe - ex.EGO_FRONT
+        a = tr.idm_acceleration(ve, 13.4, gap, ve - vl, ex.EGO_DRIVER)
+        a = ex.smooth_acceleration(expert, max(a, -ex.EGO_DRIVER.b_max), dt)
+        rows.append((xl, vl, xe, ve))
+        vl = max(vl + al * dt, 0.0)
+        xl += vl * dt
+        ve = max(ve + a * dt, 0.0)
+        xe += ve * dt
+        if ve == 0.0:
+            expert.a_prev = max(expert.a_prev, 0.0)
+    return np.array(rows)
+
+
+def _cv_forecast_plan_hits(track: np.ndarray, k: int) -> bool:
+    """A planner like navsim's PDM-Closed IDM (accel 1.5, decel 3, headway 1.5 s, 1 m gap),
+    forecasting the leader at constant velocity from frame k for 4 s: does it hit the leader
+    that really drives on?"""
+    from flowdrive_pipeline.synth import traffic as tr
+    from flowdrive_pipeline.synth.expert import EGO_FRONT
+
+    pdm = tr.DriverParams(a_max=1.5, b_comf=3.0, b_max=3.0, headway=1.5, min_gap=1.0)
+    xl0, vl0, x, v = track[k]
+    for j in range(1, 41):
+        gap = xl0 + vl0 * j * 0.1 - 2.4 - x - EGO_FRONT
+        a = max(tr.idm_acceleration(v, 13.4, gap, v - vl0, pdm), -pdm.b_max)
+        v = max(v + a * 0.1, 0.0)
+        x += v * 0.1
+        if track[k + j, 0] - 2.4 - x - EGO_FRONT < 0.0:
+            return True
+    return False
+
+
+def test_expert_following_a_car_to_a_stop_keeps_room_for_a_forecast_error() -> None:
+    """Behind a car stopping at a light the expert slows early and keeps its 2 s, so a planner
+    that forecasts the car at constant velocity (as navsim's PDM-Closed does) rarely runs into
+    it from the logged state: 10 % of the frames (with 1.5 s, 2.5 m, 2 m/s^2: 22 %)."""
+    frames = hits = 0
+    for v_init in (6.0, 8.0, 10.0, 12.0):
+        for extra_gap in (0.0, 10.0, 20.0):
+            track = _follow_to_a_stop(v_init, extra_gap)
+            for k in range(0, len(track) - 41, 5):
+                if track[k, 3] > 0.5:
+                    frames += 1
+                    hits += _cv_forecast_plan_hits(track, k)
+    assert frames > 300
+    assert hits / frames < 0.12

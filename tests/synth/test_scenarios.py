@@ -111,3 +111,28 @@ def test_rates_are_validated() -> None:
         ScenarioRates(cut_in=-1.0).validate()
     with pytest.raises(ConfigError, match="occluded_share"):
         ScenarioRates(occluded_share=1.5).validate()
+    with pytest.raises(ConfigError, match="red_start"):
+        ScenarioRates(red_start=2.0).validate()
+
+
+@pytest.mark.parametrize("red", [False, True])
+def test_ego_starts_to_meet_its_first_light_green_or_red(red: bool) -> None:
+    """The ego starts so it reaches its first stop line (at ~9 m/s after the warm-up) on green,
+    or on red with red still showing 8 s later; on a red start its lane ahead is empty."""
+    from flowdrive_pipeline.synth.signals import signal_plans
+    from flowdrive_pipeline.synth.world import WorldParams, spawn_fleet
+
+    params = WorldParams()
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        plans = signal_plans([j.arms for j in NETWORK.junctions], rng)
+        fleet = spawn_fleet(NETWORK, params, rng, plans, red_start=red)
+        lane = NETWORK.segments[int(fleet.seg[0])]
+        arrival = params.warmup_s + (lane.stop_s - fleet.s[0]) / 9.0
+        plan = plans[lane.junction]
+        if red:
+            assert plan.is_red(lane.arm, arrival) and plan.is_red(lane.arm, arrival + 8.0)
+            ahead = (fleet.seg[1:] == lane.fid) & (fleet.s[1:] > fleet.s[0])
+            assert not ahead.any()
+        else:
+            assert plan.time_to_red(lane.arm, arrival) >= 6.0
