@@ -13,6 +13,7 @@ import _compat_pickle
 import importlib
 import io
 import pickle
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -56,9 +57,16 @@ class _ForbiddenGlobal(pickle.UnpicklingError):
 
 
 class RestrictedUnpickler(pickle.Unpickler):
-    """`pickle.Unpickler` that resolves only `_ALLOWED_GLOBALS`."""
+    """`pickle.Unpickler` that resolves only `_ALLOWED_GLOBALS`, plus `extra`: foreign class
+    names mapped to local stand-ins (navsim/foreign_pickle.py)."""
+
+    def __init__(self, file: io.BytesIO, extra: Mapping[tuple[str, str], Any] | None = None):
+        super().__init__(file)
+        self._extra = dict(extra or {})
 
     def find_class(self, module: str, name: str) -> Any:
+        if (module, name) in self._extra:
+            return self._extra[module, name]
         # Python 2 names (`__builtin__.set` in protocol-2 pickles), mapped as pickle's own
         # find_class does; the mapped name is what the allow-list checks.
         module, name = _compat_pickle.NAME_MAPPING.get((module, name), (module, name))
@@ -77,10 +85,13 @@ class RestrictedUnpickler(pickle.Unpickler):
             raise
 
 
-def loads_restricted(data: bytes, path: str | Path = "<bytes>") -> Any:
-    """Unpickle `data` with the allow-list; DataError(path, ...) on forbidden globals or damage."""
+def loads_restricted(
+    data: bytes, path: str | Path = "<bytes>", extra: Mapping[tuple[str, str], Any] | None = None
+) -> Any:
+    """Unpickle `data` with the allow-list (and `extra`, see RestrictedUnpickler);
+    DataError(path, ...) on forbidden globals or damage."""
     try:
-        return RestrictedUnpickler(io.BytesIO(data)).load()
+        return RestrictedUnpickler(io.BytesIO(data), extra).load()
     except _ForbiddenGlobal as exc:
         raise DataError(path, str(exc)) from None
     except _CORRUPT_PICKLE_ERRORS as exc:
@@ -88,10 +99,10 @@ def loads_restricted(data: bytes, path: str | Path = "<bytes>") -> Any:
         raise DataError(path, problem) from None
 
 
-def load_pickle(path: str | Path) -> Any:
+def load_pickle(path: str | Path, extra: Mapping[tuple[str, str], Any] | None = None) -> Any:
     """Read and safely unpickle one file."""
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
         raise DataError(path, f"cannot read pickle ({exc.strerror})") from None
-    return loads_restricted(data, path)
+    return loads_restricted(data, path, extra)

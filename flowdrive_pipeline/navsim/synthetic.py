@@ -6,7 +6,10 @@
 Format: navsim v2.2 `common/dataclasses.py::Scene.save_to_disk` / `load_from_disk` (reference
 navsim_v2_metrics.md §4.1): `scene_metadata`, `frames` (token, timestamp, roadblock_ids,
 traffic_lights, annotations, ego_status, lidar_path, camera_dict), `extended_traffic_light_data`,
-`extended_detections_tracks`. Read through the restricted unpickler, like the logs. Camera and
+`extended_detections_tracks`. Read through the restricted unpickler, like the logs, which maps
+the nuPlan classes of the `extended_*` lists (synth/synthetic_pickles.py) to our stand-ins
+(navsim/nuplan_objects.py); the scene is built from `frames` alone, so pickles of builder
+version 1 (plain lists there) still read. Camera and
 LiDAR paths are relative to `Workspace.sensor_blobs_dir(data_split)`
 (`<raw>/<data_split>/sensor_blobs/`, navsim's `synthetic_sensor_path`).
 """
@@ -20,7 +23,9 @@ from typing import Any
 import numpy as np
 
 from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.navsim.foreign_pickle import foreign_classes
 from flowdrive_pipeline.navsim.logs import normalise_map_name, parse_cameras
+from flowdrive_pipeline.navsim.nuplan_objects import NUPLAN_NAMES
 from flowdrive_pipeline.navsim.safe_pickle import load_pickle
 from flowdrive_pipeline.navsim.scene import Annotations, EgoStatus, Frame, Scene
 
@@ -81,7 +86,7 @@ def read_synthetic_scene(path: Path, data_split: str) -> Scene:
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "synthetic scene pickle not found")
-    data = load_pickle(path)
+    data = load_pickle(path, foreign_classes(NUPLAN_NAMES))
     _check(data, path)
     meta = data["scene_metadata"]
     map_name = normalise_map_name(str(meta["map_name"]), path)

@@ -11,9 +11,11 @@ fork it once per perturbation, move the ego off the expert's state there, and le
 on: the expert drives back from the perturbed state (its continuation is the human trajectory),
 traffic reacts to the perturbed ego, cameras and LiDAR go through the world's renderers.
 
-One branch holds both scenes of a pair: frames t_now + 2.0 ... 8.0 s at 2 Hz; `syn_prev` is
+One branch holds both scenes of a pair: frames t_now + 2.0 ... 9.0 s at 2 Hz; `syn_prev` is
 frames 0-11 (current frame 3.5 s), `syn_now` frames 1-12 (current frame 4.0 s), so the pair is
-0.5 s apart on one trajectory, as navsim's EC pairing needs. Written as navsim stores them
+0.5 s apart on one trajectory, as navsim's EC pairing needs. The EXTENDED_FRAMES frames after
+each scene's window go to its `extended_*` lists (navsim reads those past the end of `frames`,
+synth/synthetic_pickles.py). Written as navsim stores them
 (`<raw>/navhard_two_stage/synthetic_scene_pickles/<17-hex token>.pkl`, sensors in
 `<raw>/navhard_two_stage/sensor_blobs/`) plus the split `raw/splits/navhard.toml` with navsim's
 `reactive_all_mapping`.
@@ -57,12 +59,14 @@ from flowdrive_pipeline.synth.world import (
 from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth-followups"
-BUILDER_VERSION = "1"
+BUILDER_VERSION = "2"  # 2: extended_* as nuPlan objects, the frames after the window
 SYNTHETIC_NAME = "navhard_two_stage"  # navsim's folder of synthetic scenes and their sensors
 FORK_OFFSET_S = 2.0  # branch start after "now": the first history frame of syn_prev (3.5 s)
-BRANCH_FRAMES = 13  # t_now + 2.0 .. 8.0 s: syn_now's 4 history + 8 future frames, syn_prev's
-SENSOR_FRAMES = 5  # branch frames with sensors: the history frames of both scenes (2.0-4.0 s)
 NUM_HISTORY, NUM_FUTURE = 4, 8  # navhard_two_stage scene filter
+EXTENDED_FRAMES = 2  # frames after a scene's window, in its extended_* lists (1 s)
+# t_now + 2.0 .. 9.0 s: syn_prev's window starts at frame 0, syn_now's at 1
+BRANCH_FRAMES = 1 + NUM_HISTORY + NUM_FUTURE + EXTENDED_FRAMES
+SENSOR_FRAMES = 5  # branch frames with sensors: the history frames of both scenes (2.0-4.0 s)
 RECOVERY_MIN_M, RECOVERY_TIME_S = 40.0, 6.0  # the expert steers back over max(40 m, 6 s)
 PLAIN_TAGS = frozenset({"cruise", "stop"})  # scenario tags of scenes where nothing happens
 
@@ -183,10 +187,11 @@ def write_branch(
         ("prev", 0, group.prev_token, 3.5),
         ("now", 1, group.now_token, 4.0),
     ):
-        window = frames[first : first + NUM_HISTORY + NUM_FUTURE]
+        window = frames[first : first + NUM_HISTORY + NUM_FUTURE + EXTENDED_FRAMES]
         token = window[NUM_HISTORY - 1]["token"]
+        original = _original_token(group, after)
         payload = scene_pickle(
-            window, NUM_HISTORY, job.log.cameras, _original_token(group, after), stage_one
+            window, NUM_HISTORY, NUM_FUTURE, job.log.cameras, original, stage_one
         )
         atomic.write_bytes(out / f"{token}.pkl", payload)
         scenes[name] = token

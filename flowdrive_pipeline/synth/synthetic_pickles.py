@@ -1,17 +1,21 @@
 """OpenScene frame dicts -> navsim's synthetic scene pickle (`Scene.save_to_disk`).
 
-    payload = scene_pickle(frames, num_history=4, rendered=("CAM_F0",), original=None, stage_one=t)
+    payload = scene_pickle(frames, num_history=4, num_future=8, rendered=("CAM_F0",),
+                           original_scene=None, stage_one_token=t)
 
 Top-level keys as navsim v2.2 `common/dataclasses.py::Scene.save_to_disk` (reference
 navsim_v2_metrics.md §4.1 "Synthetic scenes"): `scene_metadata` (SceneMetadata as a dict),
 `frames` (token, timestamp, roadblock_ids, traffic_lights, annotations, ego_status, lidar_path,
 camera_dict), `extended_traffic_light_data`, `extended_detections_tracks`.
 
-navsim keeps nuPlan objects in the two `extended_*` lists; we keep plain data (builtins and
-numpy only, so the restricted unpickler reads them): per future frame the traffic lights as
-(lane connector id, is_red) and the tracks as global boxes. Our frames list also carries the
-future frames (ego status = the expert's continuation, no sensors), so a reader needs no map to
-rebuild them; `navsim/synthetic.py` reads both.
+Our `frames` hold the history and the future (ego status = the expert's continuation, no
+sensors), so a reader needs no map to rebuild them. navsim reads the `extended_*` lists only
+past the end of `frames`: `NavSimScenario` (planning/scenario_builder/navsim_scenario.py) serves
+frame index i >= len(frames) from `extended_*[i - len(frames)]`, a `DetectionsTracks` and a
+`TrafficLightStatuses` (whose `.traffic_lights` it yields). So they hold the frames after the
+window (`frames[num_history + num_future:]`), as nuPlan objects in the global frame
+(navsim/nuplan_objects.py), pickled under nuPlan's names (navsim/foreign_pickle.py): plain
+`pickle.load` with navsim installed gives the real objects, our restricted reader the stand-ins.
 """
 
 from __future__ import annotations
@@ -21,7 +25,15 @@ from typing import Any
 
 import numpy as np
 
-from flowdrive_pipeline.geometry import local_to_global, rotation
+from flowdrive_pipeline.geometry import local_to_global
+from flowdrive_pipeline.navsim.foreign_pickle import foreign_dumps
+from flowdrive_pipeline.navsim.nuplan_objects import (
+    NUPLAN_NAMES,
+    DetectionsTracks,
+    TrafficLightStatuses,
+    detections_tracks,
+    traffic_light_statuses,
+)
 from flowdrive_pipeline.navsim.scene import CAMERA_NAMES
 
 
@@ -64,32 +76,44 @@ def navsim_frame(frame: dict[str, Any], rendered: tuple[str, ...], sensors: bool
     }
 
 
-def global_tracks(frame: dict[str, Any]) -> dict[str, Any]:
-    """A frame's annotations in the global frame (navsim keeps DetectionsTracks global)."""
+def global_tracks(frame: dict[str, Any]) -> DetectionsTracks:
+    """A frame's annotations as navsim's DetectionsTracks: boxes and velocities rotated by the
+    ego heading and moved to the ego's global pose (navsim_scenario_utils.py
+    `gt_boxes_oriented_box`, `rotate_vector`)."""
     anns = frame["anns"]
     boxes = np.asarray(anns["gt_boxes"], np.float64).reshape(-1, 7)
     pose = navsim_frame(frame, (), False)["ego_status"]["ego_pose"]
     poses = local_to_global(boxes[:, [0, 1, 6]], pose)  # (N, 3)
     velocity = np.asarray(anns["gt_velocity_3d"], np.float64).reshape(-1, 3)[:, :2]
-    return {
-        "timestamp": int(frame["timestamp"]),
-        "boxes": np.column_stack([poses[:, :2], boxes[:, 2:6], poses[:, 2]]),
-        "names": [str(n) for n in anns["gt_names"]],
-        "velocity": velocity @ rotation(np.array(-pose[2])),  # ego axes -> global, (N, 2)
-        "track_tokens": list(anns["track_tokens"]),
-    }
+    velocity = local_to_global(velocity, np.array([0.0, 0.0, pose[2]]))  # ego axes -> global
+    return detections_tracks(
+        np.column_stack([poses[:, :2], boxes[:, 2:6], poses[:, 2]]),
+        [str(n) for n in anns["gt_names"]],
+        velocity,
+        list(anns["instance_tokens"]),
+        list(anns["track_tokens"]),
+        int(frame["timestamp"]),
+    )
+
+
+def frame_lights(frame: dict[str, Any]) -> TrafficLightStatuses:
+    return traffic_light_statuses(frame["traffic_lights"], int(frame["timestamp"]))
 
 
 def scene_pickle(
     frames: list[dict[str, Any]],
     num_history: int,
+    num_future: int,
     rendered: tuple[str, ...],
     original_scene: str | None,
     stage_one_token: str,
 ) -> bytes:
-    """The pickle bytes of one synthetic scene: `frames[num_history - 1]` is its current frame."""
+    """The pickle bytes of one synthetic scene: `frames[num_history - 1]` is its current frame,
+    the next `num_future` frames its future, any later ones go to the `extended_*` lists."""
     current = frames[num_history - 1]
-    future = frames[num_history:]
+    window, after = frames[: num_history + num_future], frames[num_history + num_future :]
+    if len(window) != num_history + num_future:
+        raise ValueError(f"{len(frames)} frames, need {num_history} + {num_future}")
     scene = {
         "scene_metadata": {
             "log_name": current["log_name"],
@@ -97,16 +121,14 @@ def scene_pickle(
             "map_name": current["map_location"],
             "initial_token": current["token"],
             "num_history_frames": num_history,
-            "num_future_frames": len(future),
+            "num_future_frames": num_future,
             # the original frame at the same time in the same log, and the stage-1 frame the
             # follow-up belongs to (navsim SceneMetadata comments)
             "corresponding_original_scene": original_scene,
             "corresponding_original_initial_token": stage_one_token,
         },
-        "frames": [navsim_frame(f, rendered, k < num_history) for k, f in enumerate(frames)],
-        "extended_traffic_light_data": [
-            [(int(c), bool(red)) for c, red in f["traffic_lights"]] for f in future
-        ],
-        "extended_detections_tracks": [global_tracks(f) for f in future],
+        "frames": [navsim_frame(f, rendered, k < num_history) for k, f in enumerate(window)],
+        "extended_traffic_light_data": [frame_lights(f) for f in after],
+        "extended_detections_tracks": [global_tracks(f) for f in after],
     }
-    return pickle.dumps(scene, protocol=pickle.HIGHEST_PROTOCOL)
+    return foreign_dumps(scene, NUPLAN_NAMES, protocol=pickle.HIGHEST_PROTOCOL)

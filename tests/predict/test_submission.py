@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import pickle
-import pickletools
 
 import numpy as np
 import pytest
 
+from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.predict.submission import (
     SAMPLING_GLOBAL,
     TRAJECTORY_GLOBAL,
@@ -15,34 +15,14 @@ from flowdrive_pipeline.predict.submission import (
     load_submission,
     submission_bytes,
 )
+from tests.navsim.pickle_globals import pickle_globals
 
 POSES = np.random.default_rng(0).normal(size=(2, 8, 3))
 
 
-def _globals(data: bytes) -> list[tuple[str, str]]:
-    """(module, name) of every STACK_GLOBAL: the two values pushed before it (strings, or
-    memo references to strings)."""
-    pushed: list[object] = []
-    memo: list[object] = []
-    out = []
-    for op, arg, _ in pickletools.genops(data):
-        if op.name in ("SHORT_BINUNICODE", "BINUNICODE", "UNICODE"):
-            pushed.append(arg)
-        elif op.name == "MEMOIZE":
-            memo.append(pushed[-1] if pushed else None)
-        elif op.name in ("BINGET", "LONG_BINGET"):
-            pushed.append(memo[arg])
-        elif op.name == "STACK_GLOBAL":
-            out.append((pushed[-2], pushed[-1]))
-            pushed.append(None)
-        elif op.name not in ("FRAME", "PROTO", "STOP"):
-            pushed.append(None)
-    return out
-
-
 def test_opcodes_name_navsims_classes_and_nothing_else() -> None:
     data = submission_bytes(["tokA", "tokB"], POSES, SubmissionInfo())
-    assert set(_globals(data)) == {
+    assert set(pickle_globals(data)) == {
         TRAJECTORY_GLOBAL,
         SAMPLING_GLOBAL,
         ("numpy.core.multiarray", "_reconstruct"),  # numpy 1.23 (nuPlan's pin) can load it
@@ -103,7 +83,7 @@ def test_layout_round_trip_and_restricted_reader() -> None:
     assert sub["authors"] == ["a", "b"] and len(sub["first_stage_predictions"]) == 1
     np.testing.assert_allclose(sub["first_stage_predictions"][0]["tokB"].poses, POSES[1], atol=1e-6)
     evil = pickle.dumps({"x": pickle.Pickler}, protocol=4)
-    with pytest.raises(pickle.UnpicklingError, match="not allowed"):
+    with pytest.raises(DataError, match="forbidden pickle global"):
         load_submission(evil)
 
 

@@ -2,35 +2,25 @@
 
 from __future__ import annotations
 
-import pickle
-
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
 from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.navsim.foreign_pickle import foreign_loads
 from flowdrive_pipeline.navsim.logs import read_log
+from flowdrive_pipeline.navsim.nuplan_objects import NUPLAN_NAMES
 from flowdrive_pipeline.navsim.splits import load_scenes, load_split
 from flowdrive_pipeline.navsim.synthetic import is_synthetic_token
-from flowdrive_pipeline.synth.followups import FollowupConfig, generate_followups, select_groups
-from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
+from flowdrive_pipeline.synth.followups import EXTENDED_FRAMES, FollowupConfig, select_groups
 from flowdrive_pipeline.workspace import Workspace
 
-# lateral x speed, 6 follow-ups; the unperturbed one is branch 3 (lateral 0, speed 1.0)
-CONFIG = FollowupConfig(
-    source_split="navtrain", lateral_offsets="-1.0,0.0,1.0", speed_factors="0.8,1.0", workers=1
-)
-UNPERTURBED = 3
+UNPERTURBED = 3  # FOLLOWUPS (conftest.py): the branch with lateral 0, speed 1.0
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
-    ws = Workspace.at(tmp_path_factory.mktemp("followups") / "data")
-    synth = SynthConfig(logs=1, seed=2, frames_per_log=20, test_fraction=0.0, cameras="CAM_F0",
-                        width=64, height=36, lidar=False, workers=1)  # fmt: skip
-    run_synth(synth, ws)
-    generate_followups(ws, FollowupConfig(**{**CONFIG.__dict__, "groups_per_log": 1}))
-    return ws
+def world(followup_world: Workspace) -> Workspace:
+    return followup_world
 
 
 def test_split_holds_navsims_mapping_and_17_hex_follow_ups(world: Workspace) -> None:
@@ -40,11 +30,13 @@ def test_split_holds_navsims_mapping_and_17_hex_follow_ups(world: Workspace) -> 
     assert spec.tokens == (now, prev) and len(pairs) == 6
     assert all(is_synthetic_token(t) for pair in pairs for t in pair)
     path = world.synthetic_scenes_dir("navhard_two_stage") / f"{pairs[0][0]}.pkl"
-    data = pickle.loads(path.read_bytes())
+    data = foreign_loads(path.read_bytes(), NUPLAN_NAMES, path)
     assert set(data) == {"scene_metadata", "frames", "extended_traffic_light_data",
                          "extended_detections_tracks"}  # fmt: skip
     assert data["scene_metadata"]["corresponding_original_initial_token"] == now
-    assert len(data["extended_detections_tracks"]) == 8
+    assert len(data["frames"]) == 4 + 8 and data["scene_metadata"]["num_future_frames"] == 8
+    assert len(data["extended_detections_tracks"]) == EXTENDED_FRAMES  # the frames after those
+    assert len(data["extended_traffic_light_data"]) == EXTENDED_FRAMES
 
 
 def test_unperturbed_follow_up_continues_the_log_exactly(world: Workspace) -> None:
