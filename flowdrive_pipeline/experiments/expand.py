@@ -43,17 +43,29 @@ class StepList:
 
 
 def world_steps(plan: Plan, ws: Workspace, out: StepList) -> dict[str, str]:
-    """synth (when the plan declares a world) and the cache of both splits: split -> step id."""
+    """synth and curate (when the plan declares a world), the two-stage follow-ups (when a table
+    asks for them) and the cache of every split the plan scores on: split -> cache step id."""
     root = str(ws.root)
     deps = []
-    if plan.world is not None:
+    if plan.world is not None:  # a world made here is curated as NAVSIM curates its splits
         action = Action(COMMAND.format("synth", "synth"), {"workspace": root, **plan.world})
-        deps = [out.add(_step("synth", "world", ws.raw, action, []))]
+        synth = out.add(_step("synth", "world", ws.raw, action, []))
+        action = Action(COMMAND.format("curation", "curate"),
+                        {"workspace": root, "workers": plan.stage_workers})  # fmt: skip
+        deps = [out.add(_step("curate", "world", ws.raw / "curation", action, [synth]))]
+    splits = {split: deps for split in (plan.train_split, plan.test_split)}
+    if plan.two_stage_split is not None:
+        split = plan.two_stage_split
+        kwargs = {"workspace": root, "split": split, "source_split": plan.test_split,
+                  "workers": plan.stage_workers, **plan.followups}  # fmt: skip
+        action = Action("flowdrive_pipeline.synth.followups_command:synth_followups", kwargs)
+        followups = _step("synth-followups", split, ws.raw / f"{split}_two_stage", action, deps)
+        splits[split] = [out.add(followups)]
     caches = {}
-    for split in dict.fromkeys((plan.train_split, plan.test_split)):
+    for split, split_deps in splits.items():
         action = Action(COMMAND.format("cache", "cache"),
                         {"split": split, "workspace": root, "workers": plan.stage_workers})
-        caches[split] = out.add(_step("cache", split, ws.cache_dir(split), action, deps))
+        caches[split] = out.add(_step("cache", split, ws.cache_dir(split), action, split_deps))
     return caches
 
 
@@ -92,13 +104,20 @@ def learned_steps(plan: Plan, ws: Workspace, out: StepList, learned: LearnedRun,
         train = Step(train.id, train.stage, train.output,
                      {**train.params, "experiment": resolved}, train.action, train.deps, True)
         out.add(train)
-        score_steps(plan, ws, out, run, train.id, caches[plan.test_split])
+        for split in scored_splits(plan, learned.run):
+            score_steps(plan, ws, out, run, train.id, caches[split], split)
+
+
+def scored_splits(plan: Plan, run: str) -> list[str]:
+    """The test split, and the two-stage split when a two-stage table has the run as a row."""
+    two_stage = plan.two_stage_split is not None and run in plan.two_stage_runs
+    return [plan.test_split, plan.two_stage_split] if two_stage else [plan.test_split]
 
 
 def score_steps(plan: Plan, ws: Workspace, out: StepList, run: str, train: str | None,
-                cache: str) -> None:  # fmt: skip
-    """predict (learned runs) and evaluate on the test split."""
-    root, split = str(ws.root), plan.test_split
+                cache: str, split: str) -> None:  # fmt: skip
+    """predict (learned runs) and evaluate on `split` (two-stage when it has a mapping)."""
+    root = str(ws.root)
     evaluate_kwargs: dict[str, Any] = {"split": split, "workspace": root,
                                        "workers": plan.stage_workers}  # fmt: skip
     deps = [cache]
@@ -125,7 +144,8 @@ def expand(plan: Plan, ws: Workspace) -> list[Step]:
     anchors = out.add(_step("anchors", f"k{plan.anchors_k}", ws.anchors_dir(plan.anchors_k),
                             action, [caches[plan.train_split]]))  # fmt: skip
     for agent in plan.agents:
-        score_steps(plan, ws, out, agent, None, caches[plan.test_split])
+        for split in scored_splits(plan, agent):
+            score_steps(plan, ws, out, agent, None, caches[split], split)
     for learned in plan.learned_runs():
         learned_steps(plan, ws, out, learned, caches, anchors)
     steps = list(out.steps.values())

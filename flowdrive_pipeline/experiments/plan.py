@@ -11,9 +11,13 @@
     [sweep]                        # optional: FlowDrive Table 3
     config = "manifests/experiments/tiny.toml"
     sigma = [10, 20, 40]
+    [followups]                    # optional: `flowdrive synth-followups` flags for the
+    groups_per_log = 1             # two-stage split of a table with `two_stage_split`
 
 A table row `{ run = "tiny" }` is trained from manifests/experiments/tiny.toml (or its `config`);
-a row `{ run = "human", agent = "human" }` is a baseline agent, evaluated only.
+a row `{ run = "human", agent = "human" }` is a baseline agent, evaluated only. A table with
+`two_stage_split = "navhard"` also has its rows scored two-stage: the plan renders the follow-up
+scenes (`synth-followups`), caches that split and predicts / evaluates every row's runs on it.
 """
 
 from __future__ import annotations
@@ -63,6 +67,9 @@ class Plan:
     tables: tuple[str, ...] = ()
     report: str | None = None
     stage_workers: int = 1  # worker processes inside one stage (cache, fields, evaluate)
+    two_stage_split: str | None = None  # navhard-like split the two-stage rows are scored on
+    two_stage_runs: frozenset[str] = frozenset()  # base runs / agents of those rows
+    followups: dict[str, Any] = field(default_factory=dict)  # synth-followups flags
 
     def sweep_runs(self) -> list[tuple[dict[str, float], str]]:
         """(point, base run) per sweep point; a point identical to a table row (same config,
@@ -110,6 +117,16 @@ def rows_to_runs(tables: dict[str, Any], names: list[str]) -> tuple[list[Learned
     return list(runs.values()), list(agents)
 
 
+def two_stage_rows(tables: dict[str, Any], names: list[str]) -> tuple[str | None, frozenset[str]]:
+    """The two-stage split of the chosen tables (one at most) and the runs of their rows."""
+    splits = {tables[n]["two_stage_split"] for n in names if "two_stage_split" in tables[n]}
+    if len(splits) > 1:
+        raise ConfigError(f"tables {names} name different two-stage splits {sorted(splits)}")
+    runs = frozenset(row["run"] for n in names if "two_stage_split" in tables[n]
+                     for row in tables[n].get("rows", []))  # fmt: skip
+    return (splits.pop() if splits else None), runs
+
+
 def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.toml") -> Plan:
     try:
         raw = tomllib.loads(path.read_text())
@@ -124,6 +141,7 @@ def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.tom
     if unknown:
         raise ConfigError(f"{path}: unknown [plan] keys {sorted(unknown)}")
     runs, agents = rows_to_runs(tables, list(spec.get("tables", [])))
+    two_stage_split, two_stage_runs = two_stage_rows(tables, list(spec.get("tables", [])))
     sweep = None
     if "sweep" in raw:
         sw = dict(raw["sweep"])
@@ -138,6 +156,8 @@ def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.tom
         world=raw.get("world"), anchors_k=int(spec.get("anchors_k", 20)), runs=tuple(runs),
         agents=tuple(agents), sweep=sweep, tables=tuple(spec.get("tables", [])),
         report=spec.get("report"), stage_workers=int(spec.get("stage_workers", 1)),
+        two_stage_split=two_stage_split, two_stage_runs=two_stage_runs,
+        followups=dict(raw.get("followups", {})),
     )  # fmt: skip
 
 

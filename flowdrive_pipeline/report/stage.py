@@ -24,7 +24,7 @@ from flowdrive_pipeline.report.tables import (
     default_seeds,
     load_table_specs,
 )
-from flowdrive_pipeline.report.two_stage import TWO_STAGE_SPLIT, write_two_stage_table
+from flowdrive_pipeline.report.two_stage import write_two_stage_table
 from flowdrive_pipeline.workspace import Workspace
 
 SWEEP_COLUMNS = {"sigma": "σ", "eta": "η", "k_lat": "k_lat", "k_lon": "k_lon"}
@@ -88,10 +88,13 @@ def run_report(
             spec, points = sweep_spec(spec, ws, sweep or "sweep")
         markdowns.append(write_table(spec, ws, out_dir, seeds, points))
         print(markdowns[-1])
-    if "main" in chosen:  # w13: the methods of Table 1, two-stage (navhard) beside one-stage
-        main = specs["main"]
-        runs = [(row.runs(seeds)[0], row.label) for row in main.rows]
-        extra = write_two_stage_table(ws, out_dir, runs, main.split, TWO_STAGE_SPLIT)
+    for table in chosen:  # two-stage (navhard) EPDMS beside the one-stage one, per method
+        spec = specs[table]
+        if spec.two_stage_split is None:
+            continue
+        runs = [(row.runs(seeds)[0], row.label) for row in spec.rows]
+        extra = write_two_stage_table(ws, out_dir, spec.name, runs, spec.split,
+                                      spec.two_stage_split)  # fmt: skip
         if extra:
             markdowns.append(extra)
             print(extra)

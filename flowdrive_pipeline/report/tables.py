@@ -53,6 +53,7 @@ class TableSpec:
     extra_columns: tuple[str, ...] = ()
     reference: str | None = None  # run of the row the others are compared with
     source: str = "eval"  # score source (report/sources.py)
+    two_stage_split: str | None = None  # rows also scored two-stage on this split (navhard)
 
 
 @dataclass
@@ -91,7 +92,8 @@ def load_table_specs(path: Path = EXPERIMENTS_DIR / "tables.toml") -> dict[str, 
         rows = tuple(_row(row, extra) for row in table.get("rows", []))
         specs[name] = TableSpec(name, table.get("title", name), table.get("split", "navtest"),
                                 rows, extra, table.get("reference"),
-                                table.get("source", "eval"))  # fmt: skip
+                                table.get("source", "eval"),
+                                table.get("two_stage_split"))  # fmt: skip
     return specs
 
 

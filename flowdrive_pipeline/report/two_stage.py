@@ -14,6 +14,7 @@ report/stats.py's `mean_ci` (`scipy.stats.bootstrap`, 95 %; DESIGN.md "Statistic
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -21,8 +22,6 @@ import pyarrow.parquet as pq
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.report.stats import mean_ci
 from flowdrive_pipeline.workspace import Workspace
-
-TWO_STAGE_SPLIT = "navhard"  # synth-followups' default split name
 
 
 @dataclass(frozen=True)
@@ -112,14 +111,20 @@ def to_markdown(rows: list[MethodRow], one_split: str, two_split: str) -> str:
 
 
 def write_two_stage_table(
-    workspace: Workspace, out_dir, runs: list[tuple[str, str]], one_split: str, two_split: str
+    workspace: Workspace,
+    out_dir: Path,
+    table: str,
+    runs: list[tuple[str, str]],
+    one_split: str,
+    two_split: str,
 ) -> str | None:
-    """`two_stage.md` / `.csv` under the report folder when any run has a two-stage evaluation."""
+    """`<table>_two_stage.md` / `.csv` under the report folder when any run has a two-stage
+    evaluation."""
     rows = two_stage_rows(workspace, runs, one_split, two_split)
     if not any(r.two_stage for r in rows):
         return None
     markdown = to_markdown(rows, one_split, two_split)
-    atomic.write_text(out_dir / "two_stage.md", markdown)
+    atomic.write_text(out_dir / f"{table}_two_stage.md", markdown)
     csv = [
         "method,one_stage,one_low,one_high,two_stage,two_low,two_high,stage_one,stage_two,groups"
     ]
@@ -131,5 +136,5 @@ def write_two_stage_table(
         values = [one.mean, one.low, one.high, c.mean, c.low, c.high,
                   two["stage_one"].mean, two["stage_two"].mean]  # fmt: skip
         csv.append(",".join([r.label, *(f"{v:.6f}" for v in values), str(c.count)]))
-    atomic.write_text(out_dir / "two_stage.csv", "\n".join(csv) + "\n")
+    atomic.write_text(out_dir / f"{table}_two_stage.csv", "\n".join(csv) + "\n")
     return markdown

@@ -35,16 +35,36 @@ def test_paper_plan_expands_tables_rows_seeds_and_sweep(tmp_path: Path) -> None:
     assert plan.seeds == (0, 1) and "human" in plan.agents
     steps = expand(plan, Workspace.at(tmp_path))
     ids = [s.id for s in steps]
-    assert len(ids) == len(set(ids)) and ids[0] == "synth:world"
+    assert len(ids) == len(set(ids)) and ids[:2] == ["synth:world", "curate:world"]
     trains = [i for i in ids if i.startswith("train:")]
     # 7 learned table rows + sweep points σ 20, 40 (σ 10 is the `tiny` row itself), x 2 seeds
     assert len(trains) == (7 + 2) * 2
     assert "train:tiny-s1" in trains and "train:sweep-s10-e1-klat1-klon10-s0" not in trains
     points = sweep_points(plan)
     assert [p["run"] for p in points][0] == "tiny" and points[1]["runs"][1].endswith("-s1")
-    assert sum(i.startswith("evaluate:") for i in ids) == len(trains) + 2  # + the two agents
+    one_stage = [i for i in ids if i.startswith("evaluate:") and i.endswith("/navtest")]
+    assert len(one_stage) == len(trains) + 3  # + human, PDM-Closed, constant velocity
     fields = [s for s in steps if s.stage == "fields"]
     assert len(fields) == 3 * 2  # three σ, both splits, shared by every run that needs them
+
+
+def test_a_two_stage_table_scores_its_rows_on_the_follow_up_split(tmp_path: Path) -> None:
+    """tables.toml's main table has `two_stage_split = "navhard"`: the plan renders the
+    follow-ups from the curated navtest, caches them and scores every main-table row (and no
+    other run) on them."""
+    plan = plan_from_toml(EXPERIMENTS_DIR / "paper-cpu.toml")
+    steps = {s.id: s for s in expand(plan, Workspace.at(tmp_path))}
+    followups = steps["synth-followups:navhard"]
+    assert followups.deps == ("curate:world",)
+    assert followups.action.kwargs["source_split"] == "navtest"
+    assert steps["cache:navhard"].deps == ("synth-followups:navhard",)
+    two_stage = sorted(i for i in steps if i.startswith("evaluate:") and i.endswith("/navhard"))
+    agents = ["constant-velocity", "human", "pdm-closed"]
+    learned = [f"{r}-s{s}" for r in ("ego-mlp", "tiny", "tiny-diffusiondrive", "transfuser")
+               for s in (0, 1)]  # fmt: skip
+    assert two_stage == sorted(f"evaluate:{r}/navhard" for r in agents + learned)
+    assert steps["predict:tiny-s1/navhard"].deps == ("train:tiny-s1", "cache:navhard")
+    assert not any(i.startswith("evaluate:tiny-no-flow") and i.endswith("/navhard") for i in steps)
 
 
 def test_demo_plan_is_small(tmp_path: Path) -> None:

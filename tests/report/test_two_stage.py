@@ -46,5 +46,5 @@ def test_table_puts_two_stage_beside_one_stage_for_every_evaluated_method(tmp_pa
     assert rows[0].two_stage["combined"].mean == np.mean([0.85, 0.9])  # NaN group left out
     markdown = to_markdown(rows, "navtest", "navhard")
     assert "| Human agent | 95.0 [" in markdown and "| 2 |" in markdown
-    assert write_two_stage_table(ws, tmp_path / "report", runs, "navtest", "navhard")
-    assert (tmp_path / "report" / "two_stage.csv").read_text().count("\n") == 3
+    assert write_two_stage_table(ws, tmp_path / "report", "main", runs, "navtest", "navhard")
+    assert (tmp_path / "report" / "main_two_stage.csv").read_text().count("\n") == 3
