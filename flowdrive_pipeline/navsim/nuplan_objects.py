@@ -245,7 +245,9 @@ def detections_tracks(
     from (x, y, heading) and (l, w, h), Agent for AGENT_TYPES else StaticObject."""
     objects: list[Agent | StaticObject] = []
     for k, name in enumerate(names):
-        kind = TYPE_OF_NAME[name]
+        kind = TYPE_OF_NAME.get(name)
+        if kind is None:
+            raise ValueError(f"annotation name {name!r} has no nuPlan TrackedObjectType")
         x, y, _, length, width, height, heading = (float(v) for v in boxes[k])
         box = OrientedBox(StateSE2(x, y, _wrap(heading)), length, width, height)
         meta = SceneObjectMetadata(int(timestamp_us), str(instance_tokens[k]), None,

@@ -53,6 +53,10 @@ def test_extended_lists_hold_the_frames_after_the_window() -> None:
         assert [x.timestamp for x in light.traffic_lights] == [t_us, t_us]
     with pytest.raises(ValueError, match="need 4 \\+ 8"):
         scene_pickle(osf.scene_frames(11), 4, 8, (), None, "a" * 16)
+    frames = osf.scene_frames(13)
+    frames[12]["anns"]["gt_names"][0] = "tram"
+    with pytest.raises(ValueError, match="'tram' has no nuPlan"):
+        scene_pickle(frames, 4, 8, (), None, "a" * 16)
 
 
 def test_opcodes_name_nuplans_classes_and_numpy_1_only() -> None:
