@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # `make demo`: the whole pipeline on a fresh synthetic NAVSIM-format world, ending in the report.
-#   synth -> curate -> `flowdrive run manifests/experiments/demo.toml`: cache (navtrain, navtest) -> anchors
-#   -> fields (σ 10 and 20) -> baselines -> train ego MLP, FlowDrive, its all-off variant and the
-#   σ = 20 point -> predict -> evaluate -> report (tables with 95 % CIs, figures)
+#   synth -> curate -> `flowdrive run manifests/experiments/demo.toml`: navhard follow-ups -> cache
+#   (navtrain, navtest, navhard) -> anchors -> fields (σ 10 and 20) -> baselines (human, PDM-Closed,
+#   constant velocity) -> train ego MLP, FlowDrive, its all-off variant and the σ = 20 point ->
+#   predict -> evaluate (one-stage navtest, two-stage navhard) -> report (95 % CIs, figures)
 # Every step is skipped when its record says it is current, so a rerun is cheap and a killed demo
-# resumes. Size knobs (environment): DEMO_LOGS, DEMO_FRAMES, DEMO_EPOCHS, DEMO_WORKERS.
+# resumes. Size knobs (environment): DEMO_LOGS, DEMO_FRAMES, DEMO_TEST_FRACTION, DEMO_EPOCHS,
+# DEMO_WORKERS.
 set -euo pipefail
 WS=${1:-data}
 LOGS=${DEMO_LOGS:-28}
 FRAMES=${DEMO_FRAMES:-60}
+TEST_FRACTION=${DEMO_TEST_FRACTION:-0.2}
 EPOCHS=${DEMO_EPOCHS:-}
 WORKERS=${DEMO_WORKERS:-2}
 FD=${FLOWDRIVE:-.venv/bin/flowdrive}
@@ -19,7 +22,8 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # one thread per worker: 2 workers
 step() { printf '\n== %s\n' "$*"; }
 
 step "synthetic world: $LOGS logs x $FRAMES frames"
-$FD synth -w "$WS" --logs "$LOGS" --frames-per-log "$FRAMES" --seed 0 --preview 2
+$FD synth -w "$WS" --logs "$LOGS" --frames-per-log "$FRAMES" --test-fraction "$TEST_FRACTION" \
+    --seed 0 --preview 2 --workers "$WORKERS"
 step "curate navtrain / navtest (drop scenes constant velocity solves or the human fails)"
 $FD curate -w "$WS" --workers "$WORKERS"
 step "experiment plan manifests/experiments/demo.toml (status, then run)"

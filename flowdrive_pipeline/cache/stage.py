@@ -31,10 +31,11 @@ from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, read_manifest, stable_hash
 from flowdrive_pipeline.metric_cache import METRIC_CACHE_VERSION
 from flowdrive_pipeline.metric_cache.pdm_closed import REFERENCES
+from flowdrive_pipeline.navsim.fingerprint import file_stat, inputs_fingerprint
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
-from flowdrive_pipeline.workspace import TWO_STAGE_SUFFIX, Workspace
+from flowdrive_pipeline.workspace import Workspace
 
 # Entries of the cache folder this stage owns (deleted when the work starts afresh).
 SENSOR_STAMPS = "sensors.json"  # row -> stamp of the sensor files its sample was built from
@@ -74,36 +75,6 @@ class CacheResult:
     failures: dict[str, str] = field(default_factory=dict)
 
 
-def _stat(path: Path) -> list[int | str]:
-    if not path.exists():
-        return [str(path.name), "missing"]
-    st = path.stat()
-    return [str(path.name), st.st_size, st.st_mtime_ns]
-
-
-def inputs_fingerprint(workspace: Workspace, scenes: list[Scene]) -> dict[str, str]:
-    """Tokens in row order plus size/mtime of the log pickles and map files they come from.
-
-    Sensor blobs are not hashed (hundreds of GB on real data); they are immutable in NAVSIM.
-    """
-    logs = sorted({(s.data_split, s.log_name) for s in scenes})
-    log_stats = [_stat(workspace.logs_dir(split) / f"{log}.pkl") for split, log in logs]
-    maps = sorted({s.map_name for s in scenes})
-    map_files = [p for m in maps for p in sorted((workspace.raw_maps / m).glob("*/map.gpkg"))]
-    map_stats = [_stat(p) for p in map_files]
-    inputs = {
-        "scenes": stable_hash([s.token for s in scenes]),
-        "logs": stable_hash(log_stats),
-        "maps": stable_hash(map_stats),
-    }
-    synthetic = [s for s in scenes if s.data_split.endswith(TWO_STAGE_SUFFIX)]
-    if synthetic:  # two-stage follow-ups live in one pickle each, not in a log
-        pickles = [workspace.synthetic_scenes_dir(s.data_split) / f"{s.token}.pkl"
-                   for s in synthetic]  # fmt: skip
-        inputs["synthetic_scenes"] = stable_hash([_stat(p) for p in pickles])
-    return inputs
-
-
 def sensor_stamp(workspace: Workspace, scene: Scene) -> str:
     """Hash of the size/mtime of the current frame's camera and LiDAR files (what
     `build_features` reads): a replaced or repaired sensor file changes it."""
@@ -111,7 +82,7 @@ def sensor_stamp(workspace: Workspace, scene: Scene) -> str:
     frame = scene.current
     paths = [frame.cameras[c].data_path for c in CAMERAS if c in frame.cameras]
     paths += [frame.lidar_path] if frame.lidar_path is not None else []
-    return stable_hash([_stat(blobs / p) for p in paths], 16)
+    return stable_hash([file_stat(blobs / p) for p in paths], 16)
 
 
 def invalidate_changed(store: CacheStore, folder: Path, stamps: list[str]) -> int:

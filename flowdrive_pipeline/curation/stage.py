@@ -19,7 +19,6 @@ Skipped when `raw/curation/manifest.json` was made from the same world and param
 
 from __future__ import annotations
 
-import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -181,7 +180,6 @@ def curate_split(workspace: Workspace, name: str, source_name: str,
                  config: CurateConfig) -> CurationResult:
     """Metric cache (no sensors), scores, rules, the curated manifest of one split."""
     source = uncurated_split(workspace, source_name)
-    shutil.rmtree(workspace.metric_cache_dir(source_name), ignore_errors=True)
     build_split_metric_cache(workspace, source_name, config.backend, config.workers or None,
                              max_failure_rate=config.max_failure_rate)
     rows = scene_rows(workspace, source, config)

@@ -1,16 +1,23 @@
 """Build a split's metric cache straight from the raw layout (no sensor features).
 
 `flowdrive cache` builds the metric cache together with the features; this path lets
-`flowdrive evaluate --build-metric-cache` score a split whose features are not needed (or not
-cacheable, e.g. a world synthesised without cameras). Work item = one log's scenes.
+`flowdrive evaluate --build-metric-cache` (and `flowdrive curate`) score a split whose features
+are not needed (or not cacheable, e.g. a world synthesised without cameras). Work item = one
+log's scenes. The result carries its own manifest (`cache/<split>/metric/manifest.json`: the
+split's tokens, log and map files, the PDM-Closed reference and METRIC_CACHE_VERSION), so a
+changed world or reference is rebuilt instead of silently reused.
 """
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
+from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
+from flowdrive_pipeline.metric_cache import METRIC_CACHE_VERSION
 from flowdrive_pipeline.metric_cache.builder import build_metric_cache
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+from flowdrive_pipeline.navsim.fingerprint import inputs_fingerprint
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.parallel import check_failure_rate, run_items
 from flowdrive_pipeline.workspace import Workspace
@@ -32,6 +39,26 @@ class BuildLog:
         ]
 
 
+def expected_manifest(workspace: Workspace, scenes: list[Scene], reference: str) -> Manifest:
+    return Manifest(stage="metric-cache", params={"reference": reference},
+                    inputs=inputs_fingerprint(workspace, scenes),
+                    builder_version=METRIC_CACHE_VERSION)  # fmt: skip
+
+
+def needs_building(workspace: Workspace, split: str, reference: str = "navsim") -> bool:
+    """No metric cache yet, or a metric-only one made from other inputs. A metric cache that
+    `flowdrive cache` made (no manifest of its own) is that stage's to keep current."""
+    from flowdrive_pipeline.navsim.splits import load_scenes
+
+    folder = workspace.metric_cache_dir(split)
+    if not MetricCacheStore(folder).tokens():
+        return True
+    if read_manifest(folder) is None:
+        return False
+    scenes = load_scenes(workspace, split, progress=False)
+    return not is_up_to_date(folder, expected_manifest(workspace, scenes, reference))
+
+
 def build_split_metric_cache(
     workspace: Workspace,
     split: str,
@@ -40,13 +67,17 @@ def build_split_metric_cache(
     max_failure_rate: float = 0.1,
     reference: str = "navsim",
 ) -> int:
-    """Write `cache/<split>/metric/` for every scene of the split; returns the number cached."""
+    """Write `cache/<split>/metric/` afresh for every scene of the split, then its manifest;
+    returns the number cached."""
     from flowdrive_pipeline.navsim.splits import load_scenes
 
+    scenes = load_scenes(workspace, split, progress=False)
     by_log: dict[str, list[Scene]] = {}
-    for scene in load_scenes(workspace, split, progress=False):
+    for scene in scenes:
         by_log.setdefault(scene.log_name, []).append(scene)
-    store = MetricCacheStore(workspace.metric_cache_dir(split))
+    folder = workspace.metric_cache_dir(split)
+    shutil.rmtree(folder, ignore_errors=True)  # shards of an older world never mix in
+    store = MetricCacheStore(folder)
     done, failures = 0, {}
     items = list(by_log.values())
     for outcome in run_items(
@@ -61,5 +92,8 @@ def build_split_metric_cache(
             done += len(outcome.value)
         else:
             failures.update({s.token: outcome.error for s in outcome.item})
-    check_failure_rate("metric cache", failures, sum(len(v) for v in items), max_failure_rate)
+    check_failure_rate("metric cache", failures, len(scenes), max_failure_rate)
+    manifest = expected_manifest(workspace, scenes, reference)
+    manifest.counts, manifest.failures = {"scenes": done}, failures
+    manifest.write(folder)
     return done

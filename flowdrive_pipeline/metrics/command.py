@@ -19,7 +19,8 @@ from flowdrive_pipeline.cli_common import WorkspaceOption, runner_options, stage
 from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.errors import ConfigError, StageFailed
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
-from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
+from flowdrive_pipeline.metric_cache.pdm_closed import REFERENCES
+from flowdrive_pipeline.metric_cache.split import build_split_metric_cache, needs_building
 from flowdrive_pipeline.metrics.agents import write_agent_predictions
 from flowdrive_pipeline.metrics.stage import EvaluateConfig, results_location, run_evaluate
 from flowdrive_pipeline.metrics.submetrics import METRICS
@@ -72,9 +73,15 @@ def evaluate(
         bool,
         typer.Option(
             "--build-metric-cache",
-            help="If the split has no metric cache yet, build it from raw/ first (no features).",
+            help="If the split has no metric cache yet (or a stale metric-only one), build it "
+            "from raw/ first (no features).",
         ),
     ] = False,
+    reference: Annotated[
+        str | None,
+        typer.Option(help="With --build-metric-cache: the PDM-Closed reference, navsim (its "
+                          "own, default) or ours (a deviation)."),
+    ] = None,
     human_filter: HumanFilter = None,
     out: Annotated[
         Path | None,
@@ -88,8 +95,11 @@ def evaluate(
     """EPDMS per token (9 sub-metrics) -> eval/<split>.parquet, .csv, _summary.json."""
     ws = Workspace.at(workspace)
     config = config_from_flags(EvaluateConfig, "evaluate", locals())
-    if build_metric_cache and not MetricCacheStore(ws.metric_cache_dir(split)).tokens():
-        count = build_split_metric_cache(ws, split, config.backend, config.workers or None)
+    if reference is not None and reference not in REFERENCES:
+        raise ConfigError(f"--reference {reference!r}: choose one of {', '.join(REFERENCES)}")
+    if build_metric_cache and needs_building(ws, split, reference or "navsim"):
+        count = build_split_metric_cache(ws, split, config.backend, config.workers or None,
+                                         reference=reference or "navsim")  # fmt: skip
         typer.echo(f"metric cache {split}: {count} scenes -> {ws.metric_cache_dir(split)}")
     path = resolve_predictions(ws, split, predictions, run, agent)
     eval_dir, base = results_location(ws.root, split, path, out)
