@@ -7,6 +7,7 @@ fields and anchors) is up to date and not trained again, unless `--resume` asks 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 from pathlib import Path
@@ -15,6 +16,7 @@ from typing import Any
 import torch
 
 from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import Manifest, manifest_fingerprint, read_manifest, stable_hash
 from flowdrive_pipeline.model import needs_anchors, needs_fields
 from flowdrive_pipeline.train.config import ExperimentConfig
@@ -86,7 +88,17 @@ def fit_flow_config(config: ExperimentConfig, train: Any) -> None:
 
 
 def run_train(config: ExperimentConfig, ws: Workspace, run: str, resume: bool) -> TrainResult:
-    """Train `config` as run `run` (skipped when up to date); rank 0 writes the manifest."""
+    """Train `config` as run `run` (skipped when up to date); rank 0 writes the manifest.
+
+    Rank 0 holds the run folder's lock throughout, so a second `flowdrive train --run R` (or a
+    plan step) started meanwhile fails at once (StoreLocked) instead of interleaving
+    checkpoints; the other ranks of the same job write nothing there."""
+    rank0 = int(os.environ.get("RANK", "0")) == 0
+    with store_lock(ws.run_dir(run), f"train {run}") if rank0 else contextlib.nullcontext():
+        return _train(config, ws, run, resume)
+
+
+def _train(config: ExperimentConfig, ws: Workspace, run: str, resume: bool) -> TrainResult:
     from flowdrive_pipeline.train.loop import run_training
 
     run_dir = ws.run_dir(run)
