@@ -55,7 +55,7 @@ SIGMA_UNITS = ("bev_px", "m", "cells")
 # agents, route path, normalisation): fields folders of another version are rebuilt. Then run
 # scripts/regen_golden.py (tests/golden/ holds a scene's fields of this version).
 # fields-2: sigma_unit "bev_px"; default risk target (sigma 10 px, scale 1, x -8..56 m at 0.5 m).
-FIELDS_VERSION = "fields-2"
+FIELDS_VERSION = "fields-3"  # 3: route centreline from navsim's starting lane
 
 
 @dataclass(frozen=True)

@@ -11,14 +11,14 @@ PDM-Closed's search on them.
 from __future__ import annotations
 
 import numpy as np
+import shapely
 
-from flowdrive_pipeline.geometry import normalize_angle
-from flowdrive_pipeline.navsim.map_api import MapAPI
+from flowdrive_pipeline.geometry import ego_corners, normalize_angle, rear_axle_to_center
+from flowdrive_pipeline.navsim.map_api import LANE_CONNECTOR_POLYGONS, LANES, MapAPI
 from flowdrive_pipeline.navsim.route import baseline_coordinates, lane_successors
 from flowdrive_pipeline.navsim.route import route_lane_ids as shared_route_lane_ids
 
 SEARCH_DEPTH = 30  # roadblocks (abstract_pdm_planner.py)
-HEADING_TOLERANCE = np.pi / 4
 
 
 def route_lane_ids(map_api: MapAPI, roadblock_ids: tuple[int, ...]) -> np.ndarray:
@@ -50,23 +50,55 @@ def _successors(map_api: MapAPI, on_route: set[int]) -> dict[int, list[int]]:
     return {i: [s for s in successors.get(i, ()) if s in on_route] for i in on_route}
 
 
-def starting_lane(
-    baselines: dict[int, np.ndarray], lane_ids: np.ndarray, pose: np.ndarray
-) -> int | None:
-    """The on-route lane whose baseline vertex is nearest the ego with a heading within pi/4
-    (navsim compares the ego with baseline vertices)."""
-    best, best_d = None, np.inf
-    for lane in lane_ids:
-        pts = baselines.get(int(lane))
-        if pts is None or len(pts) < 2:
-            continue
-        d = np.linalg.norm(pts - pose[:2], axis=1)
-        i = int(np.argmin(d))
-        j = min(i, len(pts) - 2)
-        heading = np.arctan2(*(pts[j + 1] - pts[j])[::-1])
-        penalty = 0.0 if abs(normalize_angle(heading - pose[2])) <= HEADING_TOLERANCE else 1e3
-        if d[i] + penalty < best_d:
-            best, best_d = int(lane), d[i] + penalty
+def _lane_polygons(map_api: MapAPI) -> dict[int, shapely.Geometry]:
+    """lane / connector id -> its polygon (the map layers PDM's drivable map is built from)."""
+
+    def build(api: MapAPI) -> dict[int, shapely.Geometry]:
+        lanes = api.layer(LANES)
+        connectors = api.layer(LANE_CONNECTOR_POLYGONS)
+        out = {int(f): g for f, g in zip(lanes.fid, lanes.geometry, strict=True)}
+        if len(connectors):
+            ids = connectors.id_column("lane_connector_fid")
+            out.update({int(f): g for f, g in zip(ids, connectors.geometry, strict=True)})
+        return out
+
+    return map_api.derived("metric_cache.route.lane_polygons", build)
+
+
+def _heading_error(points: np.ndarray, pose: np.ndarray) -> float:
+    """|heading of the baseline at its vertex nearest the rear axle - ego heading|; a vertex's
+    heading is that of the segment leaving it (the last vertex: the segment reaching it)."""
+    i = int(np.argmin(np.linalg.norm(points - pose[:2], axis=1)))
+    j = min(i, len(points) - 2)
+    heading = np.arctan2(*(points[j + 1] - points[j])[::-1])
+    return abs(float(normalize_angle(heading - pose[2])))
+
+
+def starting_lane(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray) -> int | None:
+    """navsim abstract_pdm_planner.py::_get_starting_lane for the rear-axle pose (3,).
+
+    1. The on-route lanes / connectors whose polygon intersects the rear-axle point, the one
+       with the smallest heading error (`_get_intersecting_lanes`; no tolerance).
+    2. Else the first on-route lane whose polygon contains the ego's box centre, else the one
+       whose polygon is nearest the ego footprint.
+    navsim breaks ties by its occupancy map's query order (1) and its route-dict order (2);
+    here ids are tried in ascending order, which only matters for exact ties.
+    """
+    baselines, polygons = _baselines(map_api), _lane_polygons(map_api)
+    lanes = [int(i) for i in lane_ids if int(i) in polygons and len(baselines.get(int(i), ())) > 1]
+    rear_axle = shapely.Point(pose[:2])
+    hit = [i for i in lanes if polygons[i].intersects(rear_axle)]
+    if hit:
+        return min(hit, key=lambda i: _heading_error(baselines[i], pose))
+    centre = shapely.Point(rear_axle_to_center(np.asarray(pose, np.float64))[:2])
+    footprint = shapely.Polygon(ego_corners(np.asarray(pose, np.float64)))
+    best, best_distance = None, np.inf
+    for lane in lanes:
+        if polygons[lane].contains(centre):
+            return lane
+        distance = polygons[lane].distance(footprint)
+        if distance < best_distance:
+            best, best_distance = lane, distance
     return best
 
 
@@ -74,7 +106,7 @@ def route_lane_sequence(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray)
     """The lanes / connectors of the centreline, in driving order: the longest successor chain
     over on-route lanes from the starting lane (depth-limited). Empty without a start."""
     baselines = _baselines(map_api)
-    start = starting_lane(baselines, lane_ids, pose)
+    start = starting_lane(map_api, lane_ids, pose)
     if start is None:
         return []
     graph = _successors(map_api, {int(i) for i in lane_ids})
