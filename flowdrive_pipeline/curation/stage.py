@@ -32,9 +32,11 @@ from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.curation.measures import SplitMeasures, measure_split, read_tags
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, manifest_fingerprint
+from flowdrive_pipeline.metric_cache import METRIC_CACHE_VERSION
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache
 from flowdrive_pipeline.metrics.agents import write_agent_predictions
+from flowdrive_pipeline.metrics.epdms import SCORER_VERSION
 from flowdrive_pipeline.metrics.stage import EvaluateConfig, score_predictions
 from flowdrive_pipeline.metrics.submetrics import METRICS
 from flowdrive_pipeline.navsim.splits import (
@@ -83,7 +85,9 @@ def expected_manifest(workspace: Workspace, config: CurateConfig) -> Manifest:
     params = {k: v for k, v in as_params(config).items() if k in ("cv_threshold",
                                                                    "human_threshold")}
     inputs = {"world": manifest_fingerprint(workspace.raw)}
-    return Manifest(STAGE, params, inputs=inputs, builder_version=BUILDER_VERSION)
+    # the scores the rules read come from the metric cache and the scorer: their versions too
+    version = f"{BUILDER_VERSION}+{METRIC_CACHE_VERSION}+{SCORER_VERSION}"
+    return Manifest(STAGE, params, inputs=inputs, builder_version=version)
 
 
 def agent_rows(workspace: Workspace, split: str, agent: str, config: CurateConfig,
