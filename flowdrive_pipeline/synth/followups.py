@@ -43,7 +43,7 @@ from flowdrive_pipeline.parallel import check_failure_rate, run_items
 from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.generate import LogJob, write_sensors
 from flowdrive_pipeline.synth.logs import annotations, camera_entries, log_frames
-from flowdrive_pipeline.synth.rigs import default_camera_rigs
+from flowdrive_pipeline.synth.rigs import rendered_camera_rigs
 from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs
 from flowdrive_pipeline.synth.synthetic_pickles import scene_pickle
 from flowdrive_pipeline.synth.town import build_network
@@ -146,7 +146,7 @@ def _retoken(
     reuse a cache), times after the group's now frame, and sensor paths (history frames only)
     under the synthetic sensor folder."""
     log = job.ident.log_name
-    rigs = default_camera_rigs(job.width, job.height)
+    rigs = rendered_camera_rigs(job.width, job.height, tuple(job.cameras))
     lateral, speed = perturbation
     tokens = [synthetic_token(log, group.now_token, lateral, speed, j) for j in range(len(frames))]
     for j, frame in enumerate(frames):
@@ -175,7 +175,7 @@ def write_branch(
     workspace = Workspace.at(job.log.root)
     network = build_network(job.log.ident.map_location)
     record = record_world(world, network, fork_step, BRANCH_FRAMES, WorldParams().tail_s)
-    rigs = default_camera_rigs(job.log.width, job.log.height)
+    rigs = rendered_camera_rigs(job.log.width, job.log.height, tuple(job.log.cameras))
     frames = log_frames(record, network, job.log.ident, rigs)
     _retoken(frames, record, job.log, group, job.perturbations[branch])
     sensor_job = dataclasses.replace(job.log, data_split=SYNTHETIC_NAME)

@@ -16,7 +16,7 @@ from flowdrive_pipeline.navsim.sensors import write_camera, write_pcd
 from flowdrive_pipeline.navsim.splits import SplitSpec, workspace_split_path, write_split
 from flowdrive_pipeline.synth.logs import LogIdentity, log_frames
 from flowdrive_pipeline.synth.map_layers import LOCATION_EPSG
-from flowdrive_pipeline.synth.rigs import default_camera_rigs
+from flowdrive_pipeline.synth.rigs import default_camera_rigs, rendered_camera_rigs
 from flowdrive_pipeline.synth.roads import MAP_VERSION
 from flowdrive_pipeline.synth.scenarios import ScenarioRates
 from flowdrive_pipeline.synth.signals import SignalHead, signal_boxes, signal_heads
@@ -114,7 +114,8 @@ def generate_log(job: LogJob) -> dict[str, Any]:
         }
     record = simulate_job(job)
     network = build_network(job.ident.map_location)
-    frames = log_frames(record, network, job.ident, default_camera_rigs(job.width, job.height))
+    frames = log_frames(record, network, job.ident,
+                        rendered_camera_rigs(job.width, job.height, tuple(job.cameras)))
     write_sensors(job, record, frames)
     write_log(path, frames)
     return {

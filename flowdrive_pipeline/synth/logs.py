@@ -95,6 +95,9 @@ def annotations(snapshot: Any, pose: np.ndarray, frame_token: str, log_name: str
 
 
 def camera_entries(log_name: str, frame_token: str, rigs: dict[str, CameraRig]) -> dict[str, Any]:
+    """All 8 camera keys (navsim's `Cameras.from_camera_dict` indexes each one); a camera
+    without a rig is not rendered and gets `{}`, as navsim writes for a camera without an
+    image, so every `data_path` a frame lists has its JPEG."""
     return {
         name: {
             "data_path": f"{log_name}/{name}/{frame_token}.jpg",
@@ -103,6 +106,8 @@ def camera_entries(log_name: str, frame_token: str, rigs: dict[str, CameraRig]) 
             "cam_intrinsic": rigs[name].intrinsic.copy(),
             "distortion": rigs[name].distortion.copy(),
         }
+        if name in rigs
+        else {}
         for name in CAMERA_NAMES
     }
 

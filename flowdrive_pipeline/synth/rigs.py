@@ -93,6 +93,12 @@ def pinhole_intrinsic(width: int, height: int) -> np.ndarray:
     return np.array([[fx, 0.0, width / 2.0], [0.0, fy, height / 2.0], [0.0, 0.0, 1.0]])
 
 
+def rendered_camera_rigs(width: int, height: int, cameras: tuple[str, ...]) -> dict[str, CameraRig]:
+    """The rigs of the cameras a world renders (the others are listed in a frame as `{}`)."""
+    rigs = default_camera_rigs(width, height)
+    return {name: rig for name, rig in rigs.items() if name in cameras}
+
+
 def default_camera_rigs(width: int, height: int) -> dict[str, CameraRig]:
     """All 8 NAVSIM cameras at `width`×`height`, in `CAMERA_NAMES` order."""
     if width <= 0 or height <= 0:

@@ -42,7 +42,8 @@ from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
 PENDING = ".synth_pending.json"
-BUILDER_VERSION = "4"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "5"  # bump when the generated world changes for the same parameters
+# 5: cameras not rendered (--cameras subset) are listed as {} in the frames, as navsim does
 # 2: scenario director and tags; 3: string roadblock ids, `lidar_info` PCD field, clouds always
 #    written, visible signal heads, uncurated navtrain_all / navtest_all lists
 MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene

@@ -103,7 +103,11 @@ def check_frame(frame: dict, blobs: Path, sensor_names: set[str], map_ids: set[s
     assert anns["gt_velocity_3d"].shape == (n, 3)
     assert set(frame["cams"]) == set(CAMERA_NAMES)  # Cameras(...) indexes all eight
     for name, cam in frame["cams"].items():
+        if not cam:  # not rendered: navsim's empty entry, so no listed path lacks its file
+            assert name.lower() not in sensor_names
+            continue
         assert set(cam) >= CAMERA_KEYS
+        assert (blobs / cam["data_path"]).is_file()  # every camera listed has its JPEG
         assert np.asarray(cam["cam_intrinsic"]).shape == (3, 3)
         assert np.asarray(cam["sensor2lidar_rotation"]).shape == (3, 3)
         assert np.asarray(cam["sensor2lidar_translation"]).shape == (3,)
@@ -142,5 +146,8 @@ def test_camera_subset_without_lidar_loads_with_a_config_naming_those_cameras(
                          cameras="CAM_F0,CAM_B0", lidar=False, workers=1)
     run_synth(config, workspace)
     assert check_navsim_reads(workspace, {"cam_f0", "cam_b0", "lidar_pc"}) == 14
-    with pytest.raises(FileNotFoundError):  # an unrendered camera has no file
+    with pytest.raises(AssertionError):  # an unrendered camera is listed as {}: no file named
         check_navsim_reads(workspace, {"cam_l0"})
+    with open(next(workspace.logs_dir("trainval").glob("*.pkl")), "rb") as f:
+        frame = pickle.load(f)[0]
+    assert frame["cams"]["CAM_L0"] == {} and frame["cams"]["CAM_F0"]["data_path"]

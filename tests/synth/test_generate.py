@@ -213,6 +213,6 @@ def test_sensors_are_written_where_the_log_points(tmp_path) -> None:
     frame = read_log(next(workspace.logs_dir("trainval").glob("*.pkl")))[5]
     blobs = workspace.sensor_blobs_dir("trainval")
     assert read_camera(blobs / frame.cameras["CAM_F0"].data_path).shape == (36, 64, 3)
-    assert not (blobs / frame.cameras["CAM_B0"].data_path).exists()  # listed, not rendered
+    assert "CAM_B0" not in frame.cameras  # not rendered: listed as {} (no path, no file)
     points = read_pcd(blobs / frame.lidar_path)
     assert points.shape[0] == 6 and points.shape[1] > 100
