@@ -64,9 +64,9 @@ class ScenarioRates:
     """How often each scenario is set up (per minute of simulated driving)."""
 
     cut_in: float = 4.0
-    lead_brake: float = 2.0
+    lead_brake: float = 1.6
     jaywalker: float = 2.5
-    occluded_share: float = 0.7  # jaywalkers stepping out from between parked cars
+    occluded_share: float = 0.85  # jaywalkers stepping out from between parked cars
     blocked_lane: float = 1.5
     carpark_exit: float = 2.0
     left_weight: float = 4.0  # ego's left-turn connector weight (straight 2, right 1)
@@ -219,7 +219,10 @@ def _place_escort(sim: SimState, occupied: dict, neighbour: bool) -> int:
     else:
         s += EGO_FRONT + float(rng.uniform(18.0, 28.0)) + dims[0] / 2
         scale = 0.9  # a leader a little slower than the limit
-    if not 0.0 <= s <= network.segments[lane].stop_s - 60.0:
+    # a leader to brake later must still be >= 25 m before the stop line (try_lead_brake) when
+    # braking may start, else it would only lead the ego to a stop at the junction
+    room = 60.0 if neighbour else 25.0 + sim.active_from * float(fleet.v[0]) + 20.0
+    if not 0.0 <= s <= network.segments[lane].stop_s - room:
         return -1
     if not lane_free(sim, occupied, lane, s, 12.0):
         return -1

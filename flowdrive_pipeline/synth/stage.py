@@ -42,9 +42,10 @@ from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
 PENDING = ".synth_pending.json"
-BUILDER_VERSION = "4"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "5"  # bump when the generated world changes for the same parameters
 # 2: scenario director and tags; 3: string roadblock ids, `lidar_info` PCD field, clouds always
-#    written, visible signal heads, uncurated navtrain_all / navtest_all lists
+#    written, visible signal heads, uncurated navtrain_all / navtest_all lists; 5: time-gap left
+#    turns, traffic entering before red, 24 s green, the careful expert, red-light starts
 MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene
 
 
@@ -68,9 +69,9 @@ class SynthConfig:
     max_failure_rate: float = 0.0  # share of logs that may fail before the stage fails
     # interactive scenarios (synth/scenarios.py), set up per minute of driving
     cut_ins_per_min: float = 4.0
-    lead_brakes_per_min: float = 2.0
+    lead_brakes_per_min: float = 1.6
     jaywalkers_per_min: float = 2.5
-    occluded_share: float = 0.7  # jaywalkers stepping out from between parked cars
+    occluded_share: float = 0.85  # jaywalkers stepping out from between parked cars
     blockages_per_min: float = 1.5  # cone zones, broken-down and double-parked cars
     carpark_exits_per_min: float = 2.0
     left_turn_weight: float = 4.0  # ego's unprotected left turns (straight 2, right 1)
