@@ -33,7 +33,7 @@ def test_human_beats_constant_velocity_on_a_synth_world(tmp_path: Path) -> None:
         "--logs",
         "2",
         "--frames-per-log",
-        "24",
+        "40",  # 27 test scenes: with 24 frames one test log's 11 scenes can all be easy ones
         "--test-fraction",
         "0.5",
         "--no-cameras",
