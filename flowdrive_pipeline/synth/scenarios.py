@@ -65,7 +65,7 @@ class ScenarioRates:
 
     cut_in: float = 4.0
     lead_brake: float = 1.6
-    jaywalker: float = 2.5
+    jaywalker: float = 3.5
     occluded_share: float = 0.85  # jaywalkers stepping out from between parked cars
     blocked_lane: float = 1.5
     carpark_exit: float = 2.0

@@ -70,7 +70,7 @@ class SynthConfig:
     # interactive scenarios (synth/scenarios.py), set up per minute of driving
     cut_ins_per_min: float = 4.0
     lead_brakes_per_min: float = 1.6
-    jaywalkers_per_min: float = 2.5
+    jaywalkers_per_min: float = 3.5
     occluded_share: float = 0.85  # jaywalkers stepping out from between parked cars
     blockages_per_min: float = 1.5  # cone zones, broken-down and double-parked cars
     carpark_exits_per_min: float = 2.0

@@ -508,13 +508,17 @@ def may_enter(
     p: DriverParams,
     network: RoadNetwork,
     lead_speed: float = 0.0,
+    light: bool = True,
 ) -> bool:
-    """Light long enough non-red (see `DriverParams.clear_before_red`), no crossing vehicle in
-    the junction (nor an oncoming one in time, for a left turn), and room after the junction."""
+    """Light long enough non-red (see `DriverParams.clear_before_red`; unchecked when not
+    `light`), no crossing vehicle in the junction (nor an oncoming one in time, for a left
+    turn), and room after the junction."""
     v = float(fleet.v[i])
     to_red = plans[view.junction].time_to_red(view.arm, t)
     time_clear = travel_time(max(view.clear_distance, 0.0), v, p.a_max, view.connector_speed)
-    if p.clear_before_red:
+    if not light:
+        light_ok = True
+    elif p.clear_before_red:
         light_ok = to_red >= time_clear + p.clear_margin
     else:
         into_box = max(view.stop_gap, 0.0) + STOP_SETBACK
@@ -560,7 +564,33 @@ def signal_gap(
         fleet.commit_arm[i] = view.arm
         fleet.commit_conn[i] = view.connector
         return FAR
+    if not go and p.clear_before_red and keeps_going_on_green(
+        fleet, i, view, gap_after, plans, t, p, network, lead_speed, commit_distance
+    ):
+        return FAR
     return view.stop_gap if not go else FAR
+
+
+def keeps_going_on_green(
+    fleet: Fleet,
+    i: int,
+    view: JunctionView,
+    gap_after: float,
+    plans: list[SignalPlan],
+    t: float,
+    p: DriverParams,
+    network: RoadNetwork,
+    lead_speed: float,
+    commit_distance: float,
+) -> bool:
+    """A driver sees the lamp, not the time left: on green, with nothing else in the way, the
+    expert drives on until it must decide (its commit distance + 0.5 s), and stops for a light
+    about to change only from there, firmly, as drivers do at a yellow."""
+    if view.stop_gap <= commit_distance + 0.5 * float(fleet.v[i]):
+        return False
+    if plans[view.junction].state(view.arm, t) != "green":
+        return False
+    return may_enter(fleet, i, view, gap_after, plans, t, p, network, lead_speed, light=False)
 
 
 def release_commitments(fleet: Fleet, network: RoadNetwork) -> None:

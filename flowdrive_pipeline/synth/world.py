@@ -88,16 +88,22 @@ def ego_start(
     """(lane, station) of the ego: 60-140 m before a stop line that it reaches, at ~9 m/s after
     the warm-up, on green with >= 6 s to spare, so a log of 30 s sees it cross a junction
     rather than wait out a red (a junction's approach is green only ~39 % of its cycle); with
-    `red`, one it reaches on red with >= 8 s of red left, so it has to stop for the light."""
+    `red`, 60-200 m before one whose light turns red just as it arrives (within 1 s after;
+    green or yellow 3 s before) and stays red >= 8 s: it drives on, then has to stop."""
     lanes = [lane for lane in network.lanes if lane.stop_s > 150.0]
-    for _ in range(50):
+    # a red start's window is ~4 s of a 69 s cycle and may not exist in a town's plans: then
+    # the ego starts as for green
+    for attempt in range(450 if red else 50):
         lane = lanes[int(rng.integers(len(lanes)))]
-        ahead = float(rng.uniform(60.0, 140.0))
+        far = min(lane.stop_s - 5.0, 200.0) if red else 140.0  # red: a wider window
+        ahead = float(rng.uniform(60.0, far))
         arrival = params.warmup_s + ahead / 9.0
         plan = plans[lane.junction]
-        if red and plan.is_red(lane.arm, arrival) and plan.is_red(lane.arm, arrival + 8.0):
-            break
-        if not red and plan.time_to_red(lane.arm, arrival) >= 6.0:
+        if red and attempt < 400:
+            turns_red = 0.0 < plan.time_to_red(lane.arm, arrival - 3.0) <= 4.0
+            if turns_red and plan.is_red(lane.arm, arrival + 8.0):
+                break
+        elif plan.time_to_red(lane.arm, arrival) >= 6.0:
             break
     return lane.fid, lane.stop_s - ahead
 

@@ -33,7 +33,7 @@ def test_human_beats_constant_velocity_on_a_synth_world(tmp_path: Path) -> None:
         "--logs",
         "2",
         "--frames-per-log",
-        "24",
+        "40",  # 27 scenes in the test log: 11 (24 frames) can all be ones CV drives as well
         "--test-fraction",
         "0.5",
         "--no-cameras",
@@ -61,7 +61,7 @@ def test_human_beats_constant_velocity_on_a_synth_world(tmp_path: Path) -> None:
     assert human["num_invalid"] == 0 and human["num_valid"] > 0
     assert all(human["means"][k] >= 0.98 for k in ("nc", "dac", "ddc", "tlc", "lk"))
     # Uncurated scenes: where the expert yields (jaywalkers, blockages, braking leaders) navsim's
-    # EP scores it against PDM-Closed's progress, so the human's EPDMS here is ~0.86; NAVSIM-style
+    # EP scores it against PDM-Closed's progress, so the human's EPDMS can be ~0.86; NAVSIM-style
     # curation (`flowdrive curate`, human threshold 0.8) removes such scenes, and the curated demo
     # navtest scores the human at 0.95. Here: above that curation threshold.
     assert human["epdms"] >= 0.8

@@ -167,3 +167,28 @@ def test_traffic_mostly_goes_straight() -> None:
     assert share == pytest.approx(
         weights["straight"] / (weights["straight"] + weights["left"]), abs=0.04
     )
+
+
+@pytest.mark.parametrize(
+    ("stop_gap", "to_red", "brakes"),
+    [(80.0, 5.0, False), (30.0, 5.0, True), (80.0, 2.0, True), (80.0, 0.0, True)],
+)
+def test_the_expert_drives_on_at_green_until_it_must_decide(
+    stop_gap: float, to_red: float, brakes: bool
+) -> None:
+    """At 10 m/s, 5 s before red (still green) it cannot clear the junction: 80 m out it drives
+    on (a driver sees green, not the time left), within its commit distance (35 m + 0.5 s) it
+    stops; on yellow or red it stops from anywhere."""
+    from flowdrive_pipeline.synth.expert import EGO_DRIVER
+
+    network = build_network("sg-one-north")
+    lane = next(lane for lane in network.lanes if lane.stop_s > 100.0)
+    conn = network.segments[lane.successors[0]]
+    fleet = make_fleet([lane.fid], [lane.stop_s - stop_gap - 2.0], [10.0])
+    fleet.plan = [[conn.fid, conn.successors[0]]]
+    view = tr.next_junction(fleet, 0, tr.path_chain(fleet, 0, network), network, EGO_DRIVER)
+    plans = _green_for(to_red, lane.arm, len(network.junctions))
+    if to_red == 0.0:
+        plans = [type(p)(((9,),), 0.0) for p in plans]  # no arm ever green
+    gap = tr.signal_gap(fleet, 0, view, tr.FAR, plans, 0.0, EGO_DRIVER, network)
+    assert (gap == pytest.approx(view.stop_gap)) if brakes else (gap == tr.FAR)
