@@ -106,17 +106,23 @@ def test_left_turn_yields_only_to_oncoming_traffic_that_arrives_in_time(
     assert go == (not yields)
 
 
-def test_traffic_enters_late_in_the_green_the_expert_clears_before_red() -> None:
-    """Standing at the stop line with 7 s to red: traffic enters (clearing in the all-red), the
-    expert, who must be off the connector before red (navsim TLC), waits."""
-    from flowdrive_pipeline.synth.expert import EGO_DRIVER
-
+def _standing_at_a_stop_line() -> tuple:
+    """(network, lane, fleet, view): one car standing 4 m before a stop line, planned across."""
     network = build_network("sg-one-north")
     lane = network.lanes[0]
     conn = network.segments[lane.successors[0]]
     fleet = make_fleet([lane.fid], [lane.stop_s - 4.0], [0.0])
     fleet.plan = [[conn.fid, conn.successors[0]]]
     view = tr.next_junction(fleet, 0, tr.path_chain(fleet, 0, network), network, tr.TRAFFIC_DRIVER)
+    return network, lane, fleet, view
+
+
+def test_traffic_enters_late_in_the_green_the_expert_clears_before_red() -> None:
+    """Standing at the stop line with 7 s to red: traffic enters (clearing in the all-red), the
+    expert, who must be off the connector before red (navsim TLC), waits."""
+    from flowdrive_pipeline.synth.expert import EGO_DRIVER
+
+    network, lane, fleet, view = _standing_at_a_stop_line()
     plans = _green_for(7.0, lane.arm, len(network.junctions))
     assert tr.may_enter(fleet, 0, view, tr.FAR, plans, 0.0, tr.TRAFFIC_DRIVER, network)
     assert not tr.may_enter(fleet, 0, view, tr.FAR, plans, 0.0, EGO_DRIVER, network)
@@ -129,12 +135,7 @@ def test_traffic_follows_a_leader_driving_off_the_expert_waits_for_room() -> Non
     the expert only behind one driving off briskly (>= 5 m/s)."""
     from flowdrive_pipeline.synth.expert import EGO_DRIVER
 
-    network = build_network("sg-one-north")
-    lane = network.lanes[0]
-    conn = network.segments[lane.successors[0]]
-    fleet = make_fleet([lane.fid], [lane.stop_s - 4.0], [0.0])
-    fleet.plan = [[conn.fid, conn.successors[0]]]
-    view = tr.next_junction(fleet, 0, tr.path_chain(fleet, 0, network), network, tr.TRAFFIC_DRIVER)
+    network, lane, fleet, view = _standing_at_a_stop_line()
     plans = _green_for(18.0, lane.arm, len(network.junctions))
     short = view.clear_distance  # the leader's rear just past the connector: no room behind it
     for lead_speed, traffic_goes, expert_goes in (
