@@ -117,7 +117,9 @@ def rows_to_runs(tables: dict[str, Any], names: list[str]) -> tuple[list[Learned
     return list(runs.values()), list(agents)
 
 
-def two_stage_rows(tables: dict[str, Any], names: list[str]) -> tuple[str | None, frozenset[str]]:
+def two_stage_of_tables(
+    tables: dict[str, Any], names: list[str]
+) -> tuple[str | None, frozenset[str]]:
     """The two-stage split of the chosen tables (one at most) and the runs of their rows."""
     splits = {tables[n]["two_stage_split"] for n in names if "two_stage_split" in tables[n]}
     if len(splits) > 1:
@@ -141,7 +143,13 @@ def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.tom
     if unknown:
         raise ConfigError(f"{path}: unknown [plan] keys {sorted(unknown)}")
     runs, agents = rows_to_runs(tables, list(spec.get("tables", [])))
-    two_stage_split, two_stage_runs = two_stage_rows(tables, list(spec.get("tables", [])))
+    two_stage_split, two_stage_runs = two_stage_of_tables(tables, list(spec.get("tables", [])))
+    followups = dict(raw.get("followups", {}))
+    # the split names come from the tables (two_stage_split) and the plan (test_split)
+    allowed = set(stage_defaults("synth-followups")) - {"split", "source_split"}
+    if set(followups) - allowed:
+        raise ConfigError(f"{path}: [followups] keys {sorted(set(followups) - allowed)} are not "
+                          f"synth-followups flags a plan may set ({sorted(allowed)})")
     sweep = None
     if "sweep" in raw:
         sw = dict(raw["sweep"])
@@ -157,7 +165,7 @@ def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.tom
         agents=tuple(agents), sweep=sweep, tables=tuple(spec.get("tables", [])),
         report=spec.get("report"), stage_workers=int(spec.get("stage_workers", 1)),
         two_stage_split=two_stage_split, two_stage_runs=two_stage_runs,
-        followups=dict(raw.get("followups", {})),
+        followups=followups,
     )  # fmt: skip
 
 

@@ -93,3 +93,16 @@ def test_every_step_action_names_a_function_that_exists(tmp_path: Path) -> None:
 
     inspect.signature(run_train).bind(load_experiment, tmp_path, "run", False)
     assert callable(actions.train_run)
+
+
+def test_followups_flags_the_plan_does_not_own_are_refused(tmp_path: Path) -> None:
+    """`[followups]` sets synth-followups flags; its split names come from the tables and the
+    plan, so naming them there (or a typo) fails when the plan is read, not hours later."""
+    for key in ("source_split", "group_per_log"):
+        path = tmp_path / f"{key}.toml"
+        path.write_text(f'[plan]\nname = "x"\ntables = ["main"]\n[followups]\n{key} = 1\n')
+        with pytest.raises(ConfigError, match=key):
+            plan_from_toml(path)
+    path = tmp_path / "ok.toml"
+    path.write_text('[plan]\nname = "x"\ntables = ["main"]\n[followups]\ngroups_per_log = 1\n')
+    assert plan_from_toml(path).followups == {"groups_per_log": 1}
