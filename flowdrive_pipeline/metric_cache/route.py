@@ -14,8 +14,8 @@ import numpy as np
 import shapely
 
 from flowdrive_pipeline.geometry import ego_corners, normalize_angle, rear_axle_to_center
-from flowdrive_pipeline.navsim.map_api import LANE_CONNECTOR_POLYGONS, LANES, MapAPI
-from flowdrive_pipeline.navsim.route import baseline_coordinates, lane_successors
+from flowdrive_pipeline.navsim.map_api import MapAPI
+from flowdrive_pipeline.navsim.route import baseline_coordinates, lane_polygons, lane_successors
 from flowdrive_pipeline.navsim.route import route_lane_ids as shared_route_lane_ids
 
 SEARCH_DEPTH = 30  # roadblocks (abstract_pdm_planner.py)
@@ -50,21 +50,6 @@ def _successors(map_api: MapAPI, on_route: set[int]) -> dict[int, list[int]]:
     return {i: [s for s in successors.get(i, ()) if s in on_route] for i in on_route}
 
 
-def _lane_polygons(map_api: MapAPI) -> dict[int, shapely.Geometry]:
-    """lane / connector id -> its polygon (the map layers PDM's drivable map is built from)."""
-
-    def build(api: MapAPI) -> dict[int, shapely.Geometry]:
-        lanes = api.layer(LANES)
-        connectors = api.layer(LANE_CONNECTOR_POLYGONS)
-        out = {int(f): g for f, g in zip(lanes.fid, lanes.geometry, strict=True)}
-        if len(connectors):
-            ids = connectors.id_column("lane_connector_fid")
-            out.update({int(f): g for f, g in zip(ids, connectors.geometry, strict=True)})
-        return out
-
-    return map_api.derived("metric_cache.route.lane_polygons", build)
-
-
 def _heading_error(points: np.ndarray, pose: np.ndarray) -> float:
     """|heading of the baseline at its vertex nearest the rear axle - ego heading|; a vertex's
     heading is that of the segment leaving it (the last vertex: the segment reaching it)."""
@@ -84,8 +69,10 @@ def starting_lane(map_api: MapAPI, lane_ids: np.ndarray, pose: np.ndarray) -> in
     navsim breaks ties by its occupancy map's query order (1) and its route-dict order (2);
     here ids are tried in ascending order, which only matters for exact ties.
     """
-    baselines, polygons = _baselines(map_api), _lane_polygons(map_api)
-    lanes = [int(i) for i in lane_ids if int(i) in polygons and len(baselines.get(int(i), ())) > 1]
+    baselines = _baselines(map_api)
+    ids = np.asarray(lane_ids, np.int64)
+    polygons = dict(zip(ids.tolist(), lane_polygons(map_api, ids), strict=True))
+    lanes = [i for i, g in polygons.items() if g is not None and len(baselines.get(i, ())) > 1]
     rear_axle = shapely.Point(pose[:2])
     hit = [i for i in lanes if polygons[i].intersects(rear_axle)]
     if hit:
