@@ -1,12 +1,16 @@
 """The expert ego: route choice at junctions, lane changes, comfortable speed control.
 
 The ego is vehicle 0 of the fleet with its reference point at the rear axle (NAVSIM's ego
-frame). It picks a connector on entering each lane (straight twice as likely as a right turn, a
-left turn `left_weight` times); a turn from the wrong lane, or a blockage in its lane, asks for a
-lane change to the neighbouring lane, done only with safe gaps as a quintic lateral profile
-(behind a blockage from low speed over a short distance, after hanging back to make room).
-Acceleration is the IDM response to vehicles, pedestrians and stop lines, then jerk-limited so
-the logged motion stays well inside NAVSIM's comfort bounds (navsim_v2_metrics.md §1.3.8).
+frame). It picks a connector on entering each lane (straight 0.8, right 1, a left turn
+`left_weight`, from any lane of the roadblock: a driver with somewhere to go turns at most
+junctions, and a turn is what an ego-status planner cannot time); a turn from the wrong lane,
+or a blockage in its lane, asks for a lane change to the neighbouring lane, done only with
+safe gaps as a quintic lateral profile (behind a blockage from low speed over a short
+distance, after hanging back to make room).
+Acceleration is the IDM response to moving vehicles and, for what stands still (a stop line, a
+pedestrian, a standing car), a late constant-deceleration stop (`stopping_acceleration`), then
+jerk-limited so the logged motion stays well inside NAVSIM's comfort bounds
+(navsim_v2_metrics.md §1.3.8).
 """
 
 from __future__ import annotations
@@ -26,12 +30,11 @@ from flowdrive_pipeline.synth.traffic import (
     start_lane_change,
 )
 
-# A careful driver: the two-second rule, 3 m behind a standing car, and braking early and
-# gently for vehicles (comfortable 1.5 m/s^2; 2 m/s^2 for stop lines and pedestrians, whose
-# place is known). Behind a car slowing to a stop it keeps room rather than closing in at up
-# to twice the car's speed (IDM with 1.5 s / 2.5 m / 2 m/s^2 does), room a planner
-# forecasting that car at constant velocity (navsim's PDM-Closed) then has for its forecast
-# error (tests/synth/test_expert.py).
+# A careful driver behind moving cars: the two-second rule and braking early and gently
+# (comfortable 1.5 m/s^2); 3 m behind a standing car. Behind a car slowing to a stop it keeps
+# room rather than closing in at up to twice the car's speed (IDM with 1.5 s / 2.5 m / 2 m/s^2
+# does), room a planner forecasting that car at constant velocity (navsim's PDM-Closed) then
+# has for its forecast error (tests/synth/test_expert.py).
 EGO_DRIVER = DriverParams(
     a_max=1.2,
     b_comf=1.5,
@@ -42,9 +45,16 @@ EGO_DRIVER = DriverParams(
     b_preview=0.8,
     clear_margin=0.5,
     clear_before_red=True,
+    late_stops=True,
+    stop_jerk=3.0,
 )
 JERK_UP = 1.5  # m/s^3 (HC bound: |lon jerk| < 4.13)
-JERK_DOWN = 3.0
+JERK_DOWN = EGO_DRIVER.stop_jerk
+# The ego's stops (traffic.late_stop) take 2.2-2.8 m/s^2, drawn per log (HC allows 4.05), built
+# up at JERK_DOWN: as in human logs its status shows nothing of a red light or a standing queue
+# ahead until it brakes, so a planner must see them (issue 9: the ego-status MLP, blind to the
+# world, must fall well below PDM-Closed, which sees the stop).
+STOP_ONSET = (2.2, 2.8)  # m/s^2
 EGO_FRONT = PACIFICA.front_length  # rear axle -> front bumper
 EGO_REAR = PACIFICA.rear_length
 
@@ -59,7 +69,7 @@ class Expert:
     a_prev: float = 0.0
     lane_changes: int = 0
     seen_lane: int = -1
-    left_weight: float = 1.0  # weight of a left-turn connector (straight 2, right 1)
+    left_weight: float = 1.0  # weight of a left-turn connector (straight 0.8, right 1)
 
 
 def changing(fleet: Fleet) -> bool:
@@ -79,18 +89,17 @@ def choose_connector(
     lanes = [f for f in network.roadblock_lanes[lane.group] if f not in avoid]
     lanes = lanes or network.roadblock_lanes[lane.group]
     options = [(c, fid) for fid in lanes for c in network.segments[fid].successors]
+    # every lane of the roadblock alike, so the route asks for a lane change about half the time
     weights = np.array([_turn_weight(network, c, left_weight) for c, _ in options])
-    # prefer staying in lane: straight connectors from the current lane count double again
-    weights *= np.array([1.5 if fid == lane_fid else 1.0 for _, fid in options])
     k = int(rng.choice(len(options), p=weights / weights.sum()))
     return options[k]
 
 
 def _turn_weight(network: RoadNetwork, connector: int, left_weight: float) -> float:
-    """Straight 2, right 1, left 1 or `left_weight` where the turn crosses oncoming traffic."""
+    """Straight 0.8, right 1, left 1 or `left_weight` where the turn crosses oncoming traffic."""
     conn = network.segments[connector]
     if conn.turn == "straight":
-        return 2.0
+        return 0.8
     if conn.turn == "left" and (conn.arm + 2) % 4 in network.junctions[conn.junction].incoming:
         return left_weight
     return 1.0
@@ -173,3 +182,4 @@ def smooth_acceleration(expert: Expert, a_wanted: float, dt: float) -> float:
     a = float(np.clip(a, -EGO_DRIVER.b_max, EGO_DRIVER.a_max))
     expert.a_prev = a
     return a
+

@@ -42,7 +42,7 @@ from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
 PENDING = ".synth_pending.json"
-BUILDER_VERSION = "7"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "8"  # bump when the generated world changes for the same parameters
 # 2: scenario director and tags; 3: string roadblock ids, `lidar_info` PCD field, clouds always
 #    written, visible signal heads, uncurated navtrain_all / navtest_all lists; 5: time-gap left
 #    turns, traffic entering before red, 24 s green, the careful expert, red-light starts;
@@ -76,7 +76,7 @@ class SynthConfig:
     occluded_share: float = 0.85  # jaywalkers stepping out from between parked cars
     blockages_per_min: float = 1.5  # cone zones, broken-down and double-parked cars
     carpark_exits_per_min: float = 2.0
-    left_turn_weight: float = 4.0  # ego's unprotected left turns (straight 2, right 1)
+    left_turn_weight: float = 4.0  # ego's unprotected left turns (straight 0.8, right 1)
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes_per_min: float = 0.5  # per traffic vehicle
     red_start_share: float = 0.25  # logs whose ego meets its first light on red

@@ -53,20 +53,26 @@ class DriverParams:
     # all-red gap or the first seconds of the next phase (whose vehicles wait while a connector
     # they cross is occupied: `occupied_connectors`).
     clear_before_red: bool = False
-    b_stop: float = 2.0  # m/s^2, IDM comfortable deceleration for stop lines and pedestrians
-
-    @property
-    def at_stops(self) -> DriverParams:
-        """The parameters for a fixed stopping point (a stop line, a pedestrian)."""
-        return _at_stops(self)
+    b_stop: float = 2.0  # m/s^2: IDM's comfortable deceleration for stop lines and pedestrians,
+    # or with `late_stops` the constant deceleration of every stop (`late_stop`'s onset)
+    late_stops: bool = False
+    stop_jerk: float = np.inf  # m/s^3 the deceleration builds up at (the expert's jerk limit)
 
 
 @cache
 def _at_stops(p: DriverParams) -> DriverParams:
+    """IDM's parameters for a fixed stopping point (a stop line, a pedestrian)."""
     return replace(p, b_comf=p.b_stop)
 
 
 TRAFFIC_DRIVER = DriverParams()
+# With `late_stops` a driver approaches what stands still (a stop line, a pedestrian, a standing
+# car) at its speed and stops with one firm, constant deceleration, rather than IDM's gentle
+# braking from 60-80 m out (`late_stop`): the expert does, so its status shows nothing of a red
+# light or a standing queue ahead until it brakes. (Traffic doing the same changed neither
+# PDM-Closed's rear-end collisions nor the ego-status MLP's score on a seed-1 world: IDM kept.)
+STANDING = 0.5  # m/s: a leader slower than this is a fixed point to stop behind
+STOP_MARGIN = 1.0  # m short of a stop line or a pedestrian's reach (min_gap behind a car)
 
 
 @dataclass
@@ -99,6 +105,9 @@ class Fleet:
     parked: np.ndarray | None = None  # (N,) in a parking strip, not yet on its lane
     kind: np.ndarray | None = None  # (N,) 0 car, 1 cone zone (logged as cones)
     v0_scale: np.ndarray | None = None  # (N,) desired speed / speed limit
+    stop_onset: np.ndarray | None = None  # (N,) m/s^2 of its stops (NaN: its driver's b_stop)
+    stopping: np.ndarray | None = None  # (N,) braking for a fixed point (latched, `late_stop`)
+    stop_room: np.ndarray | None = None  # (N,) last step's room to that point
 
     _DEFAULTS = {
         "committed": (-1, np.int64),
@@ -115,6 +124,9 @@ class Fleet:
         "parked": (False, bool),
         "kind": (0, np.int64),
         "v0_scale": (1.0, np.float64),
+        "stop_onset": (np.nan, np.float64),
+        "stopping": (False, bool),
+        "stop_room": (FAR, np.float64),
     }
 
     def __post_init__(self) -> None:
@@ -338,6 +350,48 @@ def idm_acceleration(v: float, v0: float, gap: float, dv: float, p: DriverParams
     s_star = p.min_gap + max(0.0, v * p.headway + v * dv / (2.0 * np.sqrt(p.a_max * p.b_comf)))
     gap = max(gap, 0.1)
     return p.a_max * (1.0 - (v / v0) ** 4 - (s_star / gap) ** 2)
+
+
+def late_stop(
+    v: float, room: float, onset: float, build_up: float, stopping: bool, last_room: float
+) -> tuple[float, bool]:
+    """(acceleration bound, stopping) for a fixed point `room` m ahead (its margin taken off):
+    none (inf) until stopping there takes `onset` m/s^2, counting `build_up` s for the
+    deceleration to build; from then on the constant deceleration v^2 / (2 room), latched
+    (`stopping`) until the point goes or moves away (a light turns green, a queue drives off)."""
+    if room >= FAR / 2 or room > last_room + 2.0:
+        stopping = False
+    if room <= 0.1:
+        return (-np.inf if v > 0.0 else 0.0), True
+    needed_late = v * v / (2.0 * max(room - 0.5 * v * build_up, 0.1))
+    if not stopping and needed_late < onset:
+        return np.inf, False
+    return -v * v / (2.0 * room), True
+
+
+def following_acceleration(
+    fleet: Fleet, i: int, v0: float, lead_gap: float, lead_v: float, stop_gap: float,
+    p: DriverParams,
+) -> float:
+    """Vehicle i's wanted acceleration: IDM behind its leader and for `stop_gap` (a stop line or
+    a pedestrian, m from the front bumper); with `p.late_stops`, IDM behind a moving leader and
+    `late_stop` behind a standing one and for `stop_gap`."""
+    v = float(fleet.v[i])
+    if not p.late_stops:
+        a = idm_acceleration(v, v0, lead_gap, v - lead_v, p)
+        return min(a, idm_acceleration(v, v0, stop_gap, v, _at_stops(p)))
+    fixed = stop_gap - STOP_MARGIN
+    if lead_v < STANDING:
+        fixed = min(fixed, lead_gap - p.min_gap)
+        a = idm_acceleration(v, v0, FAR, 0.0, p)  # free road up to the stop
+    else:
+        a = idm_acceleration(v, v0, lead_gap, v - lead_v, p)
+    onset = p.b_stop if np.isnan(fleet.stop_onset[i]) else float(fleet.stop_onset[i])
+    bound, stopping = late_stop(
+        v, fixed, onset, onset / p.stop_jerk, bool(fleet.stopping[i]), float(fleet.stop_room[i])
+    )
+    fleet.stopping[i], fleet.stop_room[i] = stopping, fixed
+    return min(a, bound)
 
 
 def travel_time(distance: float, v0: float, a: float, v_max: float) -> float:

@@ -78,6 +78,20 @@ class SimRecord:
     timeline: list[tuple[float, str]] = field(default_factory=list)  # (sim time s, event)
 
 
+# A red start's light turns red this long (s) before the ego would arrive at cruise speed: it
+# sees the red from 30-80 m while its status still says cruise (an ego-status planner runs it;
+# navsim's PDM-Closed, seeing the red connector, stops). Before, the light turned red as it
+# arrived, and at yellow a planner seeing the current state only cannot tell stop from go.
+RED_BEFORE_ARRIVAL = (4.0, 9.0)
+
+
+def red_before_arrival(plan: SignalPlan, arm: int, arrival: float) -> bool:
+    """The approach turns red RED_BEFORE_ARRIVAL s before `arrival` and is still red 8 s after."""
+    early, late = RED_BEFORE_ARRIVAL
+    turns_red = 0.0 < plan.time_to_red(arm, arrival - late) <= late - early
+    return turns_red and plan.is_red(arm, arrival + 8.0)
+
+
 def ego_start(
     network: RoadNetwork,
     params: WorldParams,
@@ -88,8 +102,9 @@ def ego_start(
     """(lane, station) of the ego: 60-140 m before a stop line that it reaches, at ~9 m/s after
     the warm-up, on green with >= 6 s to spare, so a log of 30 s sees it cross a junction
     rather than wait out a red (a junction's approach is green only ~39 % of its cycle); with
-    `red`, 60-200 m before one whose light turns red just as it arrives (within 1 s after;
-    green or yellow 3 s before) and stays red >= 8 s: it drives on, then has to stop."""
+    `red`, 60-200 m before one whose light turns red 4-9 s before it would arrive
+    (`red_before_arrival`) and stays red: it drives on towards a red light in view (30-80 m
+    out), then has to stop."""
     lanes = [lane for lane in network.lanes if lane.stop_s > 150.0]
     # a red start's window is ~4 s of a 69 s cycle and may not exist in a town's plans: then
     # the ego starts as for green
@@ -100,8 +115,7 @@ def ego_start(
         arrival = params.warmup_s + ahead / 9.0
         plan = plans[lane.junction]
         if red and attempt < 400:
-            turns_red = 0.0 < plan.time_to_red(lane.arm, arrival - 3.0) <= 4.0
-            if turns_red and plan.is_red(lane.arm, arrival + 8.0):
+            if red_before_arrival(plan, lane.arm, arrival):
                 break
         elif plan.time_to_red(lane.arm, arrival) >= 6.0:
             break
@@ -204,8 +218,8 @@ def accelerations(
     poses: np.ndarray,
     occupied: dict,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """IDM accelerations of every vehicle (traffic refreshes its desired speed every 5th
-    step), with each vehicle's leader gap and index."""
+    """Accelerations of every vehicle (`traffic.following_acceleration`; traffic refreshes its
+    desired speed every 5th step), with each vehicle's leader gap and index."""
     chains = [tr.path_chain(fleet, i, network) for i in range(len(fleet))]
     gaps, lead_v, lead = tr.leader_gaps(fleet, chains, occupied)
     old_lane_gaps(fleet, occupied, gaps, lead_v, lead)
@@ -217,7 +231,6 @@ def accelerations(
         if fleet.parked[i] or fleet.blocker[i] or fleet.hold_until[i] > t:
             acc[i] = -p.b_max  # standing (clamped at zero speed below)
             continue
-        v = float(fleet.v[i])
         gap = gaps[i] - (tr.HANG_BACK if lead[i] >= 0 and still[lead[i]] else 0.0)
         view = tr.next_junction(fleet, i, chain, network, p)
         stop = tr.signal_gap(
@@ -229,8 +242,7 @@ def accelerations(
         if i == 0 or (step + i) % 5 == 0 or np.isnan(v0_cache[i]):
             v0_cache[i] = tr.desired_speed(chain, network, p) * fleet.v0_scale[i]
         v0 = v0_cache[i]
-        a = tr.idm_acceleration(v, v0, gap, v - lead_v[i], p)
-        a = min(a, tr.idm_acceleration(v, v0, min(stop, ped), v, p.at_stops))
+        a = tr.following_acceleration(fleet, i, v0, gap, float(lead_v[i]), min(stop, ped), p)
         b_max = p.b_max
         if fleet.brake_until[i] > t:  # a scripted hard stop (synth/scenarios.py lead_brake)
             b_max = max(b_max, float(fleet.brake[i]))
@@ -346,6 +358,7 @@ def start_world(
     peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
     statics = place_static_objects(network, params.parked, params.static_objects, rng)
     expert = ex.Expert(rng, left_weight=rates.left_weight)
+    fleet.stop_onset[0] = rng.uniform(*ex.STOP_ONSET)
     scenarios = SimState(
         network,
         fleet,

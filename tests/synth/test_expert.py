@@ -16,9 +16,11 @@ from flowdrive_pipeline.navsim.splits import load_scenes
 from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
-# 12 logs x 56 frames: 43 scenes per log, 516 in all; its own seed, no sensors (fast)
+# 12 logs x 56 frames: 43 scenes per log, 516 in all; its own seed, no sensors (fast). An
+# oncoming car for an unprotected left is placed 1-4 times in such a world (seeds 1-3 of
+# generator 8); seed 1's single one is not seen in the junction, so seed 2.
 EXPERT_WORLD = SynthConfig(
-    logs=12, seed=1, frames_per_log=56, test_fraction=0.25, cameras="", lidar=False, workers=2
+    logs=12, seed=2, frames_per_log=56, test_fraction=0.25, cameras="", lidar=False, workers=2
 )
 
 # navsim_v2_metrics.md §1.3.8 history-comfort bounds
@@ -148,21 +150,31 @@ def test_every_scenario_is_set_up_and_tagged(expert_world: Workspace) -> None:
     assert {"turn", "lane_change", "cruise", "stop"} <= seen
 
 
+def _lone_ego(onset: float):
+    """A one-vehicle fleet (the ego) whose stops take `onset` m/s^2."""
+    from tests.synth.fleets import make_fleet
+
+    ego = make_fleet([0], [0.0], [0.0])
+    ego.stop_onset[0] = onset
+    return ego
+
+
 def _follow_to_a_stop(v_init: float, extra_gap: float) -> np.ndarray:
     """1-D: a traffic car brakes (IDM) for a stop line 150 m ahead, the expert follows it (IDM,
-    jerk-limited, as in the world). (T, 4) leader front position and speed, ego rear axle
-    position and speed at 10 Hz."""
+    then its late stop behind the standing car, jerk-limited, as in the world). (T, 4) leader
+    front position and speed, ego rear axle position and speed at 10 Hz."""
     from flowdrive_pipeline.synth import expert as ex
     from flowdrive_pipeline.synth import traffic as tr
 
     dt, half_length = 0.1, 2.4
     xl, vl, xe, ve = 30.0 + extra_gap, v_init, 0.0, v_init
-    expert = ex.Expert(np.random.default_rng(0))
+    expert, ego = ex.Expert(np.random.default_rng(0)), _lone_ego(ex.STOP_ONSET[0])
     rows = []
     for _ in range(400):
         al = max(tr.idm_acceleration(vl, 13.4, 150.0 - xl, vl, tr.TRAFFIC_DRIVER), -4.0)
         gap = xl - half_length - xe - ex.EGO_FRONT
-        a = tr.idm_acceleration(ve, 13.4, gap, ve - vl, ex.EGO_DRIVER)
+        ego.v[0] = ve
+        a = tr.following_acceleration(ego, 0, 13.4, gap, vl, tr.FAR, ex.EGO_DRIVER)
         a = ex.smooth_acceleration(expert, max(a, -ex.EGO_DRIVER.b_max), dt)
         rows.append((xl, vl, xe, ve))
         vl = max(vl + al * dt, 0.0)
@@ -207,3 +219,47 @@ def test_expert_following_a_car_to_a_stop_keeps_room_for_a_forecast_error() -> N
                     hits += _cv_forecast_plan_hits(track, k)
     assert frames > 300
     assert hits / frames < 0.12
+
+
+def _approach_a_stop(v_init: float, onset: float, ahead: float = 90.0) -> np.ndarray:
+    """1-D: the expert at v_init m/s (its desired speed) meets a fixed point (a red stop line)
+    `ahead` m beyond its front bumper. (T, 3) gap to the point, speed, acceleration at 10 Hz."""
+    from flowdrive_pipeline.synth import expert as ex
+    from flowdrive_pipeline.synth import traffic as tr
+
+    expert, ego = ex.Expert(np.random.default_rng(0)), _lone_ego(onset)
+    x, v, rows = 0.0, v_init, []
+    for _ in range(300):
+        ego.v[0] = v
+        wanted = tr.following_acceleration(ego, 0, v_init, tr.FAR, v_init, ahead - x,
+                                           ex.EGO_DRIVER)
+        a = ex.smooth_acceleration(expert, max(wanted, -ex.EGO_DRIVER.b_max), 0.1)
+        a = max(a, -v / 0.1)
+        rows.append((ahead - x, v, a))
+        v = max(v + a * 0.1, 0.0)
+        x += v * 0.1
+        if v == 0.0:
+            expert.a_prev = max(expert.a_prev, 0.0)
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("v_init", [6.0, 9.0, 12.0, 14.0])
+def test_expert_stops_for_a_fixed_point_late_and_firmly(v_init: float) -> None:
+    """Nothing in the ego status gives a stop away until a constant deceleration of the onset
+    would be needed; then it stops just short of the point, never past it, within the
+    comfort bounds."""
+    from flowdrive_pipeline.synth import expert as ex
+    from flowdrive_pipeline.synth import traffic as tr
+
+    for onset in ex.STOP_ONSET:
+        track = _approach_a_stop(v_init, onset)
+        gap, speed, accel = track.T
+        first_brake = int(np.argmax(accel < -0.05))
+        # braking starts within ~1.3 x the constant-deceleration stopping distance (plus the
+        # distance covered while the deceleration builds up), not IDM's 60-80 m out
+        build_up = v_init * onset / ex.JERK_DOWN
+        assert gap[first_brake] < 1.3 * v_init**2 / (2 * onset) + build_up
+        assert gap.min() >= 0.0
+        assert speed[-1] == 0.0 and gap[-1] < tr.STOP_MARGIN + 1.0
+        assert accel.min() >= -ex.EGO_DRIVER.b_max - 1e-9
+        assert accel.min() <= -0.8 * onset  # firm, not a creep

@@ -118,9 +118,10 @@ def test_rates_are_validated() -> None:
 @pytest.mark.parametrize("red", [False, True])
 def test_ego_starts_to_meet_its_first_light_green_or_red(red: bool) -> None:
     """The ego starts so it reaches its first stop line (at ~9 m/s after the warm-up) on green,
-    or as the light turns red (and stays red 8 s); on a red start its lane ahead is empty."""
+    or 4-9 s after the light turned red (still red 8 s later); on a red start its lane ahead is
+    empty."""
     from flowdrive_pipeline.synth.signals import signal_plans
-    from flowdrive_pipeline.synth.world import WorldParams, spawn_fleet
+    from flowdrive_pipeline.synth.world import WorldParams, red_before_arrival, spawn_fleet
 
     params = WorldParams()
     reds = 0
@@ -131,12 +132,11 @@ def test_ego_starts_to_meet_its_first_light_green_or_red(red: bool) -> None:
         lane = NETWORK.segments[int(fleet.seg[0])]
         arrival = params.warmup_s + (lane.stop_s - fleet.s[0]) / 9.0
         plan = plans[lane.junction]
-        turns_red = 0.0 < plan.time_to_red(lane.arm, arrival - 3.0) <= 4.0
         if red:
             ahead = (fleet.seg[1:] == lane.fid) & (fleet.s[1:] > fleet.s[0])
             assert not ahead.any()
-        if red and turns_red:
-            assert plan.is_red(lane.arm, arrival + 8.0)
+        if red and red_before_arrival(plan, lane.arm, arrival):
+            assert plan.is_red(lane.arm, arrival)
             reds += 1
         else:  # green starts, and red ones where the town's plans have no such light
             assert plan.time_to_red(lane.arm, arrival) >= 6.0
