@@ -70,6 +70,7 @@ class Expert:
     lane_changes: int = 0
     seen_lane: int = -1
     left_weight: float = 1.0  # weight of a left-turn connector (straight 0.8, right 1)
+    overtook_from: int = -1  # the lane it last asked to leave for an overtake
 
 
 def changing(fleet: Fleet) -> bool:
@@ -174,6 +175,35 @@ def try_lane_change(
     expert.seen_lane = expert.lane_change_to
     expert.lane_change_to = -1
     expert.lane_changes += 1
+
+
+OVERTAKE_REACH = 40.0  # m: a leader this close ...
+OVERTAKE_SLOWER = 3.0  # m/s: ... and this much slower than the ego wants to drive is overtaken
+
+
+def consider_overtaking(
+    expert: Expert, fleet: Fleet, network: RoadNetwork, lead_gap: float, lead_v: float,
+    v0: float,
+) -> None:
+    """Behind a slow moving leader, ask for the neighbouring lane (once per lane; the route is
+    chosen again from there): the ego changes lanes for its own reasons too, as drivers do, and
+    no status tells when."""
+    lane = network.segments[int(fleet.seg[0])]
+    if expert.lane_change_to >= 0 or changing(fleet) or lane.is_connector:
+        return
+    if lane.fid == expert.overtook_from or lead_gap > OVERTAKE_REACH:
+        return
+    if not (1.0 < lead_v < v0 - OVERTAKE_SLOWER):
+        return
+    other = lane.left if lane.left is not None else lane.right
+    if other is None:
+        return
+    successors = network.segments[other].successors
+    weights = np.array([_turn_weight(network, c, expert.left_weight) for c in successors])
+    expert.target_connector = successors[int(expert.rng.choice(len(successors),
+                                                               p=weights / weights.sum()))]
+    expert.lane_change_to = other
+    expert.overtook_from = lane.fid
 
 
 def smooth_acceleration(expert: Expert, a_wanted: float, dt: float) -> float:

@@ -64,12 +64,12 @@ class ScenarioRates:
     """How often each scenario is set up (per minute of simulated driving)."""
 
     cut_in: float = 4.0
-    lead_brake: float = 1.6
+    lead_brake: float = 2.4
     jaywalker: float = 3.5
     occluded_share: float = 0.85  # jaywalkers stepping out from between parked cars
     blocked_lane: float = 1.5
     carpark_exit: float = 2.0
-    left_weight: float = 4.0  # ego's left-turn connector weight (straight 0.8, right 1)
+    left_weight: float = 5.0  # ego's left-turn connector weight (straight 0.8, right 1)
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes: float = 0.5  # per traffic vehicle and minute
     red_start: float = 0.25  # logs whose ego meets its first light on red (world.ego_start)

@@ -71,12 +71,12 @@ class SynthConfig:
     max_failure_rate: float = 0.0  # share of logs that may fail before the stage fails
     # interactive scenarios (synth/scenarios.py), set up per minute of driving
     cut_ins_per_min: float = 4.0
-    lead_brakes_per_min: float = 1.6
+    lead_brakes_per_min: float = 2.4
     jaywalkers_per_min: float = 3.5
     occluded_share: float = 0.85  # jaywalkers stepping out from between parked cars
     blockages_per_min: float = 1.5  # cone zones, broken-down and double-parked cars
     carpark_exits_per_min: float = 2.0
-    left_turn_weight: float = 4.0  # ego's unprotected left turns (straight 0.8, right 1)
+    left_turn_weight: float = 5.0  # ego's unprotected left turns (straight 0.8, right 1)
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes_per_min: float = 0.5  # per traffic vehicle
     red_start_share: float = 0.25  # logs whose ego meets its first light on red

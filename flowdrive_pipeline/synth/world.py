@@ -417,6 +417,11 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
         fleet, network, world.plans, walking, t, world.v0_cache, k, poses, occupied
     )
     blockage = gaps[0] if lead[0] >= 0 and immovable(fleet, t)[lead[0]] else tr.FAR
+    # not while a cut-in or a hard-braking leader is being set up around its lane
+    if lead[0] >= 0 and blockage >= tr.FAR and not {"cut_in", "lead_brake"} & sim.armed.keys():
+        ex.consider_overtaking(
+            expert, fleet, network, float(gaps[0]), float(fleet.v[lead[0]]), world.v0_cache[0]
+        )
     ex.try_lane_change(expert, fleet, network, occupied, blockage)
     traffic_lane_changes(sim, occupied, gaps, lead)
     acc[0] = ex.smooth_acceleration(expert, acc[0], tr.DT)

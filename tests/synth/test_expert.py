@@ -16,9 +16,9 @@ from flowdrive_pipeline.navsim.splits import load_scenes
 from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
-# 12 logs x 56 frames: 43 scenes per log, 516 in all; its own seed, no sensors (fast). An
-# oncoming car for an unprotected left is placed 1-4 times in such a world (seeds 1-3 of
-# generator 8); seed 1's single one is not seen in the junction, so seed 2.
+# 12 logs x 56 frames: 43 scenes per log, 516 in all; its own seed, no sensors (fast). Such a
+# world sees 0-4 oncoming cars for an unprotected left and 3-7 completed cut-ins (seeds 1-3 of
+# generator 8); seed 2 has every kind.
 EXPERT_WORLD = SynthConfig(
     logs=12, seed=2, frames_per_log=56, test_fraction=0.25, cameras="", lidar=False, workers=2
 )

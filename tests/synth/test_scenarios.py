@@ -141,3 +141,20 @@ def test_ego_starts_to_meet_its_first_light_green_or_red(red: bool) -> None:
         else:  # green starts, and red ones where the town's plans have no such light
             assert plan.time_to_red(lane.arm, arrival) >= 6.0
     assert reds >= (4 if red else 0)
+
+
+def test_the_ego_asks_to_overtake_a_slow_leader_once_per_lane() -> None:
+    from flowdrive_pipeline.synth import expert as ex
+
+    fleet = make_fleet([INNER.fid, INNER.fid], [40.0, 65.0], [12.0, 4.0])
+    expert = ex.Expert(np.random.default_rng(0))
+    ex.consider_overtaking(expert, fleet, NETWORK, 20.0, 4.0, 13.4)
+    assert expert.lane_change_to == OUTER.fid
+    assert expert.target_connector in NETWORK.segments[OUTER.fid].successors
+    expert.lane_change_to = -1  # given up (say, no gap): it does not ask again on this lane
+    ex.consider_overtaking(expert, fleet, NETWORK, 20.0, 4.0, 13.4)
+    assert expert.lane_change_to == -1
+    for gap, lead_v in ((20.0, 11.0), (60.0, 4.0), (20.0, 0.5)):  # fast, far, standing
+        fresh = ex.Expert(np.random.default_rng(0))
+        ex.consider_overtaking(fresh, fleet, NETWORK, gap, lead_v, 13.4)
+        assert fresh.lane_change_to == -1
