@@ -106,7 +106,7 @@ def ego_start(
     (`red_before_arrival`) and stays red: it drives on towards a red light in view (30-80 m
     out), then has to stop."""
     lanes = [lane for lane in network.lanes if lane.stop_s > 150.0]
-    # a red start's window is ~4 s of a 69 s cycle and may not exist in a town's plans: then
+    # a red start's window is ~5 s of a 69 s cycle and may not exist in a town's plans: then
     # the ego starts as for green
     for attempt in range(450 if red else 50):
         lane = lanes[int(rng.integers(len(lanes)))]
