@@ -8,7 +8,7 @@ or a blockage in its lane, asks for a lane change to the neighbouring lane, done
 safe gaps as a quintic lateral profile (behind a blockage from low speed over a short
 distance, after hanging back to make room).
 Acceleration is the IDM response to moving vehicles and, for what stands still (a stop line, a
-pedestrian, a standing car), a late constant-deceleration stop (`stopping_acceleration`), then
+pedestrian, a standing car), a late constant-deceleration stop (`traffic.late_stop`), then
 jerk-limited so the logged motion stays well inside NAVSIM's comfort bounds
 (navsim_v2_metrics.md §1.3.8).
 """
@@ -198,10 +198,10 @@ def consider_overtaking(
     other = lane.left if lane.left is not None else lane.right
     if other is None:
         return
-    successors = network.segments[other].successors
-    weights = np.array([_turn_weight(network, c, expert.left_weight) for c in successors])
-    expert.target_connector = successors[int(expert.rng.choice(len(successors),
-                                                               p=weights / weights.sum()))]
+    others = frozenset(network.roadblock_lanes[lane.group]) - {other}
+    expert.target_connector, _ = choose_connector(
+        network, lane.fid, expert.rng, expert.left_weight, avoid=others
+    )
     expert.lane_change_to = other
     expert.overtook_from = lane.fid
 
