@@ -27,7 +27,7 @@ a blockage. Every scripted manoeuvre checks that the vehicles around can stop in
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,10 +54,6 @@ COOLDOWN = 6.0  # s between two scenarios of one kind
 STRIP_OFFSET = LANE_WIDTH / 2 + PARKING_WIDTH / 2  # outer lane centre -> parking strip centre
 START_SHARE = 0.8  # logs that start with a cut-in or lead-brake car near the ego
 KINDS = ("cut_in", "lead_brake", "jaywalker", "blocked_lane", "carpark_exit")
-# What a log may feature (ScenarioRates.featuring). Arming a jaywalker or a cut-in at the start
-# as well changed their tag shares by less than the log-to-log noise on a seed-1 world: the
-# scenes they tag are limited by where the ego drives, not by how often they are armed.
-FEATURES = ("red_start", "unprotected_left")
 
 # (length, width, height) m of the parked and moving cars the world spawns
 CAR_DIMENSIONS = ((4.2, 1.8, 1.5), (4.8, 1.95, 1.7), (5.2, 2.05, 1.9))
@@ -77,22 +73,6 @@ class ScenarioRates:
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes: float = 0.5  # per traffic vehicle and minute
     red_start: float = 0.25  # logs whose ego meets its first light on red (world.ego_start)
-    left_start: bool = False  # the ego starts on an approach where it turns left (world.ego_start)
-
-    def featuring(self, feature: str) -> ScenarioRates:
-        """The rates of a log that features `feature` (one of FEATURES, "none"): synth
-        deals features to logs in turn (stage.log_jobs), so that every split, navtest's ~30 logs
-        included, holds the rarer scenarios in proportion rather than by luck."""
-        if feature == "red_start":
-            return replace(self, red_start=1.0)
-        if feature == "unprotected_left":  # every junction a left where it can
-            return replace(self, left_start=True, left_weight=max(self.left_weight, 1.0) * 10.0)
-        if feature not in ("", "none"):
-            from flowdrive_pipeline.errors import ConfigError
-
-            known = ", ".join((*FEATURES, "none"))
-            raise ConfigError(f"unknown featured scenario {feature!r}; known: {known}")
-        return self
 
     def validate(self) -> None:
         from flowdrive_pipeline.errors import ConfigError

@@ -80,10 +80,6 @@ class SynthConfig:
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes_per_min: float = 0.5  # per traffic vehicle
     red_start_share: float = 0.25  # logs whose ego meets its first light on red
-    # Featured logs, off by default: log k features featured[(k + seed) % len], from
-    # synth/scenarios.FEATURES or "none", dealt in turn so that every split holds them in
-    # proportion, e.g. "red_start,unprotected_left,none,none" with red_start_share = 0.
-    featured: str = ""
 
     @property
     def scenario_rates(self) -> ScenarioRates:
@@ -99,16 +95,6 @@ class SynthConfig:
             self.traffic_lane_changes_per_min,
             self.red_start_share,
         )
-
-    @property
-    def featured_cycle(self) -> tuple[str, ...]:
-        return tuple(name.strip() for name in self.featured.split(",") if name.strip())
-
-    def log_rates(self, index: int) -> ScenarioRates:
-        """The scenario rates of log `index`, with its featured scenario."""
-        cycle = self.featured_cycle
-        feature = cycle[(index + self.seed) % len(cycle)] if cycle else ""
-        return self.scenario_rates.featuring(feature)
 
     @property
     def camera_list(self) -> tuple[str, ...]:
@@ -138,8 +124,6 @@ class SynthConfig:
         if not 0.0 <= self.max_failure_rate <= 1.0:
             raise ConfigError(f"max_failure_rate must be in [0, 1], got {self.max_failure_rate}")
         self.scenario_rates.validate()
-        for feature in self.featured_cycle:
-            self.scenario_rates.featuring(feature)  # raises on an unknown name
 
 
 def log_jobs(workspace: Workspace, config: SynthConfig) -> list[LogJob]:
@@ -162,7 +146,7 @@ def log_jobs(workspace: Workspace, config: SynthConfig) -> list[LogJob]:
                 config.height,
                 config.camera_list,
                 config.lidar,
-                config.log_rates(k),
+                config.scenario_rates,
             )
         )
     return jobs

@@ -25,7 +25,7 @@ from flowdrive_pipeline.synth.agents import (
     spawn_pedestrians,
     step_pedestrians,
 )
-from flowdrive_pipeline.synth.roads import RoadNetwork, Segment
+from flowdrive_pipeline.synth.roads import RoadNetwork
 from flowdrive_pipeline.synth.scenarios import (
     CAR_DIMENSIONS,
     ScenarioRates,
@@ -98,46 +98,28 @@ def ego_start(
     rng: np.random.Generator,
     plans: list[SignalPlan],
     red: bool = False,
-    left: bool = False,
 ) -> tuple[int, float]:
     """(lane, station) of the ego: 60-140 m before a stop line that it reaches, at ~9 m/s after
     the warm-up, on green with >= 6 s to spare, so a log of 30 s sees it cross a junction
     rather than wait out a red (a junction's approach is green only ~39 % of its cycle); with
     `red`, 60-200 m before one whose light turns red 4-9 s before it would arrive
     (`red_before_arrival`) and stays red: it drives on towards a red light in view (30-80 m
-    out), then has to stop; with `left`, 60-100 m before a junction where it can turn left
-    across an oncoming approach, on green with >= LEFT_SPARE s to spare, so that it has time
-    to wait for a gap."""
+    out), then has to stop."""
     lanes = [lane for lane in network.lanes if lane.stop_s > 150.0]
-    if left:
-        lanes = [lane for lane in lanes if _left_across_traffic(network, lane)] or lanes
     # a red start's window is ~5 s of a 69 s cycle and may not exist in a town's plans: then
     # the ego starts as for green
-    for attempt in range(450 if red or left else 50):
+    for attempt in range(450 if red else 50):
         lane = lanes[int(rng.integers(len(lanes)))]
-        far = min(lane.stop_s - 5.0, 200.0) if red else (100.0 if left else 140.0)
+        far = min(lane.stop_s - 5.0, 200.0) if red else 140.0  # red: a wider window
         ahead = float(rng.uniform(60.0, far))
         arrival = params.warmup_s + ahead / 9.0
         plan = plans[lane.junction]
         if red and attempt < 400:
             if red_before_arrival(plan, lane.arm, arrival):
                 break
-        elif plan.time_to_red(lane.arm, arrival) >= (LEFT_SPARE if left and attempt < 400 else 6.0):
+        elif plan.time_to_red(lane.arm, arrival) >= 6.0:
             break
     return lane.fid, lane.stop_s - ahead
-
-
-LEFT_SPARE = 15.0  # s of green a featured left-turn start arrives with
-
-
-def _left_across_traffic(network: RoadNetwork, lane: Segment) -> bool:
-    """Whether a lane of `lane`'s roadblock turns left where an opposite approach comes in."""
-    junction = network.junctions[lane.junction]
-    if not junction.incoming.get((lane.arm + 2) % 4):
-        return False
-    lanes = network.roadblock_lanes[lane.group]
-    successors = [c for f in lanes for c in network.segments[f].successors]
-    return any(network.segments[c].turn == "left" for c in successors)
 
 
 def spawn_fleet(
@@ -146,7 +128,6 @@ def spawn_fleet(
     rng: np.random.Generator,
     plans: list[SignalPlan] | None = None,
     red_start: bool = False,
-    left_start: bool = False,
 ) -> tr.Fleet:
     """Traffic at `vehicles_per_lane_km`, with the ego (index 0) first when `plans` are given:
     40 m kept clear around it on its roadblock; on a red start (`ego_start`) also its lane up
@@ -157,7 +138,7 @@ def spawn_fleet(
     seg: list[int] = []
     s: list[float] = []
     if plans is not None:
-        first, pos = ego_start(network, params, rng, plans, red_start, left_start)
+        first, pos = ego_start(network, params, rng, plans, red_start)
         seg.append(first)
         s.append(pos)
     for _ in range(n * 5):
@@ -373,7 +354,7 @@ def start_world(
 ) -> WorldState:
     plans = signal_plans([j.arms for j in network.junctions], rng)
     red_start = bool(rng.random() < rates.red_start)
-    fleet = spawn_fleet(network, params, rng, plans, red_start, rates.left_start)
+    fleet = spawn_fleet(network, params, rng, plans, red_start)
     peds = spawn_pedestrians(network, params.walkers, params.crossers, rng)
     statics = place_static_objects(network, params.parked, params.static_objects, rng)
     expert = ex.Expert(rng, left_weight=rates.left_weight)

@@ -113,28 +113,6 @@ def test_rates_are_validated() -> None:
         ScenarioRates(occluded_share=1.5).validate()
     with pytest.raises(ConfigError, match="red_start"):
         ScenarioRates(red_start=2.0).validate()
-    with pytest.raises(ConfigError, match="featured scenario 'parade'"):
-        ScenarioRates().featuring("parade")
-
-
-def test_features_are_dealt_to_logs_in_turn() -> None:
-    """Any run of 4 consecutive logs (navtest is the last logs) holds one red start and one
-    left-turn start, and a feature changes only what it names."""
-    from flowdrive_pipeline.synth.stage import SynthConfig
-
-    config = SynthConfig(seed=3, featured="red_start,unprotected_left,none,none", red_start_share=0)
-    for first in range(5):
-        rates = [config.log_rates(k) for k in range(first, first + 4)]
-        assert sum(r.red_start == 1.0 for r in rates) == 1
-        assert sum(r.left_start for r in rates) == 1
-    plain = config.scenario_rates
-    assert plain.red_start == 0.0 and not plain.left_start
-    left = plain.featuring("unprotected_left")
-    assert left.left_weight == 10.0 * plain.left_weight and left.cut_in == plain.cut_in
-    assert SynthConfig(red_start_share=0).log_rates(5) == plain == plain.featuring("none")
-    assert SynthConfig().log_rates(5) == SynthConfig().scenario_rates  # off by default
-    with pytest.raises(ConfigError, match="parade"):
-        SynthConfig(featured="red_start, parade").validate()
 
 
 @pytest.mark.parametrize("red", [False, True])
@@ -163,31 +141,6 @@ def test_ego_starts_to_meet_its_first_light_green_or_red(red: bool) -> None:
         else:  # green starts, and red ones where the town's plans have no such light
             assert plan.time_to_red(lane.arm, arrival) >= 6.0
     assert reds >= (4 if red else 0)
-
-
-def test_a_left_start_meets_a_junction_where_it_turns_across_oncoming_traffic() -> None:
-    """A featured left-turn log starts the ego before a junction with an opposite approach and
-    a left connector from its roadblock, on green long enough to wait for a gap."""
-    from flowdrive_pipeline.synth.signals import signal_plans
-    from flowdrive_pipeline.synth.world import LEFT_SPARE, WorldParams, spawn_fleet
-
-    params = WorldParams()
-    for seed in range(6):
-        rng = np.random.default_rng(seed)
-        plans = signal_plans([j.arms for j in NETWORK.junctions], rng)
-        fleet = spawn_fleet(NETWORK, params, rng, plans, left_start=True)
-        lane = NETWORK.segments[int(fleet.seg[0])]
-        junction = NETWORK.junctions[lane.junction]
-        assert junction.incoming.get((lane.arm + 2) % 4)
-        lefts = [
-            c
-            for f in NETWORK.roadblock_lanes[lane.group]
-            for c in NETWORK.segments[f].successors
-            if NETWORK.segments[c].turn == "left"
-        ]
-        assert lefts
-        arrival = params.warmup_s + (lane.stop_s - fleet.s[0]) / 9.0
-        assert plans[lane.junction].time_to_red(lane.arm, arrival) >= LEFT_SPARE
 
 
 def test_the_ego_asks_to_overtake_a_slow_leader_once_per_lane() -> None:
