@@ -79,10 +79,12 @@ class SimRecord:
 
 
 # A red start's light turns red this long (s) before the ego would arrive at cruise speed: it
-# sees the red from 30-80 m while its status still says cruise (an ego-status planner runs it;
+# sees the red from 50-100 m while its status still says cruise (an ego-status planner runs it;
 # navsim's PDM-Closed, seeing the red connector, stops). Before, the light turned red as it
-# arrived, and at yellow a planner seeing the current state only cannot tell stop from go.
-RED_BEFORE_ARRIVAL = (4.0, 9.0)
+# arrived, and at yellow a planner seeing the current state only cannot tell stop from go. With
+# 4-9 s the yellow still came within PDM-Closed's 4 s reach in some scenes, and it drove on into
+# the red: its TLC was 0.983 / 0.975 on seed-1 / seed-3 worlds; 0.998 / 0.991 with 6-11 s.
+RED_BEFORE_ARRIVAL = (6.0, 11.0)
 
 
 def red_before_arrival(plan: SignalPlan, arm: int, arrival: float) -> bool:
@@ -102,8 +104,8 @@ def ego_start(
     """(lane, station) of the ego: 60-140 m before a stop line that it reaches, at ~9 m/s after
     the warm-up, on green with >= 6 s to spare, so a log of 30 s sees it cross a junction
     rather than wait out a red (a junction's approach is green only ~39 % of its cycle); with
-    `red`, 60-200 m before one whose light turns red 4-9 s before it would arrive
-    (`red_before_arrival`) and stays red: it drives on towards a red light in view (30-80 m
+    `red`, 60-200 m before one whose light turns red 6-11 s before it would arrive
+    (`red_before_arrival`) and stays red: it drives on towards a red light in view (50-100 m
     out), then has to stop."""
     lanes = [lane for lane in network.lanes if lane.stop_s > 150.0]
     # a red start's window is ~5 s of a 69 s cycle and may not exist in a town's plans: then

@@ -17,10 +17,10 @@ from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 # 12 logs x 56 frames: 43 scenes per log, 516 in all; its own seed, no sensors (fast). Such a
-# world sees 0-4 oncoming cars for an unprotected left and 3-7 completed cut-ins (seeds 1-3 of
-# generator 8); seed 2 has every kind.
+# world sees 0-4 oncoming cars for an unprotected left and 3-7 completed cut-ins; of seeds 0-10
+# of generator 9, seeds 6-9 tag every kind (seed 8: 11 unprotected-left, 9 occluded scenes).
 EXPERT_WORLD = SynthConfig(
-    logs=12, seed=2, frames_per_log=56, test_fraction=0.25, cameras="", lidar=False, workers=2
+    logs=12, seed=8, frames_per_log=56, test_fraction=0.25, cameras="", lidar=False, workers=2
 )
 
 # navsim_v2_metrics.md §1.3.8 history-comfort bounds

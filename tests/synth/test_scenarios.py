@@ -118,7 +118,7 @@ def test_rates_are_validated() -> None:
 @pytest.mark.parametrize("red", [False, True])
 def test_ego_starts_to_meet_its_first_light_green_or_red(red: bool) -> None:
     """The ego starts so it reaches its first stop line (at ~9 m/s after the warm-up) on green,
-    or 4-9 s after the light turned red (still red 8 s later); on a red start its lane ahead is
+    or 6-11 s after the light turned red (still red 8 s later); on a red start its lane ahead is
     empty."""
     from flowdrive_pipeline.synth.signals import signal_plans
     from flowdrive_pipeline.synth.world import WorldParams, red_before_arrival, spawn_fleet
