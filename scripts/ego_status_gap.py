@@ -28,7 +28,7 @@ from flowdrive_pipeline.model.config import ModelConfig
 from flowdrive_pipeline.navsim.splits import load_scenes
 from flowdrive_pipeline.predictions import write_predictions
 from flowdrive_pipeline.train.config import TrainConfig
-from flowdrive_pipeline.train.loop import make_optimizer
+from flowdrive_pipeline.train.loop import make_optimizer, optimizer_step
 from flowdrive_pipeline.workspace import Workspace
 
 TRAIN = TrainConfig(lr=1e-3, warmup_steps=20, epochs=30, batch_size=64)
@@ -53,11 +53,7 @@ def train(status: torch.Tensor, future: torch.Tensor, seed: int) -> EgoStatusMLP
             batch = order[start : start + TRAIN.batch_size]
             out = model({"status": status[batch]})
             loss = model.compute_loss(out, {"trajectory": future[batch]})["total"]
-            optimizer.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), TRAIN.grad_clip)
-            optimizer.step()
-            scheduler.step()
+            optimizer_step(model, loss, optimizer, scheduler, TRAIN.grad_clip)
     return model.eval()
 
 

@@ -212,4 +212,3 @@ def smooth_acceleration(expert: Expert, a_wanted: float, dt: float) -> float:
     a = float(np.clip(a, -EGO_DRIVER.b_max, EGO_DRIVER.a_max))
     expert.a_prev = a
     return a
-

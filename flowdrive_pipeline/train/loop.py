@@ -61,6 +61,19 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig, total_steps: int):
     return optimizer, scheduler
 
 
+def optimizer_step(
+    net: torch.nn.Module, loss: torch.Tensor, optimizer: torch.optim.Optimizer, scheduler: Any,
+    grad_clip: float,
+) -> None:
+    """One update: backward, gradient-norm clip (when > 0), optimizer and schedule step."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+    optimizer.step()
+    scheduler.step()
+
+
 def loader_workers(dataset: Dataset, cfg: TrainConfig) -> int:
     """Loader processes: none for a preloaded (in-memory) split."""
     return 0 if isinstance(dataset, InMemory) else cfg.num_workers
@@ -150,12 +163,7 @@ class Trainer:
             batch = to_device(batch, self.dd.device)
             with autocast(self.dd.device, cfg.amp):
                 losses = self.model.compute_loss(self.net(batch), batch)
-            self.optimizer.zero_grad(set_to_none=True)
-            losses["total"].backward()
-            if cfg.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.grad_clip)
-            self.optimizer.step()
-            self.scheduler.step()
+            optimizer_step(self.net, losses["total"], self.optimizer, self.scheduler, cfg.grad_clip)
             self.step += 1
             parts = {k: float(v.detach()) for k, v in losses.items()}
             for k, v in parts.items():
