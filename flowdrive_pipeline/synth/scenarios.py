@@ -13,6 +13,8 @@ sensors' and annotations' reach, so nothing pops into view:
   can still stop behind it; when it has no leader, a slow one is placed ahead.
 - `jaywalker`: a pedestrian crosses the road mid-block ahead of the ego, stepping out when the
   ego can still stop comfortably; `occluded_share` of them wait between two parked cars.
+  Drivers brake for where a walking jaywalker will be `ANTICIPATE` s on, so it steps out
+  20-60 m ahead of the ego, inside the annotated 60 m while still hidden.
 - `blocked_lane`: a cone zone, a broken-down car or a double-parked car (leaves after 10-30 s)
   in the ego's lane ahead; the ego changes lanes around it or waits behind.
 - `carpark_exit`: a car parked in the parking strip (a carpark area) ahead pulls out into the
@@ -51,6 +53,7 @@ START_ALONG = (65.0, 170.0)  # ... at the start (before the unlogged warm-up: no
 START_MINUTES = 0.5  # the start places each kind with probability rate x this
 ARM_TIMEOUT = 30.0  # s an armed cut-in / lead brake waits for its moment
 COOLDOWN = 6.0  # s between two scenarios of one kind
+ANTICIPATE = 2.5  # s: drivers brake for where a walking jaywalker will be this soon
 STRIP_OFFSET = LANE_WIDTH / 2 + PARKING_WIDTH / 2  # outer lane centre -> parking strip centre
 START_SHARE = 0.8  # logs that start with a cut-in or lead-brake car near the ego
 KINDS = ("cut_in", "lead_brake", "jaywalker", "blocked_lane", "carpark_exit")
@@ -508,6 +511,18 @@ def step_jaywalkers(sim: SimState, poses: np.ndarray) -> None:
                 peds.s[k] = jw.divider_s
 
 
+def anticipated_jaywalkers(peds: Pedestrians) -> np.ndarray:
+    """(M, 2) where each walking jaywalker will be over the next ANTICIPATE s (0.5 s steps):
+    a driver brakes for a pedestrian walking into the road before it reaches its lane."""
+    ahead = np.arange(0.5, ANTICIPATE + 1e-6, 0.5)  # (H,) s
+    points = []
+    for k in np.flatnonzero(peds.walking & (peds.crosswalk == JAYWALKER)):
+        line = peds.lines[k]
+        s = np.clip(peds.s[k] + peds.direction[k] * peds.speed[k] * ahead, 0.0, line.length)
+        points.append(line.pose_at(s)[:, :2])  # (H, 2)
+    return np.concatenate(points) if points else np.zeros((0, 2))
+
+
 def on_road_pedestrians(peds: Pedestrians) -> np.ndarray:
     """(P,) pedestrians vehicles must not hit: walking ones, and jaywalkers standing on the
     divider."""
@@ -527,8 +542,10 @@ def _ego_moment(sim: SimState, poses: np.ndarray, jw: Jaywalker) -> bool:
     pose = network.segments[lane].line.pose_at(tr.station_on(network, jw.inner_s, jw.inner, lane))
     lateral = abs(float((start - pose[:2]) @ np.array([-np.sin(pose[2]), np.cos(pose[2])])))
     d = along - EGO_FRONT
-    # until the pedestrian reaches the ego's path the ego may speed up (the worst case)
-    reach = max(lateral - 2.2, 0.0) / float(sim.peds.speed[jw.ped])
+    # until the ego sees the pedestrian coming (anticipated_jaywalkers) it may speed up (the
+    # worst case)
+    speed = float(sim.peds.speed[jw.ped])
+    reach = max(lateral - 2.2 - speed * ANTICIPATE, 0.0) / speed
     travel, v = _accelerated(float(fleet.v[0]), reach)
     room = d - travel  # front bumper to the crossing when the pedestrian enters the path
     stop = ego_stop_distance(v)

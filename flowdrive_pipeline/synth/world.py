@@ -30,6 +30,7 @@ from flowdrive_pipeline.synth.scenarios import (
     CAR_DIMENSIONS,
     ScenarioRates,
     SimState,
+    anticipated_jaywalkers,
     blocked_lanes,
     direct_scenarios,
     on_road_pedestrians,
@@ -415,6 +416,8 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
         poses, occupied = fleet_poses(fleet, world.table), tr.occupancy(fleet, network)
     peds = world.peds
     walking = peds.poses()[on_road_pedestrians(peds) & (peds.crosswalk != WALKER), :2]
+    # and where walking jaywalkers will be: drivers brake for one stepping into the road
+    walking = np.concatenate([walking, anticipated_jaywalkers(peds)])
     acc, gaps, lead = accelerations(
         fleet, network, world.plans, walking, t, world.v0_cache, k, poses, occupied
     )

@@ -158,3 +158,41 @@ def test_the_ego_asks_to_overtake_a_slow_leader_once_per_lane() -> None:
         fresh = ex.Expert(np.random.default_rng(0))
         ex.consider_overtaking(fresh, fleet, NETWORK, gap, lead_v, 13.4)
         assert fresh.lane_change_to == -1
+
+
+def test_drivers_brake_for_where_a_walking_jaywalker_will_be() -> None:
+    """A walking jaywalker also counts `ANTICIPATE` s ahead on its line (0.5 s steps, clipped at
+    its end); standing ones and sidewalk walkers do not: so the ego stops for one stepping out
+    from the kerb while it is still 3 m outside its lane."""
+    from flowdrive_pipeline.synth.agents import JAYWALKER, WALKER, Pedestrians
+    from flowdrive_pipeline.synth.polyline import Polyline, resample
+    from flowdrive_pipeline.synth.scenarios import ANTICIPATE, anticipated_jaywalkers
+
+    x, y, h = OUTER.line.pose_at(80.0)
+    left = np.array([-np.sin(h), np.cos(h)])
+    kerb = np.array([x, y]) - 5.0 * left  # (2,) on the sidewalk beside the outer lane
+    crossing = Polyline(resample(np.stack([kerb, kerb + 4.0 * LANE_WIDTH * left])))
+    peds = Pedestrians(
+        [crossing, crossing, crossing],
+        np.array([JAYWALKER, JAYWALKER, WALKER]),
+        np.zeros(3),
+        np.ones(3),
+        np.full(3, 1.5),
+        np.array([True, False, True]),
+        np.zeros(3),
+    )
+    ahead = anticipated_jaywalkers(peds)  # (H, 2) of the walking jaywalker only
+    steps = int(ANTICIPATE / 0.5)
+    assert ahead.shape == (steps, 2)
+    along = (ahead - kerb) @ left
+    np.testing.assert_allclose(along, 1.5 * 0.5 * np.arange(1, steps + 1), atol=1e-6)
+    fleet = make_fleet([OUTER.fid], [50.0], [10.0])
+    chain = tr.path_chain(fleet, 0, NETWORK)
+    now = peds.poses()[:1, :2]
+    assert tr.pedestrian_gap(chain, NETWORK, now, 1.0, 2.0) == tr.FAR  # 5 m from its path
+    gap = tr.pedestrian_gap(chain, NETWORK, np.concatenate([now, ahead]), 1.0, 2.0)
+    # within 2 m of the path from 28.4 m along (1.25 m off it): the first 1 m sample, less the
+    # front (2 m) and 1 m
+    assert gap == pytest.approx(29.0 - 2.0 - 1.0)
+    peds.s[0] = crossing.length  # across: nothing left to anticipate but its end point
+    assert np.allclose(anticipated_jaywalkers(peds), crossing.points[-1], atol=1e-6)
