@@ -25,10 +25,10 @@ NOT_PARAMS = {"workspace", "workers"}  # where and how fast, not what: never mak
 
 
 def _step(stage: str, what: str, output: Path, action: Action, deps: list[str],
-          gpu: bool = False) -> Step:  # fmt: skip
+          gpu: bool = False, sources: tuple[Path, ...] = ()) -> Step:  # fmt: skip
     params = {"stage_defaults": stage_defaults(stage),
               **{k: v for k, v in action.kwargs.items() if k not in NOT_PARAMS}}  # fmt: skip
-    return Step(f"{stage}:{what}", stage, output, params, action, tuple(deps), gpu)
+    return Step(f"{stage}:{what}", stage, output, params, action, tuple(deps), gpu, sources)
 
 
 class StepList:
@@ -46,7 +46,9 @@ def world_steps(plan: Plan, ws: Workspace, out: StepList) -> dict[str, str]:
     """synth and curate (when the plan declares a world), the two-stage follow-ups (when a table
     asks for them) and the cache of every split the plan scores on: split -> cache step id."""
     root = str(ws.root)
-    deps = []
+    deps: list[str] = []
+    # a world made before the run (`make demo`, real data): what reads it follows its manifests
+    sources = (ws.raw, ws.raw / "curation") if plan.world is None else ()
     if plan.world is not None:  # a world made here is curated as NAVSIM curates its splits
         action = Action(COMMAND.format("synth", "synth"), {"workspace": root, **plan.world})
         synth = out.add(_step("synth", "world", ws.raw, action, []))
@@ -59,13 +61,15 @@ def world_steps(plan: Plan, ws: Workspace, out: StepList) -> dict[str, str]:
         kwargs = {"workspace": root, "split": split, "source_split": plan.test_split,
                   "workers": plan.stage_workers, **plan.followups}  # fmt: skip
         action = Action("flowdrive_pipeline.synth.followups_command:synth_followups", kwargs)
-        followups = _step("synth-followups", split, ws.raw / f"{split}_two_stage", action, deps)
+        followups = _step("synth-followups", split, ws.raw / f"{split}_two_stage", action, deps,
+                          sources=sources)  # fmt: skip
         splits[split] = [out.add(followups)]
     caches = {}
     for split, split_deps in splits.items():
         action = Action(COMMAND.format("cache", "cache"),
                         {"split": split, "workspace": root, "workers": plan.stage_workers})
-        caches[split] = out.add(_step("cache", split, ws.cache_dir(split), action, split_deps))
+        caches[split] = out.add(_step("cache", split, ws.cache_dir(split), action, split_deps,
+                                      sources=sources))  # fmt: skip
     return caches
 
 

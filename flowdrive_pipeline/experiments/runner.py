@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from flowdrive_pipeline.errors import ConfigError, FlowdriveError
-from flowdrive_pipeline.experiments.steps import Action, Step, artifact_fingerprint, status_of
+from flowdrive_pipeline.experiments.steps import Action, Step, status_of, step_inputs
 from flowdrive_pipeline.experiments.steps import write_record as write_step_record
 
 
@@ -75,7 +75,7 @@ class Scheduler:
         return out
 
     def inputs(self, step: Step) -> dict[str, str | None]:
-        return {dep: artifact_fingerprint(self.steps[dep].output) for dep in step.deps}
+        return step_inputs(step, self.steps)
 
     def needs_work(self, step: Step) -> bool:
         if status_of(step, self.inputs(step), {}).state == "current":

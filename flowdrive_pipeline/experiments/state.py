@@ -16,7 +16,7 @@ from flowdrive_pipeline.experiments.actions import seeded_run
 from flowdrive_pipeline.experiments.grid import point_label
 from flowdrive_pipeline.experiments.plan import Plan
 from flowdrive_pipeline.experiments.runner import StepOutcome
-from flowdrive_pipeline.experiments.steps import Status, Step, artifact_fingerprint, status_of
+from flowdrive_pipeline.experiments.steps import Status, Step, status_of, step_inputs
 
 
 def statuses(steps: list[Step]) -> dict[str, Status]:
@@ -24,8 +24,7 @@ def statuses(steps: list[Step]) -> dict[str, Status]:
     by_id = {s.id: s for s in steps}
     out: dict[str, Status] = {}
     for step in steps:
-        inputs = {dep: artifact_fingerprint(by_id[dep].output) for dep in step.deps}
-        out[step.id] = status_of(step, inputs, out)
+        out[step.id] = status_of(step, step_inputs(step, by_id), out)
     return out
 
 

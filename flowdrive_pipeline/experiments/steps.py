@@ -45,6 +45,9 @@ class Step:
     action: Action
     deps: tuple[str, ...] = ()  # ids of the steps whose outputs this one reads
     gpu: bool = False  # wants one accelerator when there is one
+    # artifacts it reads that no step of the plan makes (a world synthesised and curated before
+    # `flowdrive run`, as `make demo` does): a new world must make the step stale too
+    sources: tuple[Path, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,13 @@ def artifact_fingerprint(output: Path) -> str | None:
     if manifest is None:
         return None  # a folder without a manifest is an unfinished artifact
     return manifest.fingerprint
+
+
+def step_inputs(step: Step, steps: dict[str, Step]) -> dict[str, str | None]:
+    """The fingerprints a step's identity includes: its dependencies' outputs and its sources."""
+    inputs = {dep: artifact_fingerprint(steps[dep].output) for dep in step.deps}
+    inputs.update({f"source:{path.name}": artifact_fingerprint(path) for path in step.sources})
+    return inputs
 
 
 def read_record(output: Path) -> dict[str, Any] | None:

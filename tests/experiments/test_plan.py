@@ -55,7 +55,7 @@ def test_a_two_stage_table_scores_its_rows_on_the_follow_up_split(tmp_path: Path
     plan = plan_from_toml(EXPERIMENTS_DIR / "paper-cpu.toml")
     steps = {s.id: s for s in expand(plan, Workspace.at(tmp_path))}
     followups = steps["synth-followups:navhard"]
-    assert followups.deps == ("curate:world",)
+    assert followups.deps == ("curate:world",) and followups.sources == ()
     assert followups.action.kwargs["source_split"] == "navtest"
     assert steps["cache:navhard"].deps == ("synth-followups:navhard",)
     two_stage = sorted(i for i in steps if i.startswith("evaluate:") and i.endswith("/navhard"))
@@ -72,6 +72,11 @@ def test_demo_plan_is_small(tmp_path: Path) -> None:
     trains = sorted(s.id for s in steps if s.stage == "train")
     assert trains == ["train:ego-mlp-s0", "train:sweep-s20-e1-klat1-klon10-s0",
                       "train:tiny-diffusiondrive-s0", "train:tiny-s0"]  # fmt: skip
+    # its world is made before the run (scripts/demo.sh): what reads it lists it as a source
+    raw = Workspace.at(tmp_path).raw
+    readers = sorted(s.id for s in steps if s.sources == (raw, raw / "curation"))
+    assert readers == ["cache:navhard", "cache:navtest", "cache:navtrain",
+                       "synth-followups:navhard"]  # fmt: skip
 
 
 def test_every_step_action_names_a_function_that_exists(tmp_path: Path) -> None:

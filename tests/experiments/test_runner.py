@@ -165,3 +165,29 @@ def test_the_state_manifest_lists_points_runs_and_step_states(tmp_path: Path) ->
         states = {s["id"]: s["state"] for s in body["steps"]}
         assert states["cache:cache"] == outcomes["cache:cache"].state == "done"
         assert states["train:train-s20-seed1"] == "pending"
+
+
+def test_a_new_world_made_outside_the_plan_marks_its_readers_stale(tmp_path: Path) -> None:
+    """`make demo` makes and curates the world before `flowdrive run`: the steps reading it list
+    it as a source, so a world rebuilt with other settings reruns everything downstream."""
+    from dataclasses import replace
+
+    from flowdrive_pipeline.manifest import Manifest
+
+    world = tmp_path / "raw"
+    Manifest(stage="synth", params={"seed": 0}).write(world)
+
+    def plan() -> list[Step]:
+        cache, *rest = toy_plan(tmp_path)
+        reads = {**cache.action.kwargs, "inputs": [str(world / "manifest.json")]}
+        return [replace(cache, action=Action(TARGET, reads), sources=(world,)), *rest]
+
+    execute(plan())
+    assert all(s.state == "current" for s in statuses(plan()).values())
+    Manifest(stage="synth", params={"seed": 0, "builder": "10"}).write(world)
+    states = statuses(plan())
+    assert states["cache:cache"].reasons == ("input source:raw changed",)
+    assert all(s.state == "stale" for s in states.values())
+    (tmp_path / "calls.log").unlink()
+    execute(plan())
+    assert len(calls(tmp_path)) == len(plan())
