@@ -204,7 +204,7 @@ def write_outputs(rows: list[dict], summary: dict, eval_dir: Path, split: str) -
 
 
 
-def _cache_fingerprint(cache_dir: Path) -> str:
+def metric_cache_fingerprint(cache_dir: Path) -> str:
     """The cache stage's manifest fingerprint, else a stamp of the shard files."""
     manifest = (
         read_manifest(cache_dir.parent) if (cache_dir.parent / "manifest.json").exists() else None
@@ -231,7 +231,8 @@ def run_evaluate(
     if not Path(predictions).exists():
         raise DataError(predictions, "predictions file not found")
     check_parquet(Path(predictions))  # before any results folder is made for it
-    inputs = {"predictions": file_hash(predictions), "metric_cache": _cache_fingerprint(cache_dir)}
+    inputs = {"predictions": file_hash(predictions),
+              "metric_cache": metric_cache_fingerprint(cache_dir)}
     params = {k: v for k, v in as_params(config).items() if k == "human_filter"}
     fingerprint = stable_hash({"inputs": inputs, "params": params, "scorer": SCORER_VERSION})
     source = str(Path(predictions).resolve())
@@ -252,6 +253,13 @@ def run_evaluate(
         write_outputs(rows, summary, eval_dir, base)
         _write_manifest(eval_dir, base, summary)
     return summary
+
+
+def scored_metric_cache(eval_dir: Path, base: str) -> str | None:
+    """The fingerprint of the metric cache the `base` results in `eval_dir` were scored on
+    (None when the folder holds none)."""
+    entry = _manifest_entry(eval_dir, base)
+    return entry.get("inputs", {}).get("metric_cache") if entry else None
 
 
 def _manifest_entry(eval_dir: Path, base: str) -> dict | None:

@@ -29,7 +29,7 @@ from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import file_hash, stable_hash
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
-from flowdrive_pipeline.metrics.stage import EvaluateConfig, _cache_fingerprint
+from flowdrive_pipeline.metrics.stage import EvaluateConfig, metric_cache_fingerprint
 from flowdrive_pipeline.metrics.submetrics import METRICS, NAVSIM_COLUMNS
 from flowdrive_pipeline.metrics.two_stage import (
     SCORE_COLUMNS,
@@ -191,7 +191,8 @@ def evaluate_two_stage(
     if not Path(predictions).exists():
         raise DataError(predictions, "predictions file not found")
     cache_dir = workspace.metric_cache_dir(spec.name)
-    inputs = {"predictions": file_hash(predictions), "metric_cache": _cache_fingerprint(cache_dir),
+    inputs = {"predictions": file_hash(predictions),
+              "metric_cache": metric_cache_fingerprint(cache_dir),
               "mapping": stable_hash(spec.reactive_all_mapping)}  # fmt: skip
     params = {"human_filter": config.human_filter}
     fingerprint = stable_hash({"inputs": inputs, "params": params, "two_stage": TWO_STAGE_VERSION})

@@ -11,7 +11,7 @@ import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
-from flowdrive_pipeline.errors import ConfigError
+from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import read_manifest
 from flowdrive_pipeline.report.stats import TokenScores, load_token_scores
 from flowdrive_pipeline.workspace import REPO_ROOT, Workspace
@@ -39,7 +39,24 @@ def score_path(source: str, ws: Workspace, run: str, split: str) -> Path:
 def load_scores(source: str, ws: Workspace, run: str, split: str) -> TokenScores | None:
     """The run's per-token scores, or None when it has not been evaluated on the split."""
     path = score_path(source, ws, run, split)
-    return SCORE_SOURCES[source][1](path) if path.exists() else None
+    if not path.exists():
+        return None
+    check_scored_on_this_world(ws, run, split, path)
+    return SCORE_SOURCES[source][1](path)
+
+
+def check_scored_on_this_world(ws: Workspace, run: str, split: str, path: Path) -> None:
+    """Scores made with another metric cache of the split than today's are another world's
+    numbers (the world was synthesised or curated again since): refuse to report them."""
+    from flowdrive_pipeline.metrics.stage import metric_cache_fingerprint, scored_metric_cache
+
+    used = scored_metric_cache(ws.run(run).eval_dir, split)
+    if used is None:  # results of another evaluation (two-stage), or from before the record
+        return
+    now = metric_cache_fingerprint(ws.metric_cache_dir(split))
+    if used != now:
+        raise DataError(path, f"scored on metric cache {used}, but {split}'s is {now} now (the "
+                              "world was rebuilt): rerun `flowdrive evaluate` for this run")
 
 
 def git_commit() -> str:
