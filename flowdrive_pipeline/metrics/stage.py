@@ -259,6 +259,9 @@ def scored_metric_cache(eval_dir: Path, base: str) -> str | None:
     """The fingerprint of the metric cache the `base` results in `eval_dir` were scored on
     (None when the folder holds none)."""
     entry = _manifest_entry(eval_dir, base)
+    summary = eval_dir / f"{base}_summary.json"
+    if entry is None and summary.exists():  # two-stage results keep theirs in their summary
+        entry = json.loads(summary.read_text())
     return entry.get("inputs", {}).get("metric_cache") if entry else None
 
 

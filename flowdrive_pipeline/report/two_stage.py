@@ -20,6 +20,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from flowdrive_pipeline import atomic
+from flowdrive_pipeline.report.sources import check_scored_on_this_world
 from flowdrive_pipeline.report.stats import mean_ci
 from flowdrive_pipeline.workspace import Workspace
 
@@ -49,6 +50,7 @@ def one_stage_epdms(workspace: Workspace, run: str, split: str) -> Interval | No
     path = workspace.run(run).eval_table(split)
     if not path.exists():
         return None
+    check_scored_on_this_world(workspace, run, split, path)
     table = pq.read_table(path, columns=["valid", "epdms"]).to_pydict()
     values = [e for v, e in zip(table["valid"], table["epdms"], strict=True) if v]
     return bootstrap_mean(np.asarray(values, np.float64))
@@ -59,6 +61,7 @@ def two_stage_epdms(workspace: Workspace, run: str, split: str) -> dict[str, Int
     path = workspace.run(run).eval_dir / f"{split}_groups.parquet"
     if not path.exists():
         return None
+    check_scored_on_this_world(workspace, run, split, path)
     table = pq.read_table(path).to_pydict()
     return {
         "combined": bootstrap_mean(np.asarray(table["epdms"], np.float64)),

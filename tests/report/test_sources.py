@@ -37,5 +37,24 @@ def test_scores_of_a_rebuilt_world_are_refused_with_the_file_named(tmp_path: Pat
     with pytest.raises(DataError, match="rerun `flowdrive evaluate`") as err:
         load_scores("eval", ws, "tiny-s0", "navtest")
     assert str(table) in str(err.value)
-    # results without that record (another evaluation, an older folder) are not judged here
+    # results without such a record (an older folder) are not judged
     check_scored_on_this_world(ws, "tiny-s0", "navhard", ws.run("tiny-s0").eval_table("navhard"))
+
+
+def test_two_stage_results_of_a_rebuilt_world_are_refused(tmp_path: Path) -> None:
+    """Two-stage results record their metric cache in `<split>_summary.json`."""
+    import json
+
+    from flowdrive_pipeline.report.two_stage import two_stage_epdms
+
+    ws = Workspace.at(tmp_path / "data")
+    cache = ws.cache_dir("navhard")
+    Manifest(stage="cache", params={"split": "navhard"}, inputs={"world": "0"}).write(cache)
+    eval_dir = ws.run("tiny-s0").eval_dir
+    eval_dir.mkdir(parents=True)
+    used = {"inputs": {"metric_cache": metric_cache_fingerprint(ws.metric_cache_dir("navhard"))}}
+    (eval_dir / "navhard_summary.json").write_text(json.dumps(used))
+    (eval_dir / "navhard_groups.parquet").write_bytes(b"")
+    Manifest(stage="cache", params={"split": "navhard"}, inputs={"world": "1"}).write(cache)
+    with pytest.raises(DataError, match="navhard's is"):
+        two_stage_epdms(ws, "tiny-s0", "navhard")
