@@ -10,7 +10,8 @@ For each curated split (`navtrain` from `navtrain_all`, `navtest` from `navtest_
 3. rules: a scene constant velocity already solves (CV EPDMS > `cv_threshold`) and a scene the
    human fails (human EPDMS < `human_threshold`) are dropped, and so is a scene either agent
    could not be scored on; a scene both rules drop counts for both;
-4. `raw/curation/<split>.parquet` (per scene: scores, standstill, kept, reason) and
+4. `raw/curation/<split>.parquet` (per scene: CV's and the human's sub-metrics and EPDMS,
+   speed, kept, reason) and
    `raw/splits/<split>.toml` with the kept tokens and a `[curation]` table (thresholds, counts).
 Sensors are cached afterwards, by `flowdrive cache --split <split>`, for the survivors only.
 Real NAVSIM data has no `_all` lists: its official token lists are used as they are.
@@ -29,7 +30,14 @@ import pyarrow.parquet as pq
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.config import as_params
-from flowdrive_pipeline.curation.measures import SplitMeasures, measure_split, read_tags
+from flowdrive_pipeline.curation.measures import (
+    CV_SOLVES,
+    HUMAN_FAILS,
+    NOT_SCORED,
+    SplitMeasures,
+    measure_split,
+    read_tags,
+)
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, manifest_fingerprint
 from flowdrive_pipeline.metric_cache import METRIC_CACHE_VERSION
@@ -49,10 +57,10 @@ from flowdrive_pipeline.runner import RunnerConfig
 from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "curate"
-BUILDER_VERSION = "1"  # bump when the rules or the scores they read change
+BUILDER_VERSION = "2"  # bump when the rules, the scores they read or the table change
+# 2: the human's sub-metrics in raw/curation/<split>.parquet (why the human fails a scene)
 CURATED_SPLITS: tuple[tuple[str, str], ...] = (("navtrain", "navtrain_all"),
                                                ("navtest", "navtest_all"))
-CV_SOLVES, HUMAN_FAILS, NOT_SCORED = "cv_solves", "human_fails", "not_scored"
 
 
 @dataclass
@@ -130,6 +138,7 @@ def scene_rows(workspace: Workspace, source: SplitSpec, config: CurateConfig) ->
                "speed": float(np.hypot(*caches[token].ego_state[3:5])) if token in caches else nan,
                "human_epdms": float(h["epdms"]) if scored else nan}
         row.update({f"cv_{m}": float(c[m]) if scored else nan for m in (*METRICS, "epdms")})
+        row.update({f"human_{m}": float(h[m]) if scored else nan for m in METRICS})
         reasons = removal_reasons(row["cv_epdms"], row["human_epdms"], config)
         row.update(kept=not reasons, reason=",".join(reasons))
         rows.append(row)
@@ -157,7 +166,7 @@ def curation_table(rows: list[dict], config: CurateConfig, source: str) -> dict:
 
 def write_rows(path: Path, rows: list[dict]) -> None:
     columns = ("token", "speed", "human_epdms", *(f"cv_{m}" for m in (*METRICS, "epdms")),
-               "kept", "reason")
+               *(f"human_{m}" for m in METRICS), "kept", "reason")
     types = {"token": pa.string(), "kept": pa.bool_(), "reason": pa.string()}
     table = pa.table({c: pa.array([r[c] for r in rows], types.get(c, pa.float64()))
                       for c in columns})

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flowdrive_pipeline.cli import _register, app
-from flowdrive_pipeline.curation.measures import measure_split
+from flowdrive_pipeline.curation.measures import format_measures, measure_split
 from flowdrive_pipeline.curation.stage import (
     CV_SOLVES,
     HUMAN_FAILS,
@@ -49,6 +49,7 @@ def _row(token: str, cv: float, human: float, speed: float = 5.0) -> dict:
     row = {"token": token, "speed": speed, "human_epdms": human, "kept": not reasons,
            "reason": ",".join(reasons)}
     row.update({f"cv_{m}": 1.0 for m in METRICS} | {"cv_epdms": cv})
+    row.update({f"human_{m}": 1.0 for m in METRICS} | {"human_hc": float(human > 0.8)})
     return row
 
 
@@ -65,6 +66,18 @@ def test_table_counts_each_rule_and_measures_the_kept_scenes() -> None:
     assert m.standstill_share == pytest.approx(0.5)  # "a" starts at 0 m/s
     assert m.interactive_share == pytest.approx(0.5)
     assert m.tag_shares == {"cruise": 0.5, "cut_in": 0.5}
+    assert m.human_failures["scenes"] == 1 and m.human_failures["hc"] == 1  # "c"
+    assert m.human_failures["ec"] == 0 and m.human_failures["ep"] == 1.0
+    assert "the human fails 1 scenes: scoring 0 on HC 1" in "\n".join(
+        format_measures("navtest", m))
+    tags["c"] = ["cut_in", "turn"]  # removed by both rules
+    outcomes = measure_split(rows, tags).tag_outcomes
+    assert outcomes["cut_in"] == {"in": 2, "kept": 1, CV_SOLVES: 1, HUMAN_FAILS: 1}
+    assert outcomes["turn"] == {"in": 1, "kept": 0, CV_SOLVES: 1, HUMAN_FAILS: 1}
+    assert outcomes["cruise"] == {"in": 1, "kept": 1}
+    line = format_measures("navtest", measure_split(rows, tags))[-1]
+    assert line.endswith("cruise 1/1; cut_in 1/2 (cv_solves 1, human_fails 1); "
+                         "turn 0/1 (cv_solves 1, human_fails 1)")
 
 
 @pytest.fixture(scope="module")
