@@ -13,6 +13,7 @@ from pathlib import Path
 
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import read_manifest
+from flowdrive_pipeline.metrics.stage import metric_cache_fingerprint, scored_metric_cache
 from flowdrive_pipeline.report.stats import TokenScores, load_token_scores
 from flowdrive_pipeline.workspace import REPO_ROOT, Workspace
 
@@ -48,8 +49,6 @@ def load_scores(source: str, ws: Workspace, run: str, split: str) -> TokenScores
 def check_scored_on_this_world(ws: Workspace, run: str, split: str, path: Path) -> None:
     """Scores made with another metric cache of the split than today's are another world's
     numbers (the world was synthesised or curated again since): refuse to report them."""
-    from flowdrive_pipeline.metrics.stage import metric_cache_fingerprint, scored_metric_cache
-
     used = scored_metric_cache(ws.run(run).eval_dir, split)
     if used is None:  # results of another evaluation (two-stage), or from before the record
         return

@@ -20,7 +20,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from flowdrive_pipeline import atomic
-from flowdrive_pipeline.report.sources import check_scored_on_this_world
+from flowdrive_pipeline.report.sources import check_scored_on_this_world, load_scores
 from flowdrive_pipeline.report.stats import mean_ci
 from flowdrive_pipeline.workspace import Workspace
 
@@ -47,13 +47,11 @@ def bootstrap_mean(values: np.ndarray) -> Interval:
 
 
 def one_stage_epdms(workspace: Workspace, run: str, split: str) -> Interval | None:
-    path = workspace.run(run).eval_table(split)
-    if not path.exists():
+    """The run's one-stage EPDMS over its valid scenes (as the one-stage tables read it)."""
+    scores = load_scores("eval", workspace, run, split)
+    if scores is None:
         return None
-    check_scored_on_this_world(workspace, run, split, path)
-    table = pq.read_table(path, columns=["valid", "epdms"]).to_pydict()
-    values = [e for v, e in zip(table["valid"], table["epdms"], strict=True) if v]
-    return bootstrap_mean(np.asarray(values, np.float64))
+    return bootstrap_mean(scores.values["epdms"][scores.valid])
 
 
 def two_stage_epdms(workspace: Workspace, run: str, split: str) -> dict[str, Interval] | None:

@@ -6,6 +6,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from flowdrive_pipeline.report.stats import METRICS
 from flowdrive_pipeline.report.two_stage import (
     bootstrap_mean,
     to_markdown,
@@ -18,8 +19,10 @@ from flowdrive_pipeline.workspace import Workspace
 def _write_run(ws: Workspace, run: str, scenes: list[float], groups: list[float]) -> None:
     folder = ws.run(run).eval_dir
     folder.mkdir(parents=True)
-    pq.write_table(pa.table({"valid": [True] * len(scenes) + [False], "epdms": scenes + [0.0]}),
-                   folder / "navtest.parquet")  # fmt: skip
+    n = len(scenes) + 1  # the last row invalid: it counts for neither column
+    table = {"token": [f"t{i}" for i in range(n)], "valid": [True] * len(scenes) + [False]}
+    table |= {m: [1.0] * n for m in METRICS if m != "epdms"} | {"epdms": scenes + [0.0]}
+    pq.write_table(pa.table(table), folder / "navtest.parquet")
     g = np.asarray(groups)
     pq.write_table(pa.table({"epdms": g, "epdms_stage_one": np.minimum(g + 0.1, 1.0),
                              "epdms_stage_two": g}), folder / "navhard_groups.parquet")  # fmt: skip
