@@ -422,8 +422,11 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
         fleet, network, world.plans, walking, t, world.v0_cache, k, poses, occupied
     )
     blockage = gaps[0] if lead[0] >= 0 and immovable(fleet, t)[lead[0]] else tr.FAR
-    # not while a cut-in or a hard-braking leader is being set up around its lane
-    if lead[0] >= 0 and blockage >= tr.FAR and not {"cut_in", "lead_brake"} & sim.armed.keys():
+    # not while a hard-braking leader is being set up (its leader is the car to brake). A cut-in
+    # being set up no longer stops it: armed most of the time, that suppressed most overtakes
+    # (builder 8), and passing slow cars is how the ego meets the neighbouring lane's traffic
+    # (completed cut-ins 7 -> 15 on a 40-log world)
+    if lead[0] >= 0 and blockage >= tr.FAR and "lead_brake" not in sim.armed:
         ex.consider_overtaking(
             expert, fleet, network, float(gaps[0]), float(fleet.v[lead[0]]), world.v0_cache[0]
         )
