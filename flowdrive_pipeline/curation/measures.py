@@ -61,11 +61,16 @@ def _mean(values: list[float]) -> float:
     return float(np.mean(finite)) if finite else float("nan")
 
 
+def removal_rules(row: dict) -> list[str]:
+    """The rules that removed a scene, from its `reason` column (empty: it was kept)."""
+    return [rule for rule in row["reason"].split(",") if rule]
+
+
 def measure_split(rows: list[dict], tags: dict[str, list[str]] | None) -> SplitMeasures:
     kept = [r for r in rows if r["kept"]]
     removed: dict[str, int] = {}
     for r in rows:
-        for reason in filter(None, r["reason"].split(",")):
+        for reason in removal_rules(r):
             removed[reason] = removed.get(reason, 0) + 1
     measures = SplitMeasures(
         scenes_in=len(rows),
@@ -88,7 +93,7 @@ def measure_split(rows: list[dict], tags: dict[str, list[str]] | None) -> SplitM
 
 def human_failures(rows: list[dict]) -> dict[str, float]:
     """What the human scores 0 on where it fails (the human_fails rule), and its mean EP there."""
-    failed = [r for r in rows if HUMAN_FAILS in r["reason"].split(",")]
+    failed = [r for r in rows if HUMAN_FAILS in removal_rules(r)]
     out: dict[str, float] = {"scenes": len(failed)}
     for m in METRICS:
         values = [r[f"human_{m}"] for r in failed]
@@ -104,7 +109,7 @@ def tag_outcomes(rows: list[dict], tags: dict[str, list[str]]) -> dict[str, dict
             counts = out.setdefault(tag, {"in": 0, "kept": 0})
             counts["in"] += 1
             counts["kept"] += int(r["kept"])
-            for reason in filter(None, r["reason"].split(",")):
+            for reason in removal_rules(r):
                 counts[reason] = counts.get(reason, 0) + 1
     return dict(sorted(out.items()))
 

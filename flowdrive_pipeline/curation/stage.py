@@ -37,6 +37,7 @@ from flowdrive_pipeline.curation.measures import (
     SplitMeasures,
     measure_split,
     read_tags,
+    removal_rules,
 )
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, manifest_fingerprint
@@ -148,7 +149,7 @@ def scene_rows(workspace: Workspace, source: SplitSpec, config: CurateConfig) ->
 def curation_table(rows: list[dict], config: CurateConfig, source: str) -> dict:
     """The `[curation]` table of a curated split manifest."""
     def removed(reason: str) -> int:
-        return sum(reason in r["reason"].split(",") for r in rows)
+        return sum(reason in removal_rules(r) for r in rows)
 
     return {
         "source": source,
