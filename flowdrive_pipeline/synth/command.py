@@ -2,6 +2,7 @@
 
 flowdrive synth --logs 8 --seed 0                 # maps, logs, 8 cameras + LiDAR, splits
 flowdrive synth --logs 200 --no-cameras --no-lidar   # metric-only world (fast, empty clouds)
+flowdrive synth --logs 120 --seed 1 --no-cameras --no-lidar --jaywalkers-per-min 4.5  # a rate study
 flowdrive show <token> --split navtest --out scene.png
 """
 
@@ -15,10 +16,31 @@ import typer
 from flowdrive_pipeline.cli_common import WorkspaceOption, stage_options
 from flowdrive_pipeline.config import config_from_flags
 from flowdrive_pipeline.errors import DataError
+from flowdrive_pipeline.manifest import Manifest
 from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 option = stage_options("synth")
+
+# the scenario parameters of stages/synth.toml (synth/scenarios.py), so that a rate study, or a
+# plan's [world] table, sets them like any other flag
+CutIns = Annotated[float | None, option("cut_ins_per_min", "Cut-ins set up per minute.")]
+LeadBrakes = Annotated[float | None, option("lead_brakes_per_min",
+                                            "Hard-braking leaders per minute.")]
+Jaywalkers = Annotated[float | None, option("jaywalkers_per_min", "Jaywalkers per minute.")]
+Occluded = Annotated[float | None, option("occluded_share",
+                                          "Jaywalkers that wait between parked cars.")]
+Blockages = Annotated[float | None, option("blockages_per_min", "Blocked lanes per minute.")]
+CarparkExits = Annotated[float | None, option("carpark_exits_per_min",
+                                              "Cars leaving a parking strip per minute.")]
+LeftWeight = Annotated[float | None, option("left_turn_weight",
+                                            "Ego left-turn weight (straight 0.8, right 1).")]
+Oncoming = Annotated[float | None, option("oncoming_share",
+                                          "Ego left turns given oncoming traffic.")]
+TrafficLaneChanges = Annotated[float | None, option("traffic_lane_changes_per_min",
+                                                    "Lane changes per traffic vehicle-minute.")]
+RedStarts = Annotated[float | None, option("red_start_share",
+                                           "Logs whose ego meets its first light on red.")]
 
 
 def synth(
@@ -41,6 +63,16 @@ def synth(
     workers: Annotated[int | None, option("workers", "Worker processes (0: all cores).")] = None,
     max_failure_rate: Annotated[float | None, option(
         "max_failure_rate", "Fail the stage above this share of failed logs.")] = None,
+    cut_ins_per_min: CutIns = None,
+    lead_brakes_per_min: LeadBrakes = None,
+    jaywalkers_per_min: Jaywalkers = None,
+    occluded_share: Occluded = None,
+    blockages_per_min: Blockages = None,
+    carpark_exits_per_min: CarparkExits = None,
+    left_turn_weight: LeftWeight = None,
+    oncoming_share: Oncoming = None,
+    traffic_lane_changes_per_min: TrafficLaneChanges = None,
+    red_start_share: RedStarts = None,
 ) -> None:
     """Write a procedural world in the NAVSIM / OpenScene layout under <workspace>/raw."""
     from flowdrive_pipeline.synth.previews import write_previews
@@ -49,7 +81,13 @@ def synth(
         cameras = ""
     config = config_from_flags(SynthConfig, "synth", locals())
     ws = Workspace.at(workspace)
-    manifest = run_synth(config, ws)
+    _print_world(run_synth(config, ws), ws)
+    if config.preview:
+        for path in write_previews(ws, config.preview):
+            typer.echo(f"preview: {path}")
+
+
+def _print_world(manifest: Manifest, ws: Workspace) -> None:
     counts = manifest.counts
     typer.echo(
         f"synth: {counts.get('logs', 0)} logs, {counts.get('navtrain', 0)} navtrain + "
@@ -60,9 +98,6 @@ def synth(
     if scenes:
         typer.echo(f"  standstill starts (< 0.5 m/s): "
                    f"{counts.get('standstill_scenes', 0) / scenes:.1%} of all scenes")
-    if config.preview:
-        for path in write_previews(ws, config.preview):
-            typer.echo(f"preview: {path}")
 
 
 def show(

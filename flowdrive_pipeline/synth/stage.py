@@ -54,6 +54,13 @@ BUILDER_VERSION = "11"  # bump when the generated world changes for the same par
 MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene
 
 
+# the scenario parameters (synth/scenarios.py ScenarioRates), each a `flowdrive synth` flag
+SCENARIO_PARAMS = ("cut_ins_per_min", "lead_brakes_per_min", "jaywalkers_per_min",
+                   "occluded_share", "blockages_per_min", "carpark_exits_per_min",
+                   "left_turn_weight", "oncoming_share", "traffic_lane_changes_per_min",
+                   "red_start_share")  # fmt: skip
+
+
 @dataclass
 class SynthConfig:
     """Defaults: stages/synth.toml [params]."""
@@ -104,7 +111,9 @@ class SynthConfig:
         return tuple(c.strip() for c in self.cameras.split(",") if c.strip())
 
     def validate(self) -> None:
-        check_numbers(self, "synth", non_negative=("seed",))
+        shares = ("occluded_share", "oncoming_share", "red_start_share")
+        rates = [n for n in SCENARIO_PARAMS if n not in shares]
+        check_numbers(self, "synth", non_negative=("seed", *rates), fraction=shares)
         if self.logs < 1:
             raise ConfigError(f"--logs must be >= 1, got {self.logs}")
         if self.frames_per_log < MIN_FRAMES:
