@@ -129,6 +129,17 @@ def two_stage_of_tables(
     return (splits.pop() if splits else None), runs
 
 
+def _command_table(path: Path, raw: dict[str, Any], table: str, command: str,
+                   allowed: set[str]) -> dict[str, Any]:
+    """A plan table of `flowdrive <command>` flags (the plan calls the command with its keys), so
+    a misspelt key fails here, in one line, rather than when its step runs."""
+    values = dict(raw.get(table, {}))
+    if set(values) - allowed:
+        raise ConfigError(f"{path}: [{table}] keys {sorted(set(values) - allowed)} are not "
+                          f"{command} flags a plan may set ({sorted(allowed)})")
+    return values
+
+
 def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.toml") -> Plan:
     try:
         raw = tomllib.loads(path.read_text())
@@ -144,12 +155,10 @@ def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.tom
         raise ConfigError(f"{path}: unknown [plan] keys {sorted(unknown)}")
     runs, agents = rows_to_runs(tables, list(spec.get("tables", [])))
     two_stage_split, two_stage_runs = two_stage_of_tables(tables, list(spec.get("tables", [])))
-    followups = dict(raw.get("followups", {}))
     # the split names come from the tables (two_stage_split) and the plan (test_split)
-    allowed = set(stage_defaults("synth-followups")) - {"split", "source_split"}
-    if set(followups) - allowed:
-        raise ConfigError(f"{path}: [followups] keys {sorted(set(followups) - allowed)} are not "
-                          f"synth-followups flags a plan may set ({sorted(allowed)})")
+    followups = _command_table(path, raw, "followups", "synth-followups",
+                               set(stage_defaults("synth-followups")) - {"split", "source_split"})
+    world = _command_table(path, raw, "world", "synth", {*stage_defaults("synth"), "no_cameras"})
     sweep = None
     if "sweep" in raw:
         sw = dict(raw["sweep"])
@@ -161,7 +170,8 @@ def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.tom
         name=spec.get("name", path.stem), seeds=tuple(spec.get("seeds", [0])),
         train_split=spec.get("train_split", "navtrain"),
         test_split=spec.get("test_split", "navtest"), epochs=spec.get("epochs"),
-        world=raw.get("world"), anchors_k=int(spec.get("anchors_k", 20)), runs=tuple(runs),
+        world=world if "world" in raw else None, anchors_k=int(spec.get("anchors_k", 20)),
+        runs=tuple(runs),
         agents=tuple(agents), sweep=sweep, tables=tuple(spec.get("tables", [])),
         report=spec.get("report"), stage_workers=int(spec.get("stage_workers", 1)),
         two_stage_split=two_stage_split, two_stage_runs=two_stage_runs,

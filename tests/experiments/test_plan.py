@@ -111,3 +111,18 @@ def test_followups_flags_the_plan_does_not_own_are_refused(tmp_path: Path) -> No
     path = tmp_path / "ok.toml"
     path.write_text('[plan]\nname = "x"\ntables = ["main"]\n[followups]\ngroups_per_log = 1\n')
     assert plan_from_toml(path).followups == {"groups_per_log": 1}
+
+
+def test_a_misspelt_world_key_fails_when_the_plan_is_read(tmp_path: Path) -> None:
+    """`[world]` holds `flowdrive synth` flags, the scenario rates included; a typo names itself
+    and the file in one line before any step runs, instead of failing the synth step."""
+    path = tmp_path / "typo.toml"
+    path.write_text('[plan]\nname = "x"\ntables = ["main"]\n[world]\ncut_ins_per_minute = 5\n')
+    with pytest.raises(ConfigError, match=r"typo\.toml: \[world\] keys \['cut_ins_per_minute'\]"):
+        plan_from_toml(path)
+    path = tmp_path / "ok.toml"
+    path.write_text('[plan]\nname = "x"\ntables = ["main"]\n[world]\nlogs = 2\nno_cameras = true\n'
+                    "cut_ins_per_min = 5.5\n")
+    assert plan_from_toml(path).world == {"logs": 2, "no_cameras": True, "cut_ins_per_min": 5.5}
+    path.write_text('[plan]\nname = "x"\ntables = ["main"]\n')
+    assert plan_from_toml(path).world is None  # no [world]: the world must exist already
