@@ -54,7 +54,8 @@ BUILDER_VERSION = "11"  # bump when the generated world changes for the same par
 MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene
 
 
-# the scenario parameters (synth/scenarios.py ScenarioRates), each a `flowdrive synth` flag
+# the scenario parameters, in synth/scenarios.py ScenarioRates' field order; each is a
+# `flowdrive synth` flag
 SCENARIO_PARAMS = ("cut_ins_per_min", "lead_brakes_per_min", "jaywalkers_per_min",
                    "occluded_share", "blockages_per_min", "carpark_exits_per_min",
                    "left_turn_weight", "oncoming_share", "traffic_lane_changes_per_min",
@@ -93,18 +94,8 @@ class SynthConfig:
 
     @property
     def scenario_rates(self) -> ScenarioRates:
-        return ScenarioRates(
-            self.cut_ins_per_min,
-            self.lead_brakes_per_min,
-            self.jaywalkers_per_min,
-            self.occluded_share,
-            self.blockages_per_min,
-            self.carpark_exits_per_min,
-            self.left_turn_weight,
-            self.oncoming_share,
-            self.traffic_lane_changes_per_min,
-            self.red_start_share,
-        )
+        """The scenario parameters in ScenarioRates' field order (SCENARIO_PARAMS)."""
+        return ScenarioRates(*(getattr(self, name) for name in SCENARIO_PARAMS))
 
     @property
     def camera_list(self) -> tuple[str, ...]:
