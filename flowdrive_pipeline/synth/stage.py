@@ -60,6 +60,7 @@ SCENARIO_PARAMS = ("cut_ins_per_min", "lead_brakes_per_min", "jaywalkers_per_min
                    "occluded_share", "blockages_per_min", "carpark_exits_per_min",
                    "left_turn_weight", "oncoming_share", "traffic_lane_changes_per_min",
                    "red_start_share")  # fmt: skip
+SCENARIO_SHARES = ("occluded_share", "oncoming_share", "red_start_share")  # in [0, 1]; rest >= 0
 
 
 @dataclass
@@ -102,9 +103,9 @@ class SynthConfig:
         return tuple(c.strip() for c in self.cameras.split(",") if c.strip())
 
     def validate(self) -> None:
-        shares = ("occluded_share", "oncoming_share", "red_start_share")
-        rates = [n for n in SCENARIO_PARAMS if n not in shares]
-        check_numbers(self, "synth", non_negative=("seed", *rates), fraction=shares)
+        # the scenario bounds of ScenarioRates.validate, named as the flags are
+        rates = [n for n in SCENARIO_PARAMS if n not in SCENARIO_SHARES]
+        check_numbers(self, "synth", non_negative=("seed", *rates), fraction=SCENARIO_SHARES)
         if self.logs < 1:
             raise ConfigError(f"--logs must be >= 1, got {self.logs}")
         if self.frames_per_log < MIN_FRAMES:
@@ -126,7 +127,6 @@ class SynthConfig:
             raise ConfigError("--preview and --workers must be >= 0")
         if not 0.0 <= self.max_failure_rate <= 1.0:
             raise ConfigError(f"max_failure_rate must be in [0, 1], got {self.max_failure_rate}")
-        self.scenario_rates.validate()
 
 
 def log_jobs(workspace: Workspace, config: SynthConfig) -> list[LogJob]:
