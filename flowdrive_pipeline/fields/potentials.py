@@ -98,9 +98,11 @@ def project_on_lines(points: np.ndarray, lines: np.ndarray,
     dist = np.empty(len(points))
     arc = np.empty(len(points))
     tiles = np.floor((points - points.min(0)) / tile_m).astype(np.int64)  # (P, 2)
-    _, tile_of = np.unique(tiles, axis=0, return_inverse=True)
-    order = np.argsort(tile_of.ravel(), kind="stable")
-    groups = np.split(order, np.flatnonzero(np.diff(tile_of.ravel()[order])) + 1)
+    # one integer per tile, ordered as its (column, row) pair: sorting scalars is much cheaper
+    # than np.unique(axis=0) over rows
+    tile_of = tiles[:, 0] * (tiles[:, 1].max() + 1) + tiles[:, 1]  # (P,)
+    order = np.argsort(tile_of, kind="stable")
+    groups = np.split(order, np.flatnonzero(np.diff(tile_of[order])) + 1)
     for idx in groups:
         p = points[idx]  # (B, 2)
         lo, hi = p.min(0), p.max(0)

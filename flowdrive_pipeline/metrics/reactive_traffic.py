@@ -31,8 +31,10 @@ the simulated array and hands state t-1 to the update of step t).
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -71,11 +73,23 @@ class ReactiveParams:
 
 @dataclass
 class Rail:
-    """A baseline polyline with cumulative stations (nuPlan InterpolatedPath)."""
+    """A baseline polyline with cumulative stations (nuPlan InterpolatedPath).
+
+    `pose_at` runs ~10^6 times per navhard evaluation, so it works on Python floats (bisect,
+    per-segment headings computed once) instead of numpy scalars; the arithmetic is the same."""
 
     points: np.ndarray  # (P, 2)
     stations: np.ndarray  # (P,)
     speed_limit: float | None
+    _stations: list[float] = field(init=False, repr=False)
+    _points: list[list[float]] = field(init=False, repr=False)
+    _headings: list[float] = field(init=False, repr=False)  # (P - 1,) of each segment
+
+    def __post_init__(self) -> None:
+        self._stations = self.stations.tolist()
+        self._points = self.points.tolist()
+        seg = np.diff(self.points, axis=0)
+        self._headings = np.arctan2(seg[:, 1], seg[:, 0]).tolist()
 
     @classmethod
     def of(cls, points: np.ndarray, speed_limit: float | None) -> Rail:
@@ -89,18 +103,21 @@ class Rail:
 
     @property
     def length(self) -> float:
-        return float(self.stations[-1])
+        return self._stations[-1]
+
+    def clamp(self, s: float) -> float:
+        return min(max(float(s), 0.0), self.length)
 
     def pose_at(self, s: float) -> np.ndarray:
         """(3,) x, y, heading at station s (clamped to the path)."""
-        s = float(np.clip(s, 0.0, self.length))
-        k = int(
-            np.clip(np.searchsorted(self.stations, s, side="right") - 1, 0, len(self.points) - 2)
-        )
-        seg = self.points[k + 1] - self.points[k]
-        w = (s - self.stations[k]) / max(self.stations[k + 1] - self.stations[k], 1e-12)
-        xy = self.points[k] + w * seg
-        return np.array([xy[0], xy[1], np.arctan2(seg[1], seg[0])])
+        return np.array(self.pose_tuple(s))
+
+    def pose_tuple(self, s: float) -> tuple[float, float, float]:
+        s = self.clamp(s)
+        k = min(max(bisect.bisect_right(self._stations, s) - 1, 0), len(self._points) - 2)
+        (x0, y0), (x1, y1) = self._points[k], self._points[k + 1]
+        w = (s - self._stations[k]) / max(self._stations[k + 1] - self._stations[k], 1e-12)
+        return x0 + w * (x1 - x0), y0 + w * (y1 - y0), self._headings[k]
 
     def nearest(self, xy: np.ndarray) -> tuple[float, float]:
         """(station, distance) of the path point nearest `xy`."""
@@ -108,14 +125,21 @@ class Rail:
         point = shapely.Point(xy)
         return float(line.project(point)), float(line.distance(point))
 
+    def centreline(self, start: float, end: float) -> shapely.LineString:
+        """The path between two stations (clamped; a 1 mm stub when they coincide)."""
+        start, end = self.clamp(start), self.clamp(end)
+        lo = bisect.bisect_right(self._stations, start)  # first station > start
+        hi = bisect.bisect_left(self._stations, end)  # first station >= end
+        inner = self.points[lo:max(hi, lo)]
+        pts = np.empty((len(inner) + 2, 2))  # (n + 2, 2)
+        pts[0], pts[1:-1], pts[-1] = self.pose_tuple(start)[:2], inner, self.pose_tuple(end)[:2]
+        if end - start < 1e-6:
+            pts = np.array([pts[0], (pts[0, 0] + 1e-3, pts[0, 1])])
+        return shapely.linestrings(pts)
+
     def corridor(self, start: float, end: float, half_width: float) -> shapely.Geometry:
         """The path between two stations buffered by half_width with flat caps."""
-        start, end = float(np.clip(start, 0.0, self.length)), float(np.clip(end, 0.0, self.length))
-        inner = (self.stations > start) & (self.stations < end)
-        pts = np.vstack([self.pose_at(start)[:2], self.points[inner], self.pose_at(end)[:2]])
-        if end - start < 1e-6:
-            pts = np.vstack([pts[:1], pts[:1] + 1e-3 * np.array([1.0, 0.0])])
-        return shapely.LineString(pts).buffer(half_width, cap_style="flat")
+        return self.centreline(start, end).buffer(half_width, cap_style="flat")
 
 
 @dataclass
@@ -197,13 +221,26 @@ class IDMAgent:
     width: float
     target_velocity: float
 
+    _pose: tuple[float, float, float] | None = field(default=None, init=False, repr=False)
+    _box: shapely.Geometry | None = field(default=None, init=False, repr=False)
+    _at: float = field(default=math.nan, init=False, repr=False)  # progress of _pose / _box
+
+    def pose_tuple(self) -> tuple[float, float, float]:
+        """x, y, heading at the current progress (memoised: read several times per step)."""
+        if self._at != self.progress:
+            self._pose, self._box = self.rail.pose_tuple(self.progress), None
+            self._at = self.progress
+        return self._pose  # type: ignore[return-value]
+
     def pose(self) -> np.ndarray:
-        return self.rail.pose_at(self.progress)
+        return np.array(self.pose_tuple())
 
     def box(self) -> shapely.Geometry:
-        pose = self.pose()
-        corners = G.agent_corners(np.array([[*pose, self.length, self.width]]))[0]  # (4, 2)
-        return shapely.Polygon(corners)
+        pose = self.pose_tuple()
+        if self._box is None:
+            corners = G.agent_corners(np.array([[*pose, self.length, self.width]]))[0]  # (4, 2)
+            self._box = shapely.Polygon(corners)
+        return self._box
 
     def projected_footprint(self, headway: float) -> shapely.Geometry:
         """idm_agent.py::projected_footprint: the path from the rear to the front plus v x
@@ -299,22 +336,35 @@ def _leader(
     ego_state: np.ndarray, by_track: dict[int, IDMAgent], p: ReactiveParams,
 ) -> tuple[float, float, float]:  # fmt: skip
     """(gap, lead speed along the agent's heading, length_rear) as idm_agent_manager.py."""
-    corridor = agent.rail.corridor(agent.progress, agent.rail.length, agent.width / 2)
     keys = [k for k in occupancy if k != agent.track]
     geoms = np.array([occupancy[k] for k in keys], dtype=object)
-    hit = np.flatnonzero(shapely.intersects(geoms, corridor)) if len(geoms) else []
+    half_width = agent.width / 2
+    hit: np.ndarray = np.zeros(0, np.int64)
+    if len(geoms):
+        ahead = agent.rail.centreline(agent.progress, agent.rail.length)
+        # the flat-capped corridor lies within half_width of its centreline, so only what is
+        # that near can meet it; buffering (the costly part) is skipped when nothing is
+        near = np.flatnonzero(shapely.dwithin(geoms, ahead, half_width + 1e-6))
+        if len(near):
+            corridor = ahead.buffer(half_width, cap_style="flat")
+            hit = near[shapely.intersects(geoms[near], corridor)]
     if len(hit) == 0:  # free road: the end of the path stops the agent
         return agent.rail.length - agent.progress, 0.0, agent.length / 2
     distances = shapely.distance(own, geoms[hit])
     nearest = keys[int(hit[int(np.argmin(distances))])]
-    heading = agent.pose()[2]
+    heading = agent.pose_tuple()[2]
     if nearest == "ego":
         speed = float(np.hypot(ego_state[VEL_X], ego_state[VEL_Y]))
         relative = ego_state[HEADING] - heading
     else:
         lead = by_track[int(nearest)]
-        speed, relative = lead.velocity, lead.pose()[2] - heading
+        speed, relative = lead.velocity, lead.pose_tuple()[2] - heading
     return float(np.min(distances)), speed * float(np.cos(normalize_angle(relative))), 0.0
+
+
+def _distance(pose: tuple[float, float, float], xy: np.ndarray) -> float:
+    dx, dy = pose[0] - float(xy[0]), pose[1] - float(xy[1])
+    return math.sqrt(dx * dx + dy * dy)  # as np.linalg.norm, in Python floats
 
 
 def propagate(
@@ -324,7 +374,7 @@ def propagate(
     """One 0.1 s step of idm_agent_manager.py::propagate_agents; returns the agents in range."""
     occupancy["ego"] = ego_polygon(ego_state)
     center = ego_center(ego_state)
-    keep = [a for a in agents if np.linalg.norm(a.pose()[:2] - center) <= p.radius]
+    keep = [a for a in agents if _distance(a.pose_tuple(), center) <= p.radius]
     for gone in set(a.track for a in agents) - set(a.track for a in keep):
         occupancy.pop(gone, None)
     by_track = {a.track: a for a in keep}
@@ -356,7 +406,7 @@ def reactive_agent_boxes(
         agents = propagate(agents, occupancy, ego_states[step - 1], p)
         active = [a.box() for a in agents]
         for a in agents:
-            boxes[step, a.track] = [*a.pose(), a.length, a.width]
+            boxes[step, a.track] = [*a.pose_tuple(), a.length, a.width]
         if p.add_open_loop_parked_vehicles:
             for u in left:
                 if u.eligible and not any(u.box.intersects(g) for g in active):

@@ -3,10 +3,20 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
+import shapely
 
 from flowdrive_pipeline.metrics import geometry_ops as G
 from flowdrive_pipeline.metrics.epdms import scene_references
-from flowdrive_pipeline.metrics.reactive_traffic import reactive_agent_boxes, reactive_cache
+from flowdrive_pipeline.metrics.reactive_traffic import (
+    IDMAgent,
+    Rail,
+    ReactiveParams,
+    _leader,
+    ego_polygon,
+    reactive_agent_boxes,
+    reactive_cache,
+)
 from flowdrive_pipeline.metrics.scorer import ScenePrep, collisions
 from flowdrive_pipeline.metrics.simulation import initial_state_array, simulate_lqr_bicycle
 from tests.worlds.straight_road import LANE_WIDTH, SceneSpec, Track, constant_velocity_poses
@@ -61,3 +71,48 @@ def test_pedestrians_and_static_objects_are_replayed_from_the_log(build, road) -
     cache = build(SceneSpec(speed=5.0, tracks=[walker, cone]))
     boxes = reactive_agent_boxes(cache, road, _ego_states(cache, constant_velocity_poses(5.0)))
     np.testing.assert_array_equal(boxes, cache.agent_boxes)
+
+
+# --------------------------------------------------------------------------- rails and leaders
+CURVE = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 2.0], [28.0, 8.0], [32.0, 16.0]])
+
+
+def test_rail_pose_matches_linear_interpolation_on_a_curved_path() -> None:
+    rail = Rail.of(CURVE, None)
+    for s in (-3.0, 0.0, 4.0, 10.0, 15.1, 29.5, rail.length, rail.length + 2.0):
+        c = float(np.clip(s, 0.0, rail.length))
+        k = int(np.clip(np.searchsorted(rail.stations, c, side="right") - 1, 0, len(CURVE) - 2))
+        seg = CURVE[k + 1] - CURVE[k]
+        xy = CURVE[k] + (c - rail.stations[k]) / (rail.stations[k + 1] - rail.stations[k]) * seg
+        np.testing.assert_array_equal(rail.pose_at(s), [*xy, np.arctan2(seg[1], seg[0])])
+
+
+def test_rail_centreline_keeps_the_vertices_strictly_between_its_ends() -> None:
+    rail = Rail.of(CURVE, None)
+    start, end = 5.0, float(rail.stations[3])  # the end on a vertex: that vertex once
+    coords = shapely.get_coordinates(rail.centreline(start, end))
+    expected = [rail.pose_at(start)[:2], CURVE[1], CURVE[2], CURVE[3]]
+    np.testing.assert_array_equal(coords, expected)
+    stub = shapely.get_coordinates(rail.centreline(12.0, 12.0))  # a 1 mm stub, not a point
+    np.testing.assert_allclose(stub[1] - stub[0], [1e-3, 0.0])
+
+
+def _agent_on_x_axis(progress: float) -> IDMAgent:
+    rail = Rail.of(np.array([[0.0, 0.0], [200.0, 0.0]]), None)
+    return IDMAgent(0, rail, progress, 8.0, 4.8, 2.0, 10.0)
+
+
+@pytest.mark.parametrize(("edge", "leads"), [(0.99, True), (1.01, False)])
+def test_a_car_grazing_the_path_corridor_is_the_leader(edge: float, leads: bool) -> None:
+    # the agent's corridor reaches y = +-1 (half its width); the car's near side is at `edge`
+    agent = _agent_on_x_axis(10.0)
+    car = shapely.box(40.0, edge, 44.5, edge + 2.0)
+    ego = np.zeros(11)
+    ego[:2] = (-150.0, 0.0)  # far behind, off the agent's path
+    occupancy = {0: agent.box(), 1: car, "ego": ego_polygon(ego)}
+    lead = IDMAgent(1, agent.rail, 42.0, 3.0, 4.5, 2.0, 10.0)
+    gap, speed, rear = _leader(agent, agent.box(), occupancy, ego, {1: lead}, ReactiveParams())
+    if leads:
+        assert gap == pytest.approx(40.0 - (10.0 + 2.4)) and speed == pytest.approx(3.0)
+    else:  # free road: the end of the path
+        assert (gap, speed, rear) == (pytest.approx(190.0), 0.0, pytest.approx(2.4))

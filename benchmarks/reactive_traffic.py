@@ -1,0 +1,144 @@
+"""Reactive IDM traffic (navhard stage-2 scoring's main cost): today's module against the same
+module at a baseline git revision, run in the same process on the same scenes and ego plans.
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/reactive_traffic.py [--scenes 40]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/reactive_traffic.py --world data --split navhard
+
+The baseline (`--baseline-rev`, default 7f88a2f: before pose_at on Python floats, centrelines
+built from arrays and the leader search's distance prefilter) is read with `git show` and
+loaded as its own module, so the two are timed on identical inputs; the benchmark also checks
+that both give the same agent boxes, bit for bit. Scenes: hand-built (tests/worlds/: a straight
+road with a junction, 12 vehicles on three lanes) or, with `--world`, a workspace's metric
+cache of that split (a generated navhard has curves and junctions). Ego plans per scene: the
+PDM-Closed reference, the logged human and a constant-velocity plan. Times are CPU seconds of
+one process with numpy/BLAS threads pinned to 1 ("per core").
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import importlib.util  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from types import ModuleType  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the hand-built scenes live with the tests (tests/worlds/)
+
+from flowdrive_pipeline.metric_cache.cache import MetricCache  # noqa: E402
+from flowdrive_pipeline.metrics import reactive_traffic  # noqa: E402
+from flowdrive_pipeline.metrics.epdms import scene_references  # noqa: E402
+from flowdrive_pipeline.metrics.simulation import (  # noqa: E402
+    initial_state_array,
+    simulate_lqr_bicycle,
+)
+from flowdrive_pipeline.navsim.map_api import MapAPI  # noqa: E402
+
+MODULE = "flowdrive_pipeline/metrics/reactive_traffic.py"
+Case = tuple[MetricCache, MapAPI, np.ndarray]  # cache, map, ego states (41, 11)
+
+
+def baseline_module(rev: str) -> ModuleType:
+    """reactive_traffic.py as of git revision `rev`, imported under another name."""
+    source = subprocess.run(
+        ["git", "-C", str(ROOT), "show", f"{rev}:{MODULE}"],
+        check=True, capture_output=True, text=True,
+    ).stdout  # fmt: skip
+    # its own memo key: map rails are cached on the MapAPI, and the two must not share them
+    key = '"reactive_traffic.map_rails"'
+    assert key in source, f"{rev}: no {key} memo key to rename"
+    source = source.replace(key, '"reactive_traffic_baseline.map_rails"')
+    spec = importlib.util.spec_from_loader("reactive_traffic_baseline", loader=None)
+    module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+    sys.modules[module.__name__] = module  # dataclasses resolve their module by name
+    exec(compile(source, f"{rev}:{MODULE}", "exec"), module.__dict__)
+    return module
+
+
+def ego_plans(cache: MetricCache, map_api: MapAPI) -> list[Case]:
+    """PDM-Closed, the human and constant velocity, simulated as the scorer does."""
+    speed = float(np.hypot(cache.ego_state[3], cache.ego_state[4]))
+    t = np.arange(1, 9) * 0.5
+    constant = np.stack([speed * t, np.zeros(8), np.zeros(8)], 1)  # (8, 3)
+    refs = scene_references(cache, constant[None])  # (3, 41, 3): PDM, agent, human
+    states = simulate_lqr_bicycle(refs, initial_state_array(cache.ego_state))  # (3, 41, 11)
+    return [(cache, map_api, s) for s in states]
+
+
+def hand_built(n: int, seed: int = 0) -> list[Case]:
+    from flowdrive_pipeline.metric_cache.builder import build_metric_cache
+    from tests.worlds.straight_road import SceneSpec, Track, make_scene, straight_road_map
+
+    rng = np.random.default_rng(seed)
+    road = straight_road_map()
+    cases: list[Case] = []
+    for i in range(n):
+        tracks = [
+            Track(f"car{j}", "vehicle", float(rng.uniform(-30, 90)),
+                  float(rng.choice([0.0, 3.5, 7.0])), speed=float(rng.uniform(0, 12)))
+            for j in range(12)
+        ]  # fmt: skip
+        spec = SceneSpec(x=float(rng.uniform(-50, 0)), speed=float(rng.uniform(3, 12)),
+                         tracks=tracks, token=f"s{i}")  # fmt: skip
+        cases += ego_plans(build_metric_cache(make_scene(spec), road), road)
+    return cases
+
+
+def from_world(root: Path, split: str, n: int) -> list[Case]:
+    from flowdrive_pipeline.cache.builder import load_map_cached
+    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+    from flowdrive_pipeline.workspace import Workspace
+
+    ws = Workspace.at(root)
+    store = MetricCacheStore(ws.metric_cache_dir(split))
+    caches = store.load_many(sorted(store.tokens())[:n])
+    if not caches:
+        sys.exit(f"{ws.metric_cache_dir(split)}: no metric cache (run flowdrive cache first)")
+    cases: list[Case] = []
+    for cache in caches.values():
+        cases += ego_plans(cache, load_map_cached(ws, cache.map_name))
+    return cases
+
+
+def timed(module: ModuleType, cases: list[Case]) -> tuple[float, list[np.ndarray]]:
+    start = time.process_time()
+    boxes = [module.reactive_agent_boxes(c, m, s) for c, m, s in cases]
+    return time.process_time() - start, boxes
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", type=int, default=40)
+    parser.add_argument("--world", type=Path, help="a workspace with a metric cache")
+    parser.add_argument("--split", default="navhard")
+    parser.add_argument("--baseline-rev", default="7f88a2f")
+    args = parser.parse_args()
+    if args.world is not None:
+        cases = from_world(args.world, args.split, args.scenes)
+    else:
+        cases = hand_built(args.scenes)
+    baseline = baseline_module(args.baseline_rev)
+    timed(reactive_traffic, cases[:3])  # warm (map rails are built once per map)
+    timed(baseline, cases[:3])
+    ours_s, ours = timed(reactive_traffic, cases)
+    base_s, base = timed(baseline, cases)
+    same = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(ours, base, strict=True))
+    ms, base_ms = ours_s / len(cases) * 1e3, base_s / len(cases) * 1e3
+    where = f"{args.world}/{args.split}" if args.world else "hand-built"
+    print(
+        f"reactive traffic ({where}, {len(cases)} ego plans): {ms:6.1f} ms per plan per core   "
+        f"baseline {args.baseline_rev} {base_ms:6.1f} ms   ratio {base_ms / ms:4.2f}x   "
+        f"identical boxes: {same}"
+    )
+
+
+if __name__ == "__main__":
+    main()
