@@ -7,6 +7,7 @@ process. It raises `DataError` for bad inputs (missing camera, truncated .pcd, N
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -115,6 +116,9 @@ class SampleBuilder:
     workspace: Workspace
     metric_cache: bool = True
     reference: str = "navsim"  # metric-cache PDM-Closed: navsim's algorithm or ours
+    # a current metric cache holding these scenes (metric_cache.split.reusable_metric_cache):
+    # its entries are copied, the rest built
+    reuse_metric_from: Path | None = None
 
     def __call__(self, scene: Scene) -> CacheSample:
         log_path = str(self.workspace.logs_dir(scene.data_split) / f"{scene.log_name}.pkl")
@@ -123,7 +127,22 @@ class SampleBuilder:
         arrays = {**build_features(scene, self.workspace), **build_targets(scene, map_api)}
         metric = None
         if self.metric_cache:
-            from flowdrive_pipeline.metric_cache.builder import build_metric_cache
-
-            metric = build_metric_cache(scene, map_api, self.reference)
+            metric = self._metric(scene, map_api)
         return CacheSample(scene.token, arrays, metric)
+
+    def _metric(self, scene: Scene, map_api: MapAPI) -> Any:
+        from flowdrive_pipeline.metric_cache.builder import build_metric_cache
+
+        if self.reuse_metric_from is not None:
+            donor = _metric_store(self.reuse_metric_from)
+            if scene.token in donor:
+                return donor.load(scene.token)
+        return build_metric_cache(scene, map_api, self.reference)
+
+
+@functools.lru_cache(maxsize=4)
+def _metric_store(folder: Path) -> Any:
+    """One MetricCacheStore per folder and process (its index and shards are read once)."""
+    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+
+    return MetricCacheStore(folder)

@@ -164,9 +164,15 @@ def _build(config: CacheConfig, workspace: Workspace, folder: Path, scenes: list
             metric_store.write_shard(metrics)
 
     run_kwargs = config.run_kwargs(f"cache {config.split}", progress)
+    reuse = None
+    if config.metric_cache:  # a curated split: curate's metric cache of its source has them
+        from flowdrive_pipeline.metric_cache.split import reusable_metric_cache
+
+        reuse = reusable_metric_cache(workspace, config.split, config.reference)
     row_failures, written = fill_rows(
         store,
-        SampleBuilder(workspace, metric_cache=config.metric_cache, reference=config.reference),
+        SampleBuilder(workspace, metric_cache=config.metric_cache, reference=config.reference,
+                      reuse_metric_from=reuse),
         list(enumerate(scenes)), parts=sample_parts, flush_every=config.flush_every,
         run_kwargs=run_kwargs, before_valid=write_metric, on_flush=on_flush)
     failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}

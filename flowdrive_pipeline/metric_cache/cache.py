@@ -236,6 +236,9 @@ class MetricCacheStore:
     def tokens(self) -> set[str]:
         return set(self._index)
 
+    def __contains__(self, token: object) -> bool:
+        return token in self._index
+
     def load(self, token: str) -> MetricCache:
         if token not in self._index:
             raise DataError(self.directory, f"no metric cache for token {token}")

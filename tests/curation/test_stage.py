@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
@@ -133,3 +134,28 @@ def test_real_data_without_uncurated_lists_is_refused(tmp_path: Path) -> None:
 
     with pytest.raises(DataError, match="official token lists"):
         uncurated_split(Workspace.at(tmp_path / "data"), "navtest_all")
+
+
+def test_cache_copies_the_metric_caches_curate_built(curated: Workspace, monkeypatch) -> None:
+    from flowdrive_pipeline.cache.builder import SampleBuilder
+    from flowdrive_pipeline.metric_cache import builder
+    from flowdrive_pipeline.metric_cache.split import reusable_metric_cache
+    from flowdrive_pipeline.navsim.maps import load_map
+    from flowdrive_pipeline.navsim.splits import load_scenes
+
+    donor = reusable_metric_cache(curated, "navtest", "navsim")
+    assert donor == curated.metric_cache_dir("navtest_all")
+    assert reusable_metric_cache(curated, "navtest", "ours") is None  # built for navsim's
+    assert reusable_metric_cache(curated, "navtest_all", "navsim") is None  # not curated
+    scene = load_scenes(curated, "navtest", progress=False)[0]
+    map_api = load_map(curated, scene.map_name)
+    rebuilt = builder.build_metric_cache(scene, map_api, "navsim")
+
+    def no_build(*args: object) -> None:
+        raise AssertionError("rebuilt a metric cache curate had already built")
+
+    monkeypatch.setattr(builder, "build_metric_cache", no_build)
+    copied = SampleBuilder(curated, reuse_metric_from=donor)._metric(scene, map_api)
+    assert copied.token == scene.token
+    np.testing.assert_array_equal(copied.pdm_trajectory, rebuilt.pdm_trajectory)
+    np.testing.assert_array_equal(copied.agent_boxes, rebuilt.agent_boxes)
