@@ -6,6 +6,8 @@ vertices (reference nuplan_maps.md: navsim compares the ego with baseline *verti
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -72,7 +74,7 @@ class Polyline:
         seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
         return np.concatenate([[0.0], np.cumsum(seg)])
 
-    @property
+    @cached_property
     def length(self) -> float:
         return float(self.stations[-1])
 
@@ -89,13 +91,28 @@ class Polyline:
     def _table(self) -> np.ndarray:  # (M, 3) x, y, heading
         return np.column_stack([self.points, self.headings])
 
+    @cached_property
+    def _rows(self) -> tuple[list[float], list[list[float]]]:  # stations, _table as lists
+        return self.stations.tolist(), self._table.tolist()
+
     def pose_at(self, s: np.ndarray | float) -> np.ndarray:
         """(..., 3) x, y, heading at stations `s` (clamped to the polyline); linear."""
+        if isinstance(s, float) and math.isfinite(s):
+            return np.array(self._pose_at_float(s))
         s = np.asarray(s, dtype=np.float64)
         st = self.stations
         k = np.clip(np.searchsorted(st, s, side="right") - 1, 0, len(st) - 2)
         w = np.clip((s - st[k]) / np.maximum(st[k + 1] - st[k], 1e-12), 0.0, 1.0)[..., None]
         return self._table[k] * (1.0 - w) + self._table[k + 1] * w
+
+    def _pose_at_float(self, s: float) -> list[float]:
+        """pose_at for one finite station in Python floats: the same operations in the same
+        order as the array path (so the same bits), without numpy's per-call overhead; the
+        simulation asks for one station at a time ~10^5 times per log."""
+        st, table = self._rows
+        k = min(max(bisect.bisect_right(st, s) - 1, 0), len(st) - 2)
+        w = min(max((s - st[k]) / max(st[k + 1] - st[k], 1e-12), 0.0), 1.0)
+        return [a * (1.0 - w) + b * w for a, b in zip(table[k], table[k + 1], strict=True)]
 
     def curvature_at(self, s: np.ndarray | float) -> np.ndarray:
         return np.interp(s, self.stations, self.curvature)
