@@ -30,3 +30,15 @@ def test_quintic_matches_end_poses_with_zero_end_curvature() -> None:
 def test_pose_at_interpolates_and_clamps() -> None:
     line = Polyline(resample(np.array([[0.0, 0.0], [10.0, 0.0]])))
     assert np.allclose(line.pose_at(np.array([2.25, 20.0])), [[2.25, 0, 0], [10, 0, 0]])
+
+
+def test_pose_at_one_station_gives_the_bits_of_the_array_path() -> None:
+    # the simulation's scalar fast path must not change a generated world by one ulp
+    line = Polyline(quintic_curve(np.array([0.0, 0.0]), 0.0, np.array([30.0, 12.0]), 1.2, 97))
+    rng = np.random.default_rng(0)
+    stations = [-2.0, 0.0, line.length, line.length + 1.0, *line.stations[[3, 40]],
+                *rng.uniform(0.0, line.length, 200)]  # fmt: skip
+    batch = line.pose_at(np.array(stations))  # (S, 3)
+    for s, expected in zip(stations, batch, strict=True):
+        np.testing.assert_array_equal(line.pose_at(float(s)), expected)
+        np.testing.assert_array_equal(line.pose_at(np.float64(s)), expected)
