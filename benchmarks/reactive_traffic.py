@@ -48,10 +48,11 @@ Case = tuple[MetricCache, MapAPI, np.ndarray]  # cache, map, ego states (41, 11)
 
 def baseline_module(rev: str) -> ModuleType:
     """reactive_traffic.py as of git revision `rev`, imported under another name."""
-    source = subprocess.run(
-        ["git", "-C", str(ROOT), "show", f"{rev}:{MODULE}"],
-        check=True, capture_output=True, text=True,
-    ).stdout  # fmt: skip
+    shown = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{MODULE}"],
+                           capture_output=True, text=True)  # fmt: skip
+    if shown.returncode != 0:  # e.g. a shallow clone without that commit
+        sys.exit(f"git show {rev}:{MODULE}: {shown.stderr.strip()} (pass --baseline-rev)")
+    source = shown.stdout
     # its own memo key: map rails are cached on the MapAPI, and the two must not share them
     key = '"reactive_traffic.map_rails"'
     assert key in source, f"{rev}: no {key} memo key to rename"
