@@ -7,11 +7,11 @@ module at a baseline git revision, run in the same process on the same scenes an
 The baseline (`--baseline-rev`, default 7f88a2f: before pose_at on Python floats, centrelines
 built from arrays and the leader search's distance prefilter) is read with `git show` and
 loaded as its own module, so the two are timed on identical inputs; the benchmark also checks
-that both give the same agent boxes, bit for bit. Scenes: hand-built (tests/worlds/: a straight
-road with a junction, 12 vehicles on three lanes) or, with `--world`, a workspace's metric
-cache of that split (a generated navhard has curves and junctions). Ego plans per scene: the
-PDM-Closed reference, the logged human and a constant-velocity plan. Times are CPU seconds of
-one process with numpy/BLAS threads pinned to 1 ("per core").
+that both give the same agent boxes, bit for bit. Scenes: hand-built (benchmarks/evaluate.py's:
+a straight road with a junction, 12 vehicles on three lanes, a cone) or, with `--world`, a
+workspace's metric cache of that split (a generated navhard has curves and junctions). Ego plans
+per scene: the PDM-Closed reference, the logged human and a constant-velocity plan. Times are
+CPU seconds of one process with numpy/BLAS threads pinned to 1 ("per core").
 """
 
 from __future__ import annotations
@@ -74,23 +74,13 @@ def ego_plans(cache: MetricCache, map_api: MapAPI) -> list[Case]:
     return [(cache, map_api, s) for s in states]
 
 
-def hand_built(n: int, seed: int = 0) -> list[Case]:
-    from flowdrive_pipeline.metric_cache.builder import build_metric_cache
-    from tests.worlds.straight_road import SceneSpec, Track, make_scene, straight_road_map
+def hand_built(n: int) -> list[Case]:
+    """benchmarks/evaluate.py's scenes: the straight road, 12 vehicles on three lanes, a cone."""
+    from benchmarks.evaluate import make_caches
+    from tests.worlds.straight_road import straight_road_map
 
-    rng = np.random.default_rng(seed)
     road = straight_road_map()
-    cases: list[Case] = []
-    for i in range(n):
-        tracks = [
-            Track(f"car{j}", "vehicle", float(rng.uniform(-30, 90)),
-                  float(rng.choice([0.0, 3.5, 7.0])), speed=float(rng.uniform(0, 12)))
-            for j in range(12)
-        ]  # fmt: skip
-        spec = SceneSpec(x=float(rng.uniform(-50, 0)), speed=float(rng.uniform(3, 12)),
-                         tracks=tracks, token=f"s{i}")  # fmt: skip
-        cases += ego_plans(build_metric_cache(make_scene(spec), road), road)
-    return cases
+    return [case for cache in make_caches(n) for case in ego_plans(cache, road)]
 
 
 def from_world(root: Path, split: str, n: int) -> list[Case]:

@@ -133,16 +133,15 @@ class SampleBuilder:
     def _metric(self, scene: Scene, map_api: MapAPI) -> Any:
         from flowdrive_pipeline.metric_cache.builder import build_metric_cache
 
-        if self.reuse_metric_from is not None:
-            donor = _metric_store(self.reuse_metric_from)
-            if scene.token in donor:
-                return donor.load(scene.token)
+        donor = self._donor
+        if donor is not None and scene.token in donor:
+            return donor.load(scene.token)
         return build_metric_cache(scene, map_api, self.reference)
 
+    @functools.cached_property
+    def _donor(self) -> Any:
+        """The reused metric cache's store, opened once per builder (its index is read once,
+        in each worker, and never outlives this cache run)."""
+        from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 
-@functools.lru_cache(maxsize=4)
-def _metric_store(folder: Path) -> Any:
-    """One MetricCacheStore per folder and process (its index and shards are read once)."""
-    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
-
-    return MetricCacheStore(folder)
+        return None if self.reuse_metric_from is None else MetricCacheStore(self.reuse_metric_from)

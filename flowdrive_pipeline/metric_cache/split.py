@@ -65,17 +65,16 @@ def reusable_metric_cache(workspace: Workspace, split: str, reference: str) -> P
     `flowdrive cache` then copies its scenes' caches instead of building them again. A metric
     cache depends only on the scene's log, its map and the reference, never on the split that
     lists it, so the copy is what a rebuild would give. None for any other split."""
-    from flowdrive_pipeline.navsim.splits import load_scenes, load_split
+    from flowdrive_pipeline.navsim.splits import load_split
 
     source = (load_split(split, workspace).curation or {}).get("source")
     if not isinstance(source, str):
         return None
     folder = workspace.metric_cache_dir(source)
-    if read_manifest(folder) is None or not MetricCacheStore(folder).tokens():
+    # a metric-only cache (its own manifest), current: no cache that `flowdrive cache` keeps
+    if read_manifest(folder) is None or needs_building(workspace, source, reference):
         return None
-    scenes = load_scenes(workspace, source, progress=False)
-    current = is_up_to_date(folder, expected_manifest(workspace, scenes, reference))
-    return folder if current else None
+    return folder
 
 
 def build_split_metric_cache(

@@ -232,9 +232,6 @@ class IDMAgent:
             self._at = self.progress
         return self._pose  # type: ignore[return-value]
 
-    def pose(self) -> np.ndarray:
-        return np.array(self.pose_tuple())
-
     def box(self) -> shapely.Geometry:
         pose = self.pose_tuple()
         if self._box is None:
