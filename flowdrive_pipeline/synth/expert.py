@@ -26,6 +26,7 @@ from flowdrive_pipeline.synth.traffic import (
     LOOKAHEAD,
     DriverParams,
     Fleet,
+    lane_change_gaps,
     lane_change_safe,
     start_lane_change,
 )
@@ -179,16 +180,27 @@ def try_lane_change(
 
 OVERTAKE_REACH = 40.0  # m: a leader this close ...
 OVERTAKE_SLOWER = 3.0  # m/s: ... and this much slower than the ego wants to drive is overtaken
+OVERTAKE_GAIN = 20.0  # m: ... when the neighbouring lane is free this much further ahead
 
 
 def consider_overtaking(
-    expert: Expert, fleet: Fleet, network: RoadNetwork, lead_gap: float, lead_v: float,
+    expert: Expert,
+    fleet: Fleet,
+    network: RoadNetwork,
+    occupied: dict[int, list[tuple[int, float]]],
+    lead: tuple[float, float],
     v0: float,
+    blocked: frozenset[int] = frozenset(),
 ) -> None:
-    """Behind a slow moving leader, ask for the neighbouring lane (once per lane; the route is
-    chosen again from there): the ego changes lanes for its own reasons too, as drivers do, and
-    no status tells when."""
+    """Behind a slow moving leader (`lead`: its gap, its speed), ask for the neighbouring lane
+    (once per lane; the route is chosen again from there): the ego changes lanes for its own
+    reasons too, as drivers do, and no status tells when. Only into a lane that is better, free
+    OVERTAKE_GAIN m further ahead: without it the ego zigzagged between two lanes of slow cars,
+    a lane change every 3.5-4 s for a whole log (builder 12). Never into a `blocked` lane: that
+    stranded the ego mid-change behind the blockage, where a lane change that does not move
+    does not end."""
     lane = network.segments[int(fleet.seg[0])]
+    lead_gap, lead_v = lead
     if expert.lane_change_to >= 0 or changing(fleet) or lane.is_connector:
         return
     if lane.fid == expert.overtook_from or lead_gap > OVERTAKE_REACH:
@@ -196,7 +208,9 @@ def consider_overtaking(
     if not (1.0 < lead_v < v0 - OVERTAKE_SLOWER):
         return
     other = lane.left if lane.left is not None else lane.right
-    if other is None:
+    if other is None or other in blocked:
+        return
+    if lane_change_gaps(fleet, 0, other, network, occupied)[0] < lead_gap + OVERTAKE_GAIN:
         return
     others = frozenset(network.roadblock_lanes[lane.group]) - {other}
     expert.target_connector, _ = choose_connector(

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flowdrive_pipeline.geometry import global_to_local
 from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.agents import CAR_SIZE, JAYWALKER, Pedestrians, StaticObjects
 from flowdrive_pipeline.synth.expert import EGO_DRIVER, EGO_FRONT, Expert
@@ -53,6 +54,7 @@ START_ALONG = (65.0, 170.0)  # ... at the start (before the unlogged warm-up: no
 START_MINUTES = 0.5  # the start places each kind with probability rate x this
 ARM_TIMEOUT = 30.0  # s an armed cut-in / lead brake waits for its moment
 COOLDOWN = 6.0  # s between two scenarios of one kind
+HELPER_REACH = 100.0  # m ahead of the ego beyond which a slow car placed for a scenario is let go
 ANTICIPATE = 2.5  # s: drivers brake for where a walking jaywalker will be this soon
 STRIP_OFFSET = LANE_WIDTH / 2 + PARKING_WIDTH / 2  # outer lane centre -> parking strip centre
 START_SHARE = 0.8  # logs that start with a cut-in or lead-brake car near the ego
@@ -330,7 +332,7 @@ def place_blockage(sim: SimState, occupied: dict) -> bool:
     if kind == "double_parked":  # next to the parked cars: the outer lane
         outer = network.roadblock_lanes[network.segments[lane].group][-1]
         s, lane = tr.station_on(network, s, lane, outer), outer
-    if not lane_free(sim, occupied, lane, s, 25.0):
+    if not lane_free(sim, occupied, lane, s, 25.0) or not _road_stays_open(sim, lane):
         return False
     if kind == "cones":
         fleet.append(lane, s, 0.0, (10.0, 2.6, 1.0), kind=1, blocker=True)
@@ -340,6 +342,17 @@ def place_blockage(sim: SimState, occupied: dict) -> bool:
         hold = sim.t + float(rng.uniform(10.0, 30.0))
         fleet.append(lane, s, 0.0, _car_dims(rng), hold_until=hold, lat0=-0.4, lat_length=8.0)
     return True
+
+
+def _road_stays_open(sim: SimState, lane: int) -> bool:
+    """No other lane of the lane's roadblock holds a blockage. Two blockages side by side closed
+    the road, and everyone behind them stood for the rest of the log (5 of 54 blockages on a
+    40-log world, builder 12); 62 m apart in two lanes they still stranded the ego, which
+    cannot weave between them."""
+    fleet, network = sim.fleet, sim.network
+    others = set(network.roadblock_lanes[network.segments[lane].group]) - {lane}
+    still = (fleet.blocker | (fleet.hold_until > sim.t)) & ~fleet.parked
+    return not any(int(fleet.seg[j]) in others for j in np.flatnonzero(still))
 
 
 def blocked_lanes(sim: SimState) -> frozenset[int]:
@@ -630,8 +643,20 @@ def traffic_lane_changes(sim: SimState, occupied: dict, gaps: np.ndarray, lead: 
         if lane.stop_s - fleet.s[i] < length + 10.0 or (blocked and gaps[i] < 0.75 * length):
             continue
         target = targets[int(sim.rng.integers(len(targets)))]
+        if _blocked_ahead(sim, i, target, still):
+            continue
         if tr.lane_change_safe(fleet, i, target, network, occupied):
             tr.start_lane_change(fleet, i, target, network, length)
+
+
+def _blocked_ahead(sim: SimState, i: int, lane: int, still: np.ndarray) -> bool:
+    """A vehicle that will not move stands on `lane` ahead of vehicle i. Changing into such a
+    lane ends behind it: at standstill a lane change does not end, and a car stuck halfway
+    held up the lane it came from for the rest of the log (builder 12)."""
+    fleet, network = sim.fleet, sim.network
+    s_i = tr.station_on(network, float(fleet.s[i]), int(fleet.seg[i]), lane)
+    ahead = still & (fleet.seg == lane) & (fleet.s > s_i) & ~fleet.parked
+    return bool(ahead.any())
 
 
 # --------------------------------------------------------------------------- director
@@ -663,9 +688,28 @@ def _done(sim: SimState, kind: str, outcome: str) -> None:
     sim.count(f"{kind}:{outcome}")
     sim.armed.pop(kind, None)
     sim.next_arm[kind] = sim.t + COOLDOWN
+    _release_helper(sim, kind)
+
+
+def _release_helper(sim: SimState, kind: str) -> None:
     helper = sim.helper.pop(kind, -1)
     if helper >= 0:
         sim.fleet.v0_scale[helper] = 1.0
+
+
+def _helper_in_play(sim: SimState, poses: np.ndarray, kind: str) -> bool:
+    """The slow car placed for `kind` can still serve it: not behind the ego, within
+    HELPER_REACH m of it, and, for a cut-in, not in the ego's lane (judged off junctions, where
+    headings turn). One that drove off while the ego waited at a red, or that the ego passed,
+    kept the scenario from placing another until it timed out, mostly after the log's end (17
+    of 31 cut-ins on a 40-log world, builder 12)."""
+    helper, fleet = sim.helper[kind], sim.fleet
+    if helper >= len(poses) or sim.network.segments[int(fleet.seg[0])].is_connector:
+        return True  # placed this step / the ego is turning
+    if kind == "cut_in" and int(fleet.seg[helper]) == int(fleet.seg[0]):
+        return False
+    x, y = global_to_local(poses[helper : helper + 1, :2], poses[0])[0]
+    return x > -10.0 and float(np.hypot(x, y)) < HELPER_REACH
 
 
 def direct_scenarios(sim: SimState, poses: np.ndarray, occupied: dict) -> None:
@@ -683,6 +727,9 @@ def direct_scenarios(sim: SimState, poses: np.ndarray, occupied: dict) -> None:
             _done(sim, kind, "done")
         elif sim.t - max(sim.armed[kind], sim.active_from) > ARM_TIMEOUT:
             _done(sim, kind, "timeout")
+        elif kind in sim.helper and not _helper_in_play(sim, poses, kind):
+            _release_helper(sim, kind)
+            sim.count(f"{kind}:let_go")
         elif kind not in sim.helper:
             helper = place_slow_car(sim, occupied, neighbour=kind == "cut_in")
             if helper >= 0:

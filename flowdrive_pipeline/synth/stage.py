@@ -42,7 +42,7 @@ from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
 PENDING = ".synth_pending.json"
-BUILDER_VERSION = "12"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "13"  # bump when the generated world changes for the same parameters
 # 2: scenario director and tags; 3: string roadblock ids, `lidar_info` PCD field, clouds always
 #    written, visible signal heads, uncurated navtrain_all / navtest_all lists; 5: time-gap left
 #    turns, traffic entering before red, 24 s green, the careful expert, red-light starts;
@@ -52,6 +52,9 @@ BUILDER_VERSION = "12"  # bump when the generated world changes for the same par
 # 10: drivers brake for where a walking jaywalker will be in 2.5 s, so it steps out closer;
 # 11: the ego overtakes while a cut-in is being set up (only a lead brake stops it)
 # 12: the lead_brake tag counts leaders in every lane of the ego's window (the same logs)
+# 13: no road closed by two blockages, no lane change into a lane blocked ahead, no overtaking
+#     into a lane not 20 m freer than the ego's, slow cars let go once they cannot serve their
+#     scenario
 MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene
 
 

@@ -427,8 +427,9 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
     # (builder 8), and passing slow cars is how the ego meets the neighbouring lane's traffic
     # (completed cut-ins 7 -> 15 on a 40-log world)
     if lead[0] >= 0 and blockage >= tr.FAR and "lead_brake" not in sim.armed:
+        leader = (float(gaps[0]), float(fleet.v[lead[0]]))
         ex.consider_overtaking(
-            expert, fleet, network, float(gaps[0]), float(fleet.v[lead[0]]), world.v0_cache[0]
+            expert, fleet, network, occupied, leader, world.v0_cache[0], blocked_lanes(sim)
         )
     ex.try_lane_change(expert, fleet, network, occupied, blockage)
     traffic_lane_changes(sim, occupied, gaps, lead)

@@ -147,17 +147,41 @@ def test_the_ego_asks_to_overtake_a_slow_leader_once_per_lane() -> None:
     from flowdrive_pipeline.synth import expert as ex
 
     fleet = make_fleet([INNER.fid, INNER.fid], [40.0, 65.0], [12.0, 4.0])
+    occupied = tr.occupancy(fleet, NETWORK)
     expert = ex.Expert(np.random.default_rng(0))
-    ex.consider_overtaking(expert, fleet, NETWORK, 20.0, 4.0, 13.4)
+    ex.consider_overtaking(expert, fleet, NETWORK, occupied, (20.0, 4.0), 13.4)
     assert expert.lane_change_to == OUTER.fid
     assert expert.target_connector in NETWORK.segments[OUTER.fid].successors
     expert.lane_change_to = -1  # given up (say, no gap): it does not ask again on this lane
-    ex.consider_overtaking(expert, fleet, NETWORK, 20.0, 4.0, 13.4)
+    ex.consider_overtaking(expert, fleet, NETWORK, occupied, (20.0, 4.0), 13.4)
     assert expert.lane_change_to == -1
     for gap, lead_v in ((20.0, 11.0), (60.0, 4.0), (20.0, 0.5)):  # fast, far, standing
         fresh = ex.Expert(np.random.default_rng(0))
-        ex.consider_overtaking(fresh, fleet, NETWORK, gap, lead_v, 13.4)
+        ex.consider_overtaking(fresh, fleet, NETWORK, occupied, (gap, lead_v), 13.4)
         assert fresh.lane_change_to == -1
+
+
+@pytest.mark.parametrize("other_ahead, blocked, overtakes", [
+    (None, False, True),  # the other lane is free
+    (90.0, False, True),  # free 25 m beyond the leader: 46 m ahead >= 21 + 20
+    (75.0, False, False),  # 31 m ahead: not 20 m freer (the zigzag between slow cars)
+    (None, True, False),  # blocked further on: it would strand the ego behind the blockage
+])  # fmt: skip
+def test_the_ego_overtakes_only_into_a_freer_unblocked_lane(
+    other_ahead: float | None, blocked: bool, overtakes: bool
+) -> None:
+    from flowdrive_pipeline.synth import expert as ex
+
+    lanes, s, v = [INNER.fid, INNER.fid], [40.0, 65.0], [12.0, 4.0]
+    if other_ahead is not None:
+        lanes, s, v = [*lanes, OUTER.fid], [*s, other_ahead], [*v, 4.0]
+    fleet = make_fleet(lanes, s, v)
+    occupied = tr.occupancy(fleet, NETWORK)
+    expert = ex.Expert(np.random.default_rng(0))
+    gap = 65.0 - fleet.rear[1] - (40.0 + fleet.front[0])
+    avoid = frozenset({OUTER.fid}) if blocked else frozenset()
+    ex.consider_overtaking(expert, fleet, NETWORK, occupied, (gap, 4.0), 13.4, avoid)
+    assert (expert.lane_change_to == OUTER.fid) == overtakes
 
 
 def test_drivers_brake_for_where_a_walking_jaywalker_will_be() -> None:
@@ -221,3 +245,65 @@ def test_the_ego_overtakes_unless_a_lead_brake_is_being_set_up(
     fleet.plan[0] = ex.plan_from(NETWORK, straight, expert.rng)
     plan_step(world, NETWORK, 100)
     assert (expert.overtook_from == INNER.fid) == overtakes
+
+
+def _sim_with(fleet: tr.Fleet, t: float = 10.0):  # a director state over a hand-built fleet
+    from flowdrive_pipeline.synth.world import start_world
+
+    world = start_world(NETWORK, np.random.default_rng(0))
+    world.fleet = world.scenarios.fleet = fleet
+    world.scenarios.t = t
+    return world.scenarios
+
+
+@pytest.mark.parametrize("hold, closes", [(0.0, False), (25.0, True)])
+def test_a_blockage_never_closes_the_road_beside_another(hold: float, closes: bool) -> None:
+    """Cones stand in the inner lane 200 m on: no lane of that road takes a second blockage,
+    not even far from the first; a double-parked car blocks only until it leaves."""
+    from flowdrive_pipeline.synth.scenarios import _road_stays_open
+
+    fleet = make_fleet([INNER.fid], [20.0], [10.0])
+    assert _road_stays_open(_sim_with(fleet), OUTER.fid)
+    fleet.append(INNER.fid, 200.0, 0.0, (4.8, 1.95, 1.7), hold_until=10.0 + hold)
+    sim = _sim_with(fleet)
+    assert _road_stays_open(sim, OUTER.fid) != closes
+    assert _road_stays_open(sim, INNER.fid)  # its own lane: lane_free's spacing decides there
+    fleet.blocker[1] = True
+    assert not _road_stays_open(sim, OUTER.fid)
+
+
+def test_traffic_does_not_change_into_a_lane_blocked_ahead() -> None:
+    """A car on the inner lane wants the outer one (whim rate huge); a broken-down car stands on
+    the outer lane ahead of it: it stays, where it would change with the outer lane free."""
+    from flowdrive_pipeline.synth.scenarios import traffic_lane_changes
+
+    for blocked in (False, True):
+        fleet = make_fleet([INNER.fid, INNER.fid], [10.0, 30.0], [0.0, 10.0])
+        if blocked:
+            fleet.append(OUTER.fid, 120.0, 0.0, (4.8, 1.95, 1.7), blocker=True)
+        sim = _sim_with(fleet)
+        sim.rates = ScenarioRates(traffic_lane_changes=1e9)
+        occupied = tr.occupancy(fleet, NETWORK)
+        n = len(fleet)
+        traffic_lane_changes(sim, occupied, np.full(n, tr.FAR), np.full(n, -1))
+        assert (fleet.seg[1] == OUTER.fid) != blocked, blocked
+
+
+@pytest.mark.parametrize("kind, lane, s, in_play", [
+    ("cut_in", "outer", 60.0, True),  # beside and ahead of the ego
+    ("cut_in", "inner", 60.0, False),  # in the ego's lane: a leader, no cut-in
+    ("cut_in", "outer", 25.0, False),  # the ego has passed it
+    ("lead_brake", "inner", 160.0, False),  # drove off 120 m ahead
+    ("lead_brake", "inner", 120.0, True),
+])  # fmt: skip
+def test_a_slow_car_that_can_no_longer_serve_its_scenario_is_let_go(
+    kind: str, lane: str, s: float, in_play: bool
+) -> None:
+    from flowdrive_pipeline.synth.scenarios import _helper_in_play
+
+    fid = INNER.fid if lane == "inner" else OUTER.fid
+    fleet = make_fleet([INNER.fid, fid], [40.0, s], [10.0, 4.0])
+    sim = _sim_with(fleet)
+    sim.helper[kind] = 1
+    poses = fleet_poses(fleet, tr.SegmentTable(NETWORK))
+    assert _helper_in_play(sim, poses, kind) == in_play
