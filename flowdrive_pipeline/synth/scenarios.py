@@ -351,14 +351,14 @@ def _road_stays_open(sim: SimState, lane: int) -> bool:
     cannot weave between them."""
     fleet, network = sim.fleet, sim.network
     others = set(network.roadblock_lanes[network.segments[lane].group]) - {lane}
-    still = (fleet.blocker | (fleet.hold_until > sim.t)) & ~fleet.parked
+    still = tr.immovable(fleet, sim.t, within=0.0) & ~fleet.parked
     return not any(int(fleet.seg[j]) in others for j in np.flatnonzero(still))
 
 
 def blocked_lanes(sim: SimState) -> frozenset[int]:
     """Lanes with a vehicle that will not move, ahead of the ego where the ego is on them."""
     fleet = sim.fleet
-    still = fleet.blocker | (fleet.hold_until > sim.t + 3.0)
+    still = tr.immovable(fleet, sim.t)
     out = set()
     for j in np.flatnonzero(still & ~fleet.parked):
         lane = int(fleet.seg[j])
@@ -624,7 +624,7 @@ def serve_left_turn(sim: SimState, occupied: dict) -> None:
 def traffic_lane_changes(sim: SimState, occupied: dict, gaps: np.ndarray, lead: np.ndarray) -> None:
     """Traffic changes lanes at random, and to get past a vehicle that will not move."""
     fleet, network = sim.fleet, sim.network
-    still = fleet.blocker | (fleet.hold_until > sim.t + 3.0)
+    still = tr.immovable(fleet, sim.t)
     whim = sim.rng.random(len(fleet)) < sim.rates.traffic_lane_changes * tr.DT / 60.0
     for i in range(1, len(fleet)):
         blocked = bool(lead[i] >= 0 and still[lead[i]] and gaps[i] < 40.0)

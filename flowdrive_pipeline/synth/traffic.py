@@ -232,6 +232,11 @@ def start_lane_change(
     fleet.plan[i] = []
 
 
+def immovable(fleet: Fleet, t: float, within: float = 3.0) -> np.ndarray:
+    """(N,) vehicles that will not move soon: blockers, and cars held for > `within` s more."""
+    return fleet.blocker | (fleet.hold_until > t + within)
+
+
 def occupancy(fleet: Fleet, network: RoadNetwork) -> dict[int, list[tuple[int, float]]]:
     """segment fid -> (vehicle, station) of every vehicle on it, lane changers also on their old
     lane until OLD_LANE_RELEASE of the move; vehicles still in a parking strip are on none."""

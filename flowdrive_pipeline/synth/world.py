@@ -189,11 +189,6 @@ def fleet_poses(fleet: tr.Fleet, table: tr.SegmentTable) -> np.ndarray:
     return poses
 
 
-def immovable(fleet: tr.Fleet, t: float) -> np.ndarray:
-    """(N,) vehicles that will not move soon: blockers, and cars held for > 3 s more."""
-    return fleet.blocker | (fleet.hold_until > t + 3.0)
-
-
 def old_lane_gaps(
     fleet: tr.Fleet, occupied: dict, gaps: np.ndarray, lead_v: np.ndarray, lead: np.ndarray
 ) -> None:
@@ -226,7 +221,7 @@ def accelerations(
     chains = [tr.path_chain(fleet, i, network) for i in range(len(fleet))]
     gaps, lead_v, lead = tr.leader_gaps(fleet, chains, occupied)
     old_lane_gaps(fleet, occupied, gaps, lead_v, lead)
-    still = immovable(fleet, t)
+    still = tr.immovable(fleet, t)
     acc = np.zeros(len(fleet))
     near_peds = np.linalg.norm(poses[:, None, :2] - peds_xy[None], axis=-1) < 45.0  # (N, P)
     for i, chain in enumerate(chains):
@@ -421,7 +416,7 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
     acc, gaps, lead = accelerations(
         fleet, network, world.plans, walking, t, world.v0_cache, k, poses, occupied
     )
-    blockage = gaps[0] if lead[0] >= 0 and immovable(fleet, t)[lead[0]] else tr.FAR
+    blockage = gaps[0] if lead[0] >= 0 and tr.immovable(fleet, t)[lead[0]] else tr.FAR
     # not while a hard-braking leader is being set up (its leader is the car to brake). A cut-in
     # being set up no longer stops it: armed most of the time, that suppressed most overtakes
     # (builder 8), and passing slow cars is how the ego meets the neighbouring lane's traffic
