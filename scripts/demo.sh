@@ -9,9 +9,9 @@
 # DEMO_WORKERS.
 set -euo pipefail
 WS=${1:-data}
-LOGS=${DEMO_LOGS:-120}
+LOGS=${DEMO_LOGS:-90}
 FRAMES=${DEMO_FRAMES:-60}
-TEST_FRACTION=${DEMO_TEST_FRACTION:-0.18}
+TEST_FRACTION=${DEMO_TEST_FRACTION:-0.245}  # 22 navtest logs, 68 navtrain logs
 EPOCHS=${DEMO_EPOCHS:-}
 WORKERS=${DEMO_WORKERS:-2}
 FD=${FLOWDRIVE:-.venv/bin/flowdrive}

@@ -51,7 +51,7 @@ class CacheConfig(RunnerConfig):
     split: str = "navtrain"  # split manifest name under manifests/splits/
     shard_size: int = 1024  # samples per shard file of the large arrays (small ones: 8x)
     camera_codec: str = "webp-lossless"  # webp-lossless (bit-exact), jpeg (lossy) or zstd
-    camera_level: int = 2  # webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: 1-22
+    camera_level: int = 0  # webp-lossless: effort 0-6; jpeg: quality 1-100; zstd: 1-22
     flush_every: int = 256  # samples buffered per flush (arrays, one metric shard, valid mask)
     metric_cache: bool = True  # also build the per-scene metric cache for `evaluate`
     reference: str = "navsim"  # metric-cache PDM-Closed: navsim (exact) or ours (a deviation)

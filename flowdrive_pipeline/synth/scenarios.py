@@ -12,7 +12,8 @@ sensors' and annotations' reach, so nothing pops into view:
 - `lead_brake`: the ego's leader brakes at 4.5-6.5 m/s^2 to (almost) a stop, only where the ego
   can still stop behind it; when it has no leader, a slow one is placed ahead.
 - `jaywalker`: a pedestrian crosses the road mid-block ahead of the ego, stepping out when the
-  ego can still stop comfortably; `occluded_share` of them wait between two parked cars.
+  ego can still stop comfortably (right behind a car passing first, as people do);
+  `occluded_share` of them wait between two parked cars.
   Drivers brake for where a walking jaywalker will be `ANTICIPATE` s on, so it steps out
   20-60 m ahead of the ego, inside the annotated 60 m while still hidden.
 - `blocked_lane`: a cone zone, a broken-down car or a double-parked car (leaves after 10-30 s)
@@ -71,7 +72,7 @@ class ScenarioRates:
     cut_in: float = 4.0
     lead_brake: float = 2.4
     jaywalker: float = 3.5
-    occluded_share: float = 0.85  # jaywalkers stepping out from between parked cars
+    occluded_share: float = 0.95  # jaywalkers stepping out from between parked cars
     blocked_lane: float = 1.5
     carpark_exit: float = 2.0
     left_weight: float = 5.0  # ego's left-turn connector weight (straight 0.8, right 1)
@@ -484,9 +485,19 @@ def _line_clear(statics: StaticObjects, a: np.ndarray, b: np.ndarray, clear: flo
     return bool(np.all(np.linalg.norm(statics.boxes[:, :2] - nearest, axis=1) >= clear))
 
 
-def crossing_safe(sim: SimState, poses: np.ndarray, point: np.ndarray, skip_ego: bool) -> bool:
+def crossing_safe(
+    sim: SimState,
+    poses: np.ndarray,
+    point: np.ndarray,
+    skip_ego: bool,
+    walker: tuple[np.ndarray, float] | None = None,
+) -> bool:
     """No vehicle on the crossing, and every moving one approaching it can stop before it
-    (3 m/s^2 after 0.8 s, 4 m margin)."""
+    (3 m/s^2 after 0.8 s, 4 m margin). With `walker` (where the pedestrian stands, its speed),
+    a moving vehicle half past the crossing whose rear clears it before the pedestrian reaches
+    its path does not count (`_passes_first`): pedestrians step out right behind a passing car
+    (in builder 13 a car on the crossing blocked 55 % of the steps a jaywalker's moment
+    lasted, on 20 logs)."""
     fleet = sim.fleet  # rows beyond len(poses) were added this step, far away
     heading = np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], -1)  # (N, 2)
     normal = np.stack([-heading[:, 1], heading[:, 0]], -1)
@@ -496,12 +507,36 @@ def crossing_safe(sim: SimState, poses: np.ndarray, point: np.ndarray, skip_ego:
     for j in np.flatnonzero((np.abs(y) < KERB_HALF + 2.0) & (x > -fleet.rear - 1.0) & (x < 90.0)):
         if (skip_ego and j == 0) or fleet.parked[j]:
             continue
+        v = float(fleet.v[j])
+        if walker is not None and _passes_first(fleet, poses, j, x[j], walker):
+            continue
         if x[j] < fleet.front[j] + 1.0:
             return False  # on the crossing
-        v = float(fleet.v[j])
         if v > 0.5 and x[j] - fleet.front[j] < _stop_distance(v, 3.0, 0.8) + 4.0:
             return False
     return True
+
+
+PASS_MARGIN = 1.0  # s between a passing car's rear and the pedestrian reaching its path
+
+
+def _passes_first(
+    fleet: tr.Fleet, poses: np.ndarray, j: int, x: float, walker: tuple[np.ndarray, float]
+) -> bool:
+    """Vehicle j, its reference point `x` m before the crossing, is past it before the walker
+    reaches its side. Only once its reference point is past (x < 0): until then the walker is
+    in its path ahead, it brakes for it (traffic.pedestrian_gap) and stopped on the crossing,
+    into the walker's way (14 pedestrian-vehicle overlaps on 40 logs when any car that would
+    pass in time counted)."""
+    v = float(fleet.v[j])
+    if x >= 0.0 or v <= 0.5:
+        return False
+    start, speed = walker
+    pose = poses[j]
+    lateral = abs(float((start - pose[:2]) @ np.array([-np.sin(pose[2]), np.cos(pose[2])])))
+    reach = max(lateral - fleet.width[j] / 2 - 0.5, 0.0) / speed  # s to the vehicle's side
+    clear = (x + fleet.rear[j] + 1.0) / v  # s until its rear is past
+    return clear + PASS_MARGIN < reach
 
 
 def step_jaywalkers(sim: SimState, poses: np.ndarray) -> None:
@@ -513,7 +548,8 @@ def step_jaywalkers(sim: SimState, poses: np.ndarray) -> None:
         if peds.crosswalk[k] != JAYWALKER:
             continue
         if peds.s[k] <= 0.0 and not peds.walking[k]:
-            if _ego_moment(sim, poses, jw) and crossing_safe(sim, poses, jw.point, True):
+            walker = (sim.peds.lines[k].points[0], float(peds.speed[k]))
+            if _ego_moment(sim, poses, jw) and crossing_safe(sim, poses, jw.point, True, walker):
                 peds.walking[k] = True
                 sim.count("jaywalker:steps_out")
             continue

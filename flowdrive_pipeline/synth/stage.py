@@ -42,7 +42,7 @@ from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
 PENDING = ".synth_pending.json"
-BUILDER_VERSION = "13"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "14"  # bump when the generated world changes for the same parameters
 # 2: scenario director and tags; 3: string roadblock ids, `lidar_info` PCD field, clouds always
 #    written, visible signal heads, uncurated navtrain_all / navtest_all lists; 5: time-gap left
 #    turns, traffic entering before red, 24 s green, the careful expert, red-light starts;
@@ -55,6 +55,8 @@ BUILDER_VERSION = "13"  # bump when the generated world changes for the same par
 # 13: no road closed by two blockages, no lane change into a lane blocked ahead, no overtaking
 #     into a lane not 20 m freer than the ego's, slow cars let go once they cannot serve their
 #     scenario
+# 14: jaywalkers step out right behind a car passing the crossing, 95 % of them from between
+#     parked cars (was 85 %)
 MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene
 
 
@@ -89,7 +91,7 @@ class SynthConfig:
     cut_ins_per_min: float = 4.0
     lead_brakes_per_min: float = 2.4
     jaywalkers_per_min: float = 3.5
-    occluded_share: float = 0.85  # jaywalkers stepping out from between parked cars
+    occluded_share: float = 0.95  # jaywalkers stepping out from between parked cars
     blockages_per_min: float = 1.5  # cone zones, broken-down and double-parked cars
     carpark_exits_per_min: float = 2.0
     left_turn_weight: float = 5.0  # ego's unprotected left turns (straight 0.8, right 1)

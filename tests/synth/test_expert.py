@@ -92,6 +92,23 @@ def test_expert_never_collides_leaves_the_road_or_runs_a_red(
             assert not shapely.intersects(polygons, ego).any(), f"red light run at {frame.token}"
 
 
+def test_pedestrians_never_walk_into_a_vehicle(scenes: list[Scene]) -> None:
+    """No pedestrian box overlaps a vehicle box in any frame: a jaywalker stepping out behind a
+    passing car must find it gone (builder 14's first try let cars that braked for it stop on
+    the crossing, into its way)."""
+    frames = {f.token: f for s in scenes for f in s.frames}
+    for frame in frames.values():
+        names = np.array(frame.annotations.names)
+        boxes = frame.annotations.boxes
+        walkers, vehicles = boxes[names == "pedestrian"], boxes[names == "vehicle"]
+        if not len(walkers) or not len(vehicles):
+            continue
+        w = shapely.polygons(box_corners(walkers[:, [0, 1, 6]], walkers[:, 3], walkers[:, 4]))
+        v = shapely.polygons(box_corners(vehicles[:, [0, 1, 6]], vehicles[:, 3], vehicles[:, 4]))
+        hits, _ = shapely.STRtree(v).query(w, predicate="intersects")
+        assert not len(hits), f"a pedestrian inside a vehicle in {frame.token}"
+
+
 def test_expert_motion_is_comfortable(scenes: list[Scene]) -> None:
     for scene in scenes:
         poses = np.stack([f.ego.pose for f in scene.frames])  # (T, 3) 2 Hz

@@ -307,3 +307,25 @@ def test_a_slow_car_that_can_no_longer_serve_its_scenario_is_let_go(
     sim.helper[kind] = 1
     poses = fleet_poses(fleet, tr.SegmentTable(NETWORK))
     assert _helper_in_play(sim, poses, kind) == in_play
+
+
+@pytest.mark.parametrize("s, v, walker, safe", [
+    (81.0, 10.0, True, True),  # half past: its rear is past in 0.2 s, the walker needs 2.4 s
+    (81.0, 1.0, True, False),  # slow: still on the crossing when the walker gets there
+    (81.0, 10.0, False, False),  # without the walker's timing a car on the crossing blocks
+    (77.0, 10.0, True, False),  # 3 m before: it brakes for the walker, stops on the crossing
+])  # fmt: skip
+def test_a_jaywalker_steps_out_right_behind_a_passing_car(
+    s: float, v: float, walker: bool, safe: bool
+) -> None:
+    from flowdrive_pipeline.synth.scenarios import crossing_safe
+
+    fleet = make_fleet([INNER.fid, OUTER.fid], [20.0, s], [8.0, v])  # the ego far behind
+    sim = _sim_with(fleet)
+    poses = fleet_poses(fleet, tr.SegmentTable(NETWORK))
+    x, y, h = OUTER.line.pose_at(80.0)  # the crossing, across the outer lane at station 80
+    right = np.array([np.sin(h), -np.cos(h)])
+    start = np.array([x, y]) + (fleet.width[1] / 2 + 0.5 + 1.5 * 2.4) * right  # 2.4 s away
+    point = np.array([x, y]) - (LANE_WIDTH / 2) * right  # the divider side of the lane
+    timing = (start, 1.5) if walker else None
+    assert crossing_safe(sim, poses, point, True, timing) == safe
