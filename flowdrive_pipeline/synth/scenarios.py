@@ -460,7 +460,12 @@ def place_jaywalker(sim: SimState) -> bool:
     start = divider + side * ((ROAD_HALF + PARKING_WIDTH / 2) if occluded else kerb) * left
     end = divider - side * kerb * left
     cars = [divider - (ROAD_HALF + PARKING_WIDTH / 2) * left + d * along for d in (-3.2, 3.2)]
+    # where it crosses the far parking strip: a car parked there stands in its way (builder 14
+    # walked a pedestrian of seed 0's second log through one; occluded ones skip _line_clear)
+    far = divider - side * (ROAD_HALF + PARKING_WIDTH / 2) * left
     if not _strip_free(sim, start, 5.5) or not all(_strip_free(sim, c, 5.5) for c in cars):
+        return False
+    if not _strip_free(sim, far, 5.5):
         return False
     if not occluded and not _line_clear(sim.statics, start, end, 3.0):
         return False
@@ -496,8 +501,8 @@ def crossing_safe(
     (3 m/s^2 after 0.8 s, 4 m margin). With `walker` (where the pedestrian stands, its speed),
     a moving vehicle half past the crossing whose rear clears it before the pedestrian reaches
     its path does not count (`_passes_first`): pedestrians step out right behind a passing car
-    (in builder 13 a car on the crossing blocked 55 % of the steps a jaywalker's moment
-    lasted, on 20 logs)."""
+    (in builder 13, 55 % of the cars that held a jaywalker at the kerb during its moment were
+    on the crossing; 20 logs)."""
     fleet = sim.fleet  # rows beyond len(poses) were added this step, far away
     heading = np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], -1)  # (N, 2)
     normal = np.stack([-heading[:, 1], heading[:, 0]], -1)

@@ -42,7 +42,7 @@ from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
 PENDING = ".synth_pending.json"
-BUILDER_VERSION = "14"  # bump when the generated world changes for the same parameters
+BUILDER_VERSION = "15"  # bump when the generated world changes for the same parameters
 # 2: scenario director and tags; 3: string roadblock ids, `lidar_info` PCD field, clouds always
 #    written, visible signal heads, uncurated navtrain_all / navtest_all lists; 5: time-gap left
 #    turns, traffic entering before red, 24 s green, the careful expert, red-light starts;
@@ -56,7 +56,7 @@ BUILDER_VERSION = "14"  # bump when the generated world changes for the same par
 #     into a lane not 20 m freer than the ego's, slow cars let go once they cannot serve their
 #     scenario
 # 14: jaywalkers step out right behind a car passing the crossing, 95 % of them from between
-#     parked cars (was 85 %)
+#     parked cars (was 85 %); 15: none placed where it would cross a car parked on the far strip
 MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene
 
 
