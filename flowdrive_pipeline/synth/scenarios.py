@@ -463,9 +463,7 @@ def place_jaywalker(sim: SimState) -> bool:
     # where it crosses the far parking strip: a car parked there stands in its way (builder 14
     # walked a pedestrian of seed 0's second log through one; occluded ones skip _line_clear)
     far = divider - side * (ROAD_HALF + PARKING_WIDTH / 2) * left
-    if not _strip_free(sim, start, 5.5) or not all(_strip_free(sim, c, 5.5) for c in cars):
-        return False
-    if not _strip_free(sim, far, 5.5):
+    if not all(_strip_free(sim, p, 5.5) for p in (start, far, *cars)):
         return False
     if not occluded and not _line_clear(sim.statics, start, end, 3.0):
         return False
@@ -525,6 +523,11 @@ def crossing_safe(
 PASS_MARGIN = 1.0  # s between a passing car's rear and the pedestrian reaching its path
 
 
+def _lateral_distance(point: np.ndarray, pose: np.ndarray) -> float:
+    """Distance of a (2,) point from the line through a (3,) pose along its heading."""
+    return abs(float((point - pose[:2]) @ np.array([-np.sin(pose[2]), np.cos(pose[2])])))
+
+
 def _passes_first(
     fleet: tr.Fleet, poses: np.ndarray, j: int, x: float, walker: tuple[np.ndarray, float]
 ) -> bool:
@@ -538,7 +541,7 @@ def _passes_first(
         return False
     start, speed = walker
     pose = poses[j]
-    lateral = abs(float((start - pose[:2]) @ np.array([-np.sin(pose[2]), np.cos(pose[2])])))
+    lateral = _lateral_distance(start, pose)
     reach = max(lateral - fleet.width[j] / 2 - 0.5, 0.0) / speed  # s to the vehicle's side
     clear = (x + fleet.rear[j] + 1.0) / v  # s until its rear is past
     return clear + PASS_MARGIN < reach
@@ -594,7 +597,7 @@ def _ego_moment(sim: SimState, poses: np.ndarray, jw: Jaywalker) -> bool:
     lane = lane if lane >= 0 else jw.inner
     start = sim.peds.lines[jw.ped].points[0]
     pose = network.segments[lane].line.pose_at(tr.station_on(network, jw.inner_s, jw.inner, lane))
-    lateral = abs(float((start - pose[:2]) @ np.array([-np.sin(pose[2]), np.cos(pose[2])])))
+    lateral = _lateral_distance(start, pose)
     d = along - EGO_FRONT
     # until the ego sees the pedestrian coming (anticipated_jaywalkers) it may speed up (the
     # worst case)
