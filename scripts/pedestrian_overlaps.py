@@ -13,29 +13,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import shapely
 
-from flowdrive_pipeline.geometry import box_corners
 from flowdrive_pipeline.navsim.logs import read_log
-
-
-def _polygons(boxes: np.ndarray) -> np.ndarray:
-    """(N, 7) annotation boxes -> (N,) shapely polygons in the frame's ego frame."""
-    return shapely.polygons(box_corners(boxes[:, [0, 1, 6]], boxes[:, 3], boxes[:, 4]))
 
 
 def log_overlaps(path: Path) -> list[str]:
     lines = []
     for frame in read_log(path):
         a = frame.annotations
-        names = np.array(a.names)
-        walkers = np.flatnonzero(names == "pedestrian")
-        vehicles = np.flatnonzero(names == "vehicle")
-        if not len(walkers) or not len(vehicles):
-            continue
-        tree = shapely.STRtree(_polygons(a.boxes[vehicles]))
-        hit_w, hit_v = tree.query(_polygons(a.boxes[walkers]), predicate="intersects")
-        for w, v in zip(walkers[hit_w], vehicles[hit_v], strict=True):
+        for w, v in a.overlapping("pedestrian", "vehicle"):
             lines.append(
                 f"{path.stem} {frame.token} pedestrian {a.track_tokens[w]} at "
                 f"{np.round(a.boxes[w, :2], 1)} v {np.round(a.velocity_3d[w, :2], 1)}; vehicle "

@@ -10,8 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
 
-from flowdrive_pipeline.geometry import global_to_local
+from flowdrive_pipeline.geometry import box_corners, global_to_local
 
 CAMERA_NAMES: tuple[str, ...] = (
     "CAM_F0",
@@ -61,6 +62,22 @@ class Annotations:
     @classmethod
     def empty(cls) -> Annotations:
         return cls(np.zeros((0, 7)), (), np.zeros((0, 3)), ())
+
+    def overlapping(self, name_a: str, name_b: str) -> np.ndarray:
+        """(M, 2) index pairs (a box named `name_a`, a box named `name_b`) whose footprints
+        intersect, e.g. a pedestrian inside a vehicle."""
+        names = np.array(self.names)
+        a, b = np.flatnonzero(names == name_a), np.flatnonzero(names == name_b)
+        if not len(a) or not len(b):
+            return np.zeros((0, 2), dtype=np.int64)
+        tree = shapely.STRtree(self._footprints(b))
+        hit_a, hit_b = tree.query(self._footprints(a), predicate="intersects")
+        return np.stack([a[hit_a], b[hit_b]], axis=1)
+
+    def _footprints(self, rows: np.ndarray) -> np.ndarray:
+        """(K,) shapely polygons of the boxes `rows` in the frame's ego frame."""
+        boxes = self.boxes[rows]
+        return shapely.polygons(box_corners(boxes[:, [0, 1, 6]], boxes[:, 3], boxes[:, 4]))
 
 
 @dataclass(frozen=True)

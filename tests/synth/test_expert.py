@@ -92,25 +92,13 @@ def test_expert_never_collides_leaves_the_road_or_runs_a_red(
             assert not shapely.intersects(polygons, ego).any(), f"red light run at {frame.token}"
 
 
-def _polygons(boxes: np.ndarray) -> np.ndarray:
-    """(N, 7) ego-frame annotation boxes -> (N,) polygons."""
-    return shapely.polygons(box_corners(boxes[:, [0, 1, 6]], boxes[:, 3], boxes[:, 4]))
-
-
 def test_pedestrians_never_walk_into_a_vehicle(scenes: list[Scene]) -> None:
     """No pedestrian box overlaps a vehicle box in any frame: a jaywalker stepping out behind a
     passing car must find it gone (builder 14's first try let cars that braked for it stop on
     the crossing, into its way)."""
     frames = {f.token: f for s in scenes for f in s.frames}
     for frame in frames.values():
-        names = np.array(frame.annotations.names)
-        boxes = frame.annotations.boxes
-        walkers, vehicles = boxes[names == "pedestrian"], boxes[names == "vehicle"]
-        if not len(walkers) or not len(vehicles):
-            continue
-        hits, _ = shapely.STRtree(_polygons(vehicles)).query(
-            _polygons(walkers), predicate="intersects"
-        )
+        hits = frame.annotations.overlapping("pedestrian", "vehicle")
         assert not len(hits), f"a pedestrian inside a vehicle in {frame.token}"
 
 
