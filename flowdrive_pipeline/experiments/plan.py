@@ -4,6 +4,8 @@
     name = "paper-cpu"
     seeds = [0, 1]                 # every learned run is trained once per seed: <run>-s<seed>
     epochs = 6                     # optional: overrides every learned run's [train] epochs
+    run_epochs = { ego-mlp = 30 }  # optional: per base run, over `epochs` (a cheap baseline
+                                   # trained to convergence while the big models keep a budget)
     tables = ["main", "ablation"]  # rows of manifests/experiments/tables.toml: the runs to make
     report = "paper-cpu"           # optional: `flowdrive report` at the end, to reports/<name>/
     [world]                        # optional: `flowdrive synth` flags (else the world must exist)
@@ -29,7 +31,7 @@ also predicted with those `--sensors` and evaluated (report/sensor_ablation.py).
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -164,6 +166,20 @@ def rows_to_runs(tables: dict[str, Any], names: list[str]) -> tuple[list[Learned
     return list(runs.values()), list(agents)
 
 
+def with_run_epochs(path: Path, runs: list[LearnedRun], run_epochs: dict[str, Any]
+                    ) -> list[LearnedRun]:  # fmt: skip
+    """The runs with `[plan] run_epochs` set as their [train] epochs; a name that is no row's
+    run, or a count below 1, is a ConfigError naming the plan."""
+    unknown = set(run_epochs) - {r.run for r in runs}
+    if unknown:
+        raise ConfigError(f"{path}: [plan] run_epochs names runs no table row has: "
+                          f"{sorted(unknown)}")  # fmt: skip
+    if any(not isinstance(n, int) or n < 1 for n in run_epochs.values()):
+        raise ConfigError(f"{path}: [plan] run_epochs values must be integers >= 1")
+    return [replace(r, train={**r.train, "epochs": run_epochs[r.run]}) if r.run in run_epochs
+            else r for r in runs]  # fmt: skip
+
+
 def two_stage_of_tables(
     tables: dict[str, Any], names: list[str]
 ) -> tuple[str | None, frozenset[str]]:
@@ -233,10 +249,11 @@ def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.tom
         raise ConfigError(f"{path}: not an experiment plan (no [plan] table)")
     spec = dict(raw["plan"])
     unknown = set(spec) - {"name", "seeds", "train_split", "test_split", "epochs", "tables",
-                           "report", "stage_workers", "anchors_k"}  # fmt: skip
+                           "report", "stage_workers", "anchors_k", "run_epochs"}  # fmt: skip
     if unknown:
         raise ConfigError(f"{path}: unknown [plan] keys {sorted(unknown)}")
     runs, agents = rows_to_runs(tables, list(spec.get("tables", [])))
+    runs = with_run_epochs(path, runs, spec.get("run_epochs", {}))
     two_stage_split, two_stage_runs = two_stage_of_tables(tables, list(spec.get("tables", [])))
     # the split names come from the tables (two_stage_split) and the plan (test_split)
     followups = _command_table(path, raw, "followups", "synth-followups",

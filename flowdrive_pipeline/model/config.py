@@ -116,6 +116,11 @@ class PlannerConfig:
     mode_loss: str = "bce"  # "bce" (FlowDrive eq. 10), "focal" (DiffusionDrive), "ce" (softmax)
     focal_gamma: float = 2.0  # sigmoid focal loss parameters (DiffusionDrive)
     focal_alpha: float = 0.25
+    # the plan driven among the N candidates: "argmax" (the most confident, DiffusionDrive's
+    # rule) or "blend" (their score^(1/T)-weighted mean, steadier from frame to frame for EC);
+    # predict/selection.py
+    selection: str = "argmax"
+    selection_temperature: float = 2.0
 
 
 @dataclass
@@ -169,6 +174,9 @@ class ModelConfig:
             raise ConfigError("planner.mode_loss must be 'bce', 'focal' or 'ce'")
         if pl.positive not in POSITIVES:
             raise ConfigError(f"planner.positive must be one of {POSITIVES}")
+        if pl.selection not in ("argmax", "blend") or pl.selection_temperature <= 0:
+            raise ConfigError("planner.selection must be 'argmax' or 'blend', "
+                              "planner.selection_temperature > 0")  # fmt: skip
         if pl.later_step_base not in ("previous", "anchor"):
             raise ConfigError("planner.later_step_base must be 'previous' or 'anchor'")
         if pl.heading not in ("head", "xy"):

@@ -26,12 +26,14 @@ from flowdrive_pipeline import atomic
 from flowdrive_pipeline.config import check_numbers
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model import build_model
+from flowdrive_pipeline.model.config import PlannerConfig
 from flowdrive_pipeline.model.diffusion import start_noise
 from flowdrive_pipeline.predict.perception import (
     PerceptionRecorder,
     perception_paths,
     with_field_targets,
 )
+from flowdrive_pipeline.predict.selection import select_plans
 from flowdrive_pipeline.predict.sensors import check_mode, predictions_name, with_sensors
 from flowdrive_pipeline.predict.submission import SubmissionInfo, submission_bytes
 from flowdrive_pipeline.predictions import write_predictions
@@ -185,23 +187,23 @@ def run_prediction(
     `cfg.out` or runs/<run>/predictions/<name>.parquet (+ pickle, + figures), <name> the split
     or, with `cfg.sensors` other than "real", `<split>-sensors-<mode>`."""
     folder = RunFolder(run_dir)
-    model, _ = load_trained_model(folder.checkpoint(cfg.checkpoint), device)
+    model, experiment = load_trained_model(folder.checkpoint(cfg.checkpoint), device)
     name = predictions_name(cfg.split, cfg.sensors)
     dataset = with_sensors(dataset, cfg.sensors)  # over the whole split, before --tokens
     variant = dataset if cfg.sensors != "real" else None
     if cfg.tokens:
         dataset = token_subset(dataset, parse_tokens(cfg.tokens))
     result = predict_dataset(model, dataset, cfg, device, keep=cfg.figures)
-    selected = result["scores"].argmax(axis=1)  # (T,)
+    planner = experiment.model.planner
+    poses, scores, selected = select_plans(result["poses"], result["scores"], planner.selection,
+                                           planner.selection_temperature)  # fmt: skip
     written = {"predictions": Path(cfg.out) if cfg.out else folder.predictions(name)}
-    write_predictions(
-        written["predictions"], result["tokens"], result["poses"], result["scores"], selected
-    )
+    write_predictions(written["predictions"], result["tokens"], poses, scores, selected)
     if variant is not None:  # what the model was fed instead, beside the predictions
         written["sensors"] = sensors_record_path(written["predictions"])
         atomic.write_json(written["sensors"], variant.record(dataset_tokens(variant)))
     if cfg.submission:
-        chosen = result["poses"][np.arange(len(selected)), selected]  # (T, 8, 3)
+        chosen = poses[np.arange(len(selected)), selected]  # (T, 8, 3)
         written["submission"] = (
             Path(cfg.out).with_name(Path(cfg.out).stem + "_submission.pkl")
             if cfg.out
@@ -218,21 +220,23 @@ def run_prediction(
             written["submission"], submission_bytes(result["tokens"], chosen, info)
         )
     written.update(result["perception"].write(*perception_paths(run_dir, name, cfg.out)))
-    for item in result["figures"]:
+    written.update(write_figures(folder, name, result["figures"], planner, field_extent))
+    return written
+
+
+def write_figures(folder: RunFolder, name: str, figures: list[dict[str, Any]],
+                  planner: PlannerConfig,
+                  field_extent: tuple[float, float, float, float]) -> dict[str, Path]:  # fmt: skip
+    """One scene figure per kept sample, the plan chosen by the planner's selection rule."""
+    written = {}
+    for item in figures:
+        poses, scores, selected = select_plans(
+            item["poses"][None], item["scores"][None], planner.selection,
+            planner.selection_temperature)  # fmt: skip
         path = folder.figures_dir(name) / f"{item['token']}.png"
-        scene_figure(
-            path,
-            item["token"],
-            item["camera"],
-            item["lidar"],
-            item["poses"],
-            item["scores"],
-            int(item["scores"].argmax()),
-            item["gt"],
-            item["fields"],
-            field_extent,
-            semantic=item["semantic"],
-        )
+        scene_figure(path, item["token"], item["camera"], item["lidar"], poses[0],
+                     np.nan_to_num(scores[0]), int(selected[0]), item["gt"], item["fields"],
+                     field_extent, semantic=item["semantic"])  # fmt: skip
         written[f"figure:{item['token']}"] = path
     return written
 

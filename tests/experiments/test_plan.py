@@ -154,3 +154,17 @@ def test_sensor_ablation_tables_predict_and_score_each_sensor_rows_variants(
     assert evaluate.action.kwargs["predictions"] == str(predict.output)
     assert evaluate.output == variant_eval_table(ws, "tiny-s0", "navtest", "zeroed")
     assert "sensors" not in steps["predict:tiny-s0/navtest"].action.kwargs
+
+
+def test_run_epochs_trains_one_row_longer_than_the_plans_epochs(tmp_path: Path) -> None:
+    """`[plan] run_epochs` gives a row's runs their own epochs (recorded in the train step's
+    experiment); the others keep the plan's; a name that is no row's run is refused."""
+    path = tmp_path / "plan.toml"
+    path.write_text('[plan]\nname = "x"\ntables = ["demo"]\nepochs = 3\n'
+                    "run_epochs = { ego-mlp = 30 }\n")  # fmt: skip
+    steps = {s.id: s for s in expand(plan_from_toml(path), Workspace.at(tmp_path))}
+    assert steps["train:ego-mlp-s0"].params["experiment"]["train"]["epochs"] == 30
+    assert steps["train:tiny-s0"].params["experiment"]["train"]["epochs"] == 3
+    path.write_text('[plan]\nname = "x"\ntables = ["demo"]\nrun_epochs = { mlp = 30 }\n')
+    with pytest.raises(ConfigError, match=r"plan\.toml: \[plan\] run_epochs names .*'mlp'"):
+        plan_from_toml(path)

@@ -91,3 +91,27 @@ def test_unknown_token_is_a_clear_error(trained_run: Path) -> None:
     cfg = PredictConfig(tokens="tok0001,nope")
     with pytest.raises(ConfigError, match="not among the valid cached scenes.*nope"):
         run_prediction(trained_run, FakeCache(3), cfg, torch.device("cpu"))
+
+
+def test_blend_selection_writes_the_blend_as_the_selected_mode(
+    tmp_path: Path, trained_run: Path
+) -> None:
+    """A run whose planner blends: the parquet holds the 20 candidates (the same as argmax's)
+    and the blend as mode 20, selected, score NaN; the submission drives the blend."""
+    ckpt = torch.load(trained_run / "checkpoints" / "last.pt", weights_only=False)
+    ckpt["config"]["model"]["planner"]["selection"] = "blend"
+    blend_run = tmp_path / "blend"
+    (blend_run / "checkpoints").mkdir(parents=True)
+    torch.save(ckpt, blend_run / "checkpoints" / "last.pt")
+    cfg = PredictConfig(split="navtest", batch_size=2, submission=True)
+    argmax = read_predictions(run_prediction(trained_run, FakeCache(3), cfg, torch.device("cpu"))
+                              ["predictions"])  # fmt: skip
+    written = run_prediction(blend_run, FakeCache(3), cfg, torch.device("cpu"))
+    pred = read_predictions(written["predictions"])
+    assert len(pred.token) == 3 * 21
+    chosen = pred.selected
+    assert (pred.mode[chosen] == 20).all() and np.isnan(pred.score[chosen]).all()
+    candidates = pred.mode < 20
+    np.testing.assert_array_equal(pred.poses[candidates], argmax.poses)
+    first = load_submission(written["submission"].read_bytes())["first_stage_predictions"][0]
+    np.testing.assert_allclose(first["tok0001"].poses, pred.poses[chosen][1], atol=1e-6)

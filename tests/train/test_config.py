@@ -65,7 +65,9 @@ def test_overrides_and_unknown_keys(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    "key,value", [("positive", "anchor"), ("heading", "yaw"), ("later_step_base", "noisy")]
+    "key,value",
+    [("positive", "anchor"), ("heading", "yaw"), ("later_step_base", "noisy"),
+     ("selection", "median")],
 )
 def test_unknown_positive_choice_is_refused(tmp_path: Path, key: str, value: str) -> None:
     bad = tmp_path / "bad.toml"
