@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # `make demo`: the whole pipeline on a fresh synthetic NAVSIM-format world, ending in the report.
 #   synth -> curate -> `flowdrive run manifests/experiments/demo.toml`: navhard follow-ups -> cache
-#   (navtrain, navtest, navhard) -> anchors -> fields (σ 10 and 20) -> baselines (human, PDM-Closed,
-#   constant velocity) -> train ego MLP, FlowDrive, its all-off variant, GT perception and the
-#   σ = 20 point -> predict (also with sensors zeroed / shuffled) -> evaluate (one-stage navtest,
+#   (navtrain, navtest, navhard) -> anchors -> fields (σ 10) -> baselines (human, PDM-Closed,
+#   constant velocity) -> train ego MLP (30 epochs), FlowDrive, its all-off variant and GT
+#   perception (16 epochs) -> predict (also with sensors zeroed / shuffled) -> evaluate (one-stage navtest,
 #   two-stage navhard) -> report (95 % CIs, sensor ablation, figures)
 # Every step is skipped when its record says it is current, so a rerun is cheap and a killed demo
 # resumes. Size knobs (environment): DEMO_LOGS, DEMO_FRAMES, DEMO_TEST_FRACTION, DEMO_EPOCHS,

@@ -71,9 +71,8 @@ def test_a_two_stage_table_scores_its_rows_on_the_follow_up_split(tmp_path: Path
 def test_demo_plan_is_small(tmp_path: Path) -> None:
     steps = expand(plan_from_toml(EXPERIMENTS_DIR / "demo.toml"), Workspace.at(tmp_path))
     trains = sorted(s.id for s in steps if s.stage == "train")
-    assert trains == ["train:ego-mlp-s0", "train:sweep-s20-e1-klat1-klon10-s0",
-                      "train:tiny-diffusiondrive-s0", "train:tiny-gt-perception-s0",
-                      "train:tiny-s0"]  # fmt: skip
+    assert trains == ["train:ego-mlp-s0", "train:tiny-diffusiondrive-s0",
+                      "train:tiny-gt-perception-s0", "train:tiny-s0"]  # fmt: skip
     # its world is made before the run (scripts/demo.sh): what reads it lists it as a source
     raw = Workspace.at(tmp_path).raw
     readers = sorted(s.id for s in steps if s.sources == (raw, raw / "curation"))
