@@ -137,6 +137,10 @@ class LossWeights:
     seg: float = 14.0  # lambda_seg, BEV semantic CE
     det_cls: float = 10.0  # agent BCE
     det_box: float = 1.0  # agent box L1
+    # CE weight per BEV class (background, road, walkway, centerline, static, vehicle,
+    # pedestrian); [] = uniform, as TransFuser. Thin and rare classes (centerline 4.9 %, vehicle
+    # 1.5 % of the demo world's pixels) are never predicted under uniform weights
+    seg_class_weights: tuple[float, ...] = ()
 
 
 @dataclass
@@ -151,7 +155,12 @@ class ModelConfig:
         for name in ("perception", "flow", "planner"):
             check_numbers(getattr(self, name), f"model.{name}")
         loss = self.loss
-        check_numbers(loss, "model.loss", non_negative=[f.name for f in dataclasses.fields(loss)])
+        scalars = [f.name for f in dataclasses.fields(loss) if f.name != "seg_class_weights"]
+        check_numbers(loss, "model.loss", non_negative=scalars)
+        weights, classes = loss.seg_class_weights, self.perception.num_bev_classes
+        if weights and (len(weights) != classes or min(weights) <= 0):
+            raise ConfigError(f"model.loss.seg_class_weights: one weight > 0 per BEV class "
+                              f"({classes}), or [] for uniform")  # fmt: skip
         if self.kind not in LEARNED:
             raise ConfigError(f"model.kind {self.kind!r} is not one of {LEARNED}")
         p = self.perception

@@ -57,7 +57,8 @@ def perception_losses(cfg: ModelConfig, out: dict[str, Any], batch: dict[str, Te
         out["agent_boxes"], out["agent_logits"], gt_boxes, batch["agent_labels"]
     )
     losses = {
-        "seg": w.seg * semantic_loss(out["bev_semantic_logits"], batch["bev_semantic"]),
+        "seg": w.seg * semantic_loss(out["bev_semantic_logits"], batch["bev_semantic"],
+                                     w.seg_class_weights),  # fmt: skip
         "det_cls": w.det_cls * det_cls,
         "det_box": w.det_box * det_box,
     }

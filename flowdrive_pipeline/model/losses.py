@@ -6,6 +6,8 @@ over the 8 waypoints, DiffusionDrive LossComputer); L_plan is applied to every d
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -104,6 +106,9 @@ def detection_loss(
     return cls, F.l1_loss(pred, gt)
 
 
-def semantic_loss(logits: Tensor, target: Tensor) -> Tensor:
-    """Pixel-wise CE of the BEV semantic map: logits (B, 7, 128, 256), target (B, 128, 256)."""
-    return F.cross_entropy(logits, target.long())
+def semantic_loss(logits: Tensor, target: Tensor, class_weights: Sequence[float] = ()
+                  ) -> Tensor:  # fmt: skip
+    """Pixel-wise CE of the BEV semantic map: logits (B, 7, 128, 256), target (B, 128, 256);
+    `class_weights` (7,) as torch's weighted CE (the mean divides by the summed weights)."""
+    weight = logits.new_tensor(class_weights) if class_weights else None
+    return F.cross_entropy(logits, target.long(), weight=weight)

@@ -5,12 +5,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from flowdrive_pipeline.model.losses import (
     detection_loss,
     hungarian_match,
     positive_mode,
+    semantic_loss,
     sigmoid_focal_loss,
 )
 
@@ -66,3 +68,16 @@ def test_planning_loss_kinds_and_positive_trajectory() -> None:
     bce, _ = planning_loss(scores, poses, gt, positive, "bce")
     target = torch.tensor([[0.0, 0.0, 1.0]])
     assert torch.isclose(bce, F.binary_cross_entropy_with_logits(scores, target))
+
+
+def test_semantic_loss_class_weights_count_a_class_more() -> None:
+    """Two pixels, one background predicted well, one vehicle predicted badly: weighting the
+    vehicle class 9x moves the mean CE to (1 * l_bg + 9 * l_veh) / 10; no weights is the mean."""
+    logits = torch.zeros(1, 7, 1, 2)
+    logits[0, 0, 0, :] = 3.0  # both pixels say "background"
+    target = torch.tensor([[[0, 5]]])
+    per_pixel = torch.nn.functional.cross_entropy(logits, target, reduction="none")[0, 0]
+    assert semantic_loss(logits, target).item() == pytest.approx(per_pixel.mean().item())
+    weights = [1.0, 1.0, 1.0, 1.0, 1.0, 9.0, 1.0]
+    expected = (per_pixel[0] + 9 * per_pixel[1]) / 10
+    assert semantic_loss(logits, target, weights).item() == pytest.approx(expected.item())

@@ -75,3 +75,13 @@ def test_unknown_positive_choice_is_refused(tmp_path: Path, key: str, value: str
     (tmp_path / "tiny.toml").write_text((EXPERIMENTS_DIR / "tiny.toml").read_text())
     with pytest.raises(ConfigError, match=f"planner.{key}"):
         load_experiment(bad)
+
+
+@pytest.mark.parametrize("weights", ["[1.0, 2.0]", "[1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0]"])
+def test_seg_class_weights_need_one_positive_weight_per_class(tmp_path: Path, weights: str
+                                                              ) -> None:  # fmt: skip
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'extends = "tiny"\n[loss]\nseg_class_weights = {weights}\n')
+    (tmp_path / "tiny.toml").write_text((EXPERIMENTS_DIR / "tiny.toml").read_text())
+    with pytest.raises(ConfigError, match="seg_class_weights"):
+        load_experiment(bad)
