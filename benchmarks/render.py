@@ -19,16 +19,16 @@ import shapely
 
 from flowdrive_pipeline.navsim import map_api as layers
 from flowdrive_pipeline.navsim.map_api import MapAPI, MapLayer
-from flowdrive_pipeline.synth.camera import (
+from flowdrive_pipeline.synth.sensors.camera import (
     CLASS_COLORS,
     GROUND_COLORS,
     build_render_map,
     render_camera,
     world_to_camera,
 )
-from flowdrive_pipeline.synth.lidar import beam_directions, cast_lidar, lidar_to_world
-from flowdrive_pipeline.synth.render_map import RenderMap
-from flowdrive_pipeline.synth.rigs import CameraRig, default_camera_rigs
+from flowdrive_pipeline.synth.sensors.lidar import beam_directions, cast_lidar, lidar_to_world
+from flowdrive_pipeline.synth.sensors.render_map import RenderMap
+from flowdrive_pipeline.synth.sensors.rigs import CameraRig, default_camera_rigs
 
 SMALL = (80, 45)  # baseline image size
 SMALL_SWEEP = (8, 256)  # baseline beams × azimuth steps

@@ -12,9 +12,9 @@ import time
 import numpy as np
 
 from flowdrive_pipeline.navsim.scene import MAP_LOCATIONS
-from flowdrive_pipeline.synth.scenarios import ScenarioRates
-from flowdrive_pipeline.synth.town import build_network
-from flowdrive_pipeline.synth.world import simulate_log
+from flowdrive_pipeline.synth.map.town import build_network
+from flowdrive_pipeline.synth.traffic.scenarios.director import ScenarioRates
+from flowdrive_pipeline.synth.traffic.world import simulate_log
 
 OFF = ScenarioRates(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
 

@@ -4,7 +4,8 @@
 
 Prints one line per overlap (log, frame token, both tracks, their ego-frame positions and
 velocities) and a count. A generated world should print none: a pedestrian inside a vehicle is
-a collision the world's traffic never meant (tests/synth/test_expert.py checks the expert world).
+a collision the world's traffic never meant (tests/synth/traffic/test_expert.py checks the
+expert world).
 """
 
 from __future__ import annotations

@@ -3,8 +3,9 @@
     tags = read_scenario_tags(workspace)      # {"a1b2...": ["cut_in", "turn"], ...}; {} if absent
 
 `flowdrive synth` writes the file beside the splits (tags from each scene's logged 4 s future,
-`synth/tags.py`). Real NAVSIM data has no such file: the reader then returns an empty mapping,
-so evaluation and reports can group by tag where tags exist and skip it where they do not.
+`synth/output/tags.py`). Real NAVSIM data has no such file: the reader then returns an empty
+mapping, so evaluation and reports can group by tag where tags exist and skip it where they do
+not.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ Format: navsim v2.2 `common/dataclasses.py::Scene.save_to_disk` / `load_from_dis
 navsim_v2_metrics.md §4.1): `scene_metadata`, `frames` (token, timestamp, roadblock_ids,
 traffic_lights, annotations, ego_status, lidar_path, camera_dict), `extended_traffic_light_data`,
 `extended_detections_tracks`. Read through the restricted unpickler, like the logs, which maps
-the nuPlan classes of the `extended_*` lists (synth/synthetic_pickles.py) to our stand-ins
+the nuPlan classes of the `extended_*` lists (synth/output/synthetic_pickles.py) to our stand-ins
 (navsim/nuplan_objects.py); the scene is built from `frames` alone, so pickles of builder
 version 1 (plain lists there) still read. Camera and
 LiDAR paths are relative to `Workspace.sensor_blobs_dir(data_split)`

@@ -22,8 +22,8 @@ from flowdrive_pipeline.workspace import Workspace
 
 option = stage_options("synth")
 
-# the scenario parameters of stages/synth.toml (synth/scenarios.py), so that a rate study, or a
-# plan's [world] table, sets them like any other flag
+# the scenario parameters of stages/synth.toml (synth/traffic/scenarios/), so that a rate
+# study, or a plan's [world] table, sets them like any other flag
 CutIns = Annotated[float | None, option("cut_ins_per_min", "Cut-ins set up per minute.")]
 LeadBrakes = Annotated[float | None, option("lead_brakes_per_min",
                                             "Hard-braking leaders per minute.")]
@@ -79,7 +79,7 @@ def synth(
 ) -> None:
     """Write a procedural world in navsim's dataset layout into the data root (--data-root,
     $OPENSCENE_DATA_ROOT, else <workspace>/raw)."""
-    from flowdrive_pipeline.synth.previews import write_previews
+    from flowdrive_pipeline.synth.output.previews import write_previews
     from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 
     if no_cameras:
@@ -113,7 +113,7 @@ def show(
     out: Annotated[Path | None, typer.Option(help="PNG to write (default: <token>.png).")] = None,
 ) -> None:
     """Write a preview (BEV map, agents, route, camera images) of one scene."""
-    from flowdrive_pipeline.synth.previews import preview_scene
+    from flowdrive_pipeline.synth.output.previews import preview_scene
 
     ws = Workspace.at(workspace)
     path = out or Path(f"{token}.png")

@@ -15,7 +15,7 @@ One branch holds both scenes of a pair: frames t_now + 2.0 ... 9.0 s at 2 Hz; `s
 frames 0-11 (current frame 3.5 s), `syn_now` frames 1-12 (current frame 4.0 s), so the pair is
 0.5 s apart on one trajectory, as navsim's EC pairing needs. The EXTENDED_FRAMES frames after
 each scene's window go to its `extended_*` lists (navsim reads those past the end of `frames`,
-synth/synthetic_pickles.py). Written as navsim lays out a two-stage split (docs/install.md),
+synth/output/synthetic_pickles.py). Written as navsim lays out a two-stage split (docs/install.md),
 in a folder of the data root named after the split (`navhard` -> `navhard_two_stage/`, so a
 second split never touches the first one's scenes):
 
@@ -51,14 +51,14 @@ from flowdrive_pipeline.navsim.logs import read_log
 from flowdrive_pipeline.navsim.scenarios import read_scenario_tags
 from flowdrive_pipeline.navsim.splits import SplitSpec, load_split, write_workspace_split
 from flowdrive_pipeline.parallel import check_failure_rate, run_items
-from flowdrive_pipeline.synth import traffic as tr
 from flowdrive_pipeline.synth.generate import LogJob, write_sensors
-from flowdrive_pipeline.synth.logs import annotations, camera_entries, log_frames
-from flowdrive_pipeline.synth.rigs import rendered_camera_rigs
+from flowdrive_pipeline.synth.map.town import build_network
+from flowdrive_pipeline.synth.output.logs import annotations, camera_entries, log_frames
+from flowdrive_pipeline.synth.output.synthetic_pickles import scene_pickle
+from flowdrive_pipeline.synth.sensors.rigs import rendered_camera_rigs
 from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs
-from flowdrive_pipeline.synth.synthetic_pickles import scene_pickle
-from flowdrive_pipeline.synth.town import build_network
-from flowdrive_pipeline.synth.world import (
+from flowdrive_pipeline.synth.traffic import fleet as tr
+from flowdrive_pipeline.synth.traffic.world import (
     STEPS_PER_FRAME,
     WorldParams,
     WorldState,

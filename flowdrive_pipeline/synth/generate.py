@@ -14,15 +14,15 @@ from flowdrive_pipeline.navsim.logs import read_log, write_log
 from flowdrive_pipeline.navsim.scene import MAP_LOCATIONS, NUM_FUTURE_FRAMES, NUM_HISTORY_FRAMES
 from flowdrive_pipeline.navsim.sensors import write_camera, write_pcd
 from flowdrive_pipeline.navsim.splits import SplitSpec, write_workspace_split
-from flowdrive_pipeline.synth.logs import LogIdentity, log_frames
-from flowdrive_pipeline.synth.map_layers import LOCATION_EPSG
-from flowdrive_pipeline.synth.rigs import default_camera_rigs, rendered_camera_rigs
-from flowdrive_pipeline.synth.roads import MAP_VERSION
-from flowdrive_pipeline.synth.scenarios import ScenarioRates
-from flowdrive_pipeline.synth.signals import SignalHead, signal_boxes, signal_heads
-from flowdrive_pipeline.synth.tags import log_scene_tags
-from flowdrive_pipeline.synth.town import build_network
-from flowdrive_pipeline.synth.world import SimRecord, simulate_log
+from flowdrive_pipeline.synth.map.layers import LOCATION_EPSG
+from flowdrive_pipeline.synth.map.roads import MAP_VERSION
+from flowdrive_pipeline.synth.map.signals import SignalHead, signal_boxes, signal_heads
+from flowdrive_pipeline.synth.map.town import build_network
+from flowdrive_pipeline.synth.output.logs import LogIdentity, log_frames
+from flowdrive_pipeline.synth.output.tags import log_scene_tags
+from flowdrive_pipeline.synth.sensors.rigs import default_camera_rigs, rendered_camera_rigs
+from flowdrive_pipeline.synth.traffic.scenarios.director import ScenarioRates
+from flowdrive_pipeline.synth.traffic.world import SimRecord, simulate_log
 from flowdrive_pipeline.workspace import Workspace
 
 SENSOR_RADIUS = 80.0  # m: agents rendered into cameras and LiDAR
@@ -55,7 +55,7 @@ def _signal_heads(location: str) -> list[SignalHead]:
 
 @cache
 def _render_map(location: str) -> Any:
-    from flowdrive_pipeline.synth.camera import build_render_map
+    from flowdrive_pipeline.synth.sensors.camera import build_render_map
 
     return build_render_map(build_network(location).map_api)
 
@@ -71,8 +71,8 @@ def write_sensors(job: LogJob, record: SimRecord, frames: list[dict[str, Any]]) 
         for frame in frames:
             write_pcd(blobs / frame["lidar_path"], np.zeros((0, 6), np.float32))
         return
-    from flowdrive_pipeline.synth.camera import render_camera
-    from flowdrive_pipeline.synth.lidar import cast_lidar
+    from flowdrive_pipeline.synth.sensors.camera import render_camera
+    from flowdrive_pipeline.synth.sensors.lidar import cast_lidar
 
     render_map = _render_map(job.ident.map_location)
     rigs = default_camera_rigs(job.width, job.height)

@@ -34,10 +34,10 @@ from flowdrive_pipeline.synth.generate import (
     write_maps,
     write_splits,
 )
-from flowdrive_pipeline.synth.logs import LogIdentity
-from flowdrive_pipeline.synth.roads import MAP_VERSION
-from flowdrive_pipeline.synth.scenarios import ScenarioRates
-from flowdrive_pipeline.synth.tags import tag_counts
+from flowdrive_pipeline.synth.map.roads import MAP_VERSION
+from flowdrive_pipeline.synth.output.logs import LogIdentity
+from flowdrive_pipeline.synth.output.tags import tag_counts
+from flowdrive_pipeline.synth.traffic.scenarios.director import ScenarioRates
 from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"
@@ -61,8 +61,8 @@ MIN_FRAMES = NUM_HISTORY_FRAMES + NUM_FUTURE_FRAMES  # one scene
 LAYOUTS = ("flowdrive", "navsim")
 
 
-# the scenario parameters, in synth/scenarios.py ScenarioRates' field order; each is a
-# `flowdrive synth` flag
+# the scenario parameters, in ScenarioRates' field order (synth/traffic/scenarios/state.py);
+# each is a `flowdrive synth` flag
 SCENARIO_PARAMS = ("cut_ins_per_min", "lead_brakes_per_min", "jaywalkers_per_min",
                    "occluded_share", "blockages_per_min", "carpark_exits_per_min",
                    "left_turn_weight", "oncoming_share", "traffic_lane_changes_per_min",
@@ -91,7 +91,7 @@ class SynthConfig:
     layout: str = "flowdrive"
     workers: int = 0  # worker processes (0: all cores)
     max_failure_rate: float = 0.0  # share of logs that may fail before the stage fails
-    # interactive scenarios (synth/scenarios.py), set up per minute of driving
+    # interactive scenarios (synth/traffic/scenarios/), set up per minute of driving
     cut_ins_per_min: float = 4.0
     lead_brakes_per_min: float = 2.4
     jaywalkers_per_min: float = 3.5

@@ -19,8 +19,8 @@ import pytest
 from PIL import Image
 
 from flowdrive_pipeline.navsim.scene import CAMERA_NAMES
+from flowdrive_pipeline.synth.map.town import build_network
 from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
-from flowdrive_pipeline.synth.town import build_network
 from flowdrive_pipeline.workspace import Workspace
 
 # navsim dataclasses.py Scene.from_scene_dict_list / _build_ego_status / _build_annotations and

@@ -12,8 +12,8 @@ from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.navsim.foreign_pickle import foreign_loads
 from flowdrive_pipeline.navsim.nuplan_objects import NUPLAN_NAMES
 from flowdrive_pipeline.navsim.synthetic import read_synthetic_scene
-from flowdrive_pipeline.synth.synthetic_pickles import scene_pickle
-from tests.synth.openscene_frames import EGO_POSE, scene_frames
+from flowdrive_pipeline.synth.output.synthetic_pickles import scene_pickle
+from tests.synth.output.openscene_frames import EGO_POSE, scene_frames
 
 
 def _write(tmp_path: Path, data: bytes) -> Path:

@@ -15,9 +15,9 @@ from flowdrive_pipeline.navsim.logs import read_log
 from flowdrive_pipeline.navsim.scene import CAMERA_NAMES, MAP_LOCATIONS
 from flowdrive_pipeline.navsim.splits import load_scenes
 from flowdrive_pipeline.synth.generate import scene_tokens, simulate_job
-from flowdrive_pipeline.synth.roads import MAP_VERSION
+from flowdrive_pipeline.synth.map.roads import MAP_VERSION
+from flowdrive_pipeline.synth.map.town import build_network
 from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs, run_synth
-from flowdrive_pipeline.synth.town import build_network
 from flowdrive_pipeline.workspace import Workspace
 
 from .conftest import SCENES_PER_LOG, WORLD
@@ -157,7 +157,7 @@ def test_same_seed_same_world_other_seed_other_world(tmp_path) -> None:
 
 def test_a_log_does_not_depend_on_logs_simulated_before_it(tmp_path) -> None:
     """Workers simulate many logs (of different maps) in one process: no state may leak."""
-    from flowdrive_pipeline.synth import traffic
+    from flowdrive_pipeline.synth.traffic import fleet as traffic
 
     jobs = log_jobs(Workspace.at(tmp_path), SynthConfig(logs=2, seed=5, frames_per_log=14))
     traffic._CURVE_CACHE.clear()
@@ -195,7 +195,7 @@ def test_synth_never_overwrites_data_it_did_not_write(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_sensors_are_written_where_the_log_points(tmp_path) -> None:
-    pytest.importorskip("flowdrive_pipeline.synth.camera")
+    pytest.importorskip("flowdrive_pipeline.synth.sensors.camera")
     from flowdrive_pipeline.navsim.sensors import read_camera, read_pcd
 
     workspace = Workspace.at(tmp_path / "data")

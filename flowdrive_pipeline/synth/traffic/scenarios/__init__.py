@@ -1,0 +1,1 @@
+"""Interactive scenarios made to happen around the expert ego, at configured rates."""
