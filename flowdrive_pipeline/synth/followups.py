@@ -57,7 +57,7 @@ from flowdrive_pipeline.synth.output.logs import annotations, camera_entries, lo
 from flowdrive_pipeline.synth.output.synthetic_pickles import scene_pickle
 from flowdrive_pipeline.synth.sensors.rigs import rendered_camera_rigs
 from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs
-from flowdrive_pipeline.synth.traffic import fleet as tr
+from flowdrive_pipeline.synth.traffic.fleet import DT, lateral_offsets
 from flowdrive_pipeline.synth.traffic.world import (
     STEPS_PER_FRAME,
     WorldParams,
@@ -140,8 +140,8 @@ def synthetic_token(*parts: object) -> str:
 def perturb_ego(world: WorldState, lateral: float, speed_factor: float) -> None:
     """Move the expert ego `lateral` m sideways and scale its speed; it then steers back to its
     lane like the end of a lane change (expert.py's quintic profile) over a long distance."""
-    fleet = world.fleet  # the ego's lateral manoeuvre state is fleet row 0 (traffic.py)
-    offset = float(tr.lateral_offsets(fleet)[0][0])
+    fleet = world.fleet  # the ego's lateral manoeuvre state is fleet row 0 (traffic/fleet.py)
+    offset = float(lateral_offsets(fleet)[0][0])
     fleet.v[0] = float(fleet.v[0]) * speed_factor
     if lateral == 0.0:
         return
@@ -228,10 +228,10 @@ def generate_log_followups(job: FollowupJob) -> dict[str, Any]:
     rng = np.random.default_rng([job.log.ident.seed, job.log.ident.index])  # generate.simulate_job
     world = start_world(network, rng, rates=job.log.scenarios)
     step = 0
-    warm = int(round(WorldParams().warmup_s / tr.DT))
+    warm = int(round(WorldParams().warmup_s / DT))
     mapping, attributes = [], []
     for group in job.groups:
-        fork_step = warm + group.now_index * STEPS_PER_FRAME + int(round(FORK_OFFSET_S / tr.DT))
+        fork_step = warm + group.now_index * STEPS_PER_FRAME + int(round(FORK_OFFSET_S / DT))
         advance_world(world, network, step, fork_step)
         step = fork_step
         pairs = []

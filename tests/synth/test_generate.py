@@ -157,14 +157,14 @@ def test_same_seed_same_world_other_seed_other_world(tmp_path) -> None:
 
 def test_a_log_does_not_depend_on_logs_simulated_before_it(tmp_path) -> None:
     """Workers simulate many logs (of different maps) in one process: no state may leak."""
-    from flowdrive_pipeline.synth.traffic import fleet as traffic
+    from flowdrive_pipeline.synth.traffic import following
 
     jobs = log_jobs(Workspace.at(tmp_path), SynthConfig(logs=2, seed=5, frames_per_log=14))
-    traffic._CURVE_CACHE.clear()
+    following._CURVE_CACHE.clear()
     fresh = simulate_job(jobs[1])
     simulate_job(jobs[0])  # another map with overlapping ids
     assert np.array_equal(simulate_job(jobs[1]).ego_pose, fresh.ego_pose)
-    traffic._CURVE_CACHE.clear()
+    following._CURVE_CACHE.clear()
     simulate_job(jobs[0])
     assert np.array_equal(simulate_job(jobs[1]).ego_pose, fresh.ego_pose)
 

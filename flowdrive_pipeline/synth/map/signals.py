@@ -2,7 +2,7 @@
 
 Per phase: green, yellow, then an all-red gap before the next phase's green, so a vehicle
 that entered on green or yellow clears the box before crossing traffic moves. Left turns in a
-shared phase yield to oncoming traffic (traffic.py `may_enter`). Pedestrians cross
+shared phase yield to oncoming traffic (traffic/junctions.py `may_enter`). Pedestrians cross
 every arm of the junction during the walk phase ("Barnes dance"), when all vehicles are stopped.
 A light is red for a connector whenever its approach is not green or yellow (navsim reads only
 RED / GREEN: yellow is logged as not red).

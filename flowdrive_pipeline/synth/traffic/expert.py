@@ -8,7 +8,7 @@ or a blockage in its lane, asks for a lane change to the neighbouring lane, done
 safe gaps as a quintic lateral profile (behind a blockage from low speed over a short
 distance, after hanging back to make room).
 Acceleration is the IDM response to moving vehicles and, for what stands still (a stop line, a
-pedestrian, a standing car), a late constant-deceleration stop (`traffic.late_stop`), then
+pedestrian, a standing car), a late constant-deceleration stop (`following.late_stop`), then
 jerk-limited so the logged motion stays well inside NAVSIM's comfort bounds
 (navsim_v2_metrics.md §1.3.8).
 """
@@ -21,14 +21,11 @@ import numpy as np
 
 from flowdrive_pipeline.geometry import PACIFICA
 from flowdrive_pipeline.synth.map.roads import RoadNetwork
-from flowdrive_pipeline.synth.traffic.fleet import (
-    FAR,
-    LOOKAHEAD,
+from flowdrive_pipeline.synth.traffic.fleet import FAR, LOOKAHEAD, Fleet, start_lane_change
+from flowdrive_pipeline.synth.traffic.following import (
     DriverParams,
-    Fleet,
     lane_change_gaps,
     lane_change_safe,
-    start_lane_change,
 )
 
 # A careful driver behind moving cars: the two-second rule and braking early and gently
@@ -51,7 +48,7 @@ EGO_DRIVER = DriverParams(
 )
 JERK_UP = 1.5  # m/s^3 (HC bound: |lon jerk| < 4.13)
 JERK_DOWN = EGO_DRIVER.stop_jerk
-# The ego's stops (traffic.late_stop) take 2.2-2.8 m/s^2, drawn per log (HC allows 4.05), built
+# The ego's stops (following.late_stop) take 2.2-2.8 m/s^2, drawn per log (HC allows 4.05), built
 # up at JERK_DOWN: as in human logs its status shows nothing of a red light or a standing queue
 # ahead until it brakes, so a planner must see them (the world's target: the ego-status MLP,
 # blind to the world, falls well below PDM-Closed, which sees the stop; docs/world.md).

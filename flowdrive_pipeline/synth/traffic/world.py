@@ -16,7 +16,6 @@ import numpy as np
 from flowdrive_pipeline.synth.map.roads import RoadNetwork
 from flowdrive_pipeline.synth.map.signals import SignalPlan, signal_plans
 from flowdrive_pipeline.synth.traffic import expert as ex
-from flowdrive_pipeline.synth.traffic import fleet as tr
 from flowdrive_pipeline.synth.traffic.agents import (
     PEDESTRIAN_SIZE,
     STATIC_SIZES,
@@ -26,6 +25,34 @@ from flowdrive_pipeline.synth.traffic.agents import (
     place_static_objects,
     spawn_pedestrians,
     step_pedestrians,
+)
+from flowdrive_pipeline.synth.traffic.fleet import (
+    DT,
+    FAR,
+    OLD_LANE_RELEASE,
+    Fleet,
+    SegmentTable,
+    advance,
+    extend_plan,
+    immovable,
+    lateral_offsets,
+    occupancy,
+    path_chain,
+    quintic_progress,
+    update_lateral,
+)
+from flowdrive_pipeline.synth.traffic.following import (
+    HANG_BACK,
+    TRAFFIC_DRIVER,
+    desired_speed,
+    following_acceleration,
+    leader_gaps,
+    pedestrian_gap,
+)
+from flowdrive_pipeline.synth.traffic.junctions import (
+    next_junction,
+    release_commitments,
+    signal_gap,
 )
 from flowdrive_pipeline.synth.traffic.scenarios.director import (
     CAR_DIMENSIONS,
@@ -131,7 +158,7 @@ def spawn_fleet(
     rng: np.random.Generator,
     plans: list[SignalPlan] | None = None,
     red_start: bool = False,
-) -> tr.Fleet:
+) -> Fleet:
     """Traffic at `vehicles_per_lane_km`, with the ego (index 0) first when `plans` are given:
     40 m kept clear around it on its roadblock; on a red start (`ego_start`) also its lane up
     to the stop line, so the ego itself meets the light, not a queue."""
@@ -164,7 +191,7 @@ def spawn_fleet(
     front, rear = dims[:, 0] / 2.0, dims[:, 0] / 2.0
     front[0], rear[0] = ex.EGO_FRONT, ex.EGO_REAR
     v = rng.uniform(3.0, 8.0, m)
-    return tr.Fleet(
+    return Fleet(
         np.array(seg),
         np.array(s),
         v,
@@ -178,10 +205,10 @@ def spawn_fleet(
     )
 
 
-def fleet_poses(fleet: tr.Fleet, table: tr.SegmentTable) -> np.ndarray:
+def fleet_poses(fleet: Fleet, table: SegmentTable) -> np.ndarray:
     """(N, 3) reference poses (traffic: box centre, ego: rear axle), lateral offsets applied."""
     poses = table.poses(fleet.seg, fleet.s)
-    d, slope = tr.lateral_offsets(fleet)
+    d, slope = lateral_offsets(fleet)
     h = poses[:, 2].copy()
     poses[:, 0] -= d * np.sin(h)
     poses[:, 1] += d * np.cos(h)
@@ -190,23 +217,23 @@ def fleet_poses(fleet: tr.Fleet, table: tr.SegmentTable) -> np.ndarray:
 
 
 def old_lane_gaps(
-    fleet: tr.Fleet, occupied: dict, gaps: np.ndarray, lead_v: np.ndarray, lead: np.ndarray
+    fleet: Fleet, occupied: dict, gaps: np.ndarray, lead_v: np.ndarray, lead: np.ndarray
 ) -> None:
     """A lane changer keeps the leader of the lane it leaves in view while it would still
     overlap it on reaching it (predicted share of the lateral move < OLD_LANE_RELEASE)."""
     for i in np.flatnonzero(fleet.old_lane >= 0):
         old = [(int(fleet.old_lane[i]), -float(fleet.s[i]))]  # stations map ~1:1 on parallel lanes
         chains = [old if j == i else [] for j in range(len(fleet))]
-        g, v, j = tr.leader_gaps(fleet, chains, occupied, only=int(i))
+        g, v, j = leader_gaps(fleet, chains, occupied, only=int(i))
         if g[i] >= gaps[i] or j[i] < 0:
             continue
-        q, _ = tr.quintic_progress((fleet.lat_travel[i] + g[i]) / fleet.lat_length[i])
-        if q < tr.OLD_LANE_RELEASE:
+        q, _ = quintic_progress((fleet.lat_travel[i] + g[i]) / fleet.lat_length[i])
+        if q < OLD_LANE_RELEASE:
             gaps[i], lead_v[i], lead[i] = g[i], v[i], j[i]
 
 
 def accelerations(
-    fleet: tr.Fleet,
+    fleet: Fleet,
     network: RoadNetwork,
     plans: list[SignalPlan],
     peds_xy: np.ndarray,
@@ -216,31 +243,31 @@ def accelerations(
     poses: np.ndarray,
     occupied: dict,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Accelerations of every vehicle (`traffic.following_acceleration`; traffic refreshes its
+    """Accelerations of every vehicle (`following.following_acceleration`; traffic refreshes its
     desired speed every 5th step), with each vehicle's leader gap and index."""
-    chains = [tr.path_chain(fleet, i, network) for i in range(len(fleet))]
-    gaps, lead_v, lead = tr.leader_gaps(fleet, chains, occupied)
+    chains = [path_chain(fleet, i, network) for i in range(len(fleet))]
+    gaps, lead_v, lead = leader_gaps(fleet, chains, occupied)
     old_lane_gaps(fleet, occupied, gaps, lead_v, lead)
-    still = tr.immovable(fleet, t)
+    still = immovable(fleet, t)
     acc = np.zeros(len(fleet))
     near_peds = np.linalg.norm(poses[:, None, :2] - peds_xy[None], axis=-1) < 45.0  # (N, P)
     for i, chain in enumerate(chains):
-        p = ex.EGO_DRIVER if i == 0 else tr.TRAFFIC_DRIVER
+        p = ex.EGO_DRIVER if i == 0 else TRAFFIC_DRIVER
         if fleet.parked[i] or fleet.blocker[i] or fleet.hold_until[i] > t:
             acc[i] = -p.b_max  # standing (clamped at zero speed below)
             continue
-        gap = gaps[i] - (tr.HANG_BACK if lead[i] >= 0 and still[lead[i]] else 0.0)
-        view = tr.next_junction(fleet, i, chain, network, p)
-        stop = tr.signal_gap(
+        gap = gaps[i] - (HANG_BACK if lead[i] >= 0 and still[lead[i]] else 0.0)
+        view = next_junction(fleet, i, chain, network, p)
+        stop = signal_gap(
             fleet, i, view, gaps[i] + fleet.front[i], plans, t, p, network, float(lead_v[i])
         )
-        ped = tr.pedestrian_gap(
+        ped = pedestrian_gap(
             chain, network, peds_xy[near_peds[i]], fleet.width[i] / 2, fleet.front[i]
         )
         if i == 0 or (step + i) % 5 == 0 or np.isnan(v0_cache[i]):
-            v0_cache[i] = tr.desired_speed(chain, network, p) * fleet.v0_scale[i]
+            v0_cache[i] = desired_speed(chain, network, p) * fleet.v0_scale[i]
         v0 = v0_cache[i]
-        a = tr.following_acceleration(fleet, i, v0, gap, float(lead_v[i]), min(stop, ped), p)
+        a = following_acceleration(fleet, i, v0, gap, float(lead_v[i]), min(stop, ped), p)
         b_max = p.b_max
         if fleet.brake_until[i] > t:  # a scripted hard stop (scenarios/leaders.py lead_brake)
             b_max = max(b_max, float(fleet.brake[i]))
@@ -271,7 +298,7 @@ def cone_zone_boxes(pose: np.ndarray, length: float, width: float) -> np.ndarray
 
 
 def snapshot(
-    fleet: tr.Fleet,
+    fleet: Fleet,
     poses: np.ndarray,
     peds: Pedestrians,
     statics: StaticObjects,
@@ -334,11 +361,11 @@ class WorldState:
     (synth/followups.py) can branch off the logged drive at any step."""
 
     plans: list[SignalPlan]
-    fleet: tr.Fleet
+    fleet: Fleet
     peds: Pedestrians
     statics: StaticObjects
     expert: ex.Expert
-    table: tr.SegmentTable  # read-only, shared by forks
+    table: SegmentTable  # read-only, shared by forks
     v0_cache: np.ndarray
     rng: np.random.Generator
     scenarios: SimState  # scenario director (shares fleet, pedestrians, expert, plans)
@@ -376,7 +403,7 @@ def start_world(
         peds,
         statics,
         expert,
-        tr.SegmentTable(network),
+        SegmentTable(network),
         np.full(len(fleet), np.nan),
         rng,
         scenarios,
@@ -392,23 +419,23 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
     """Scenarios, route choice, lane changes and IDM at step k -> (N, 3) poses and (N,)
     accelerations (vehicles a scenario adds now are included)."""
     fleet, expert, rng, sim = world.fleet, world.expert, world.rng, world.scenarios
-    t = k * tr.DT
+    t = k * DT
     sim.t = t
     blocked = blocked_lanes(sim)
     ex.on_new_lane(expert, fleet, network, blocked)
     ex.avoid_blockage(expert, fleet, network, blocked)
     for i in range(len(fleet)):
-        tr.extend_plan(fleet, i, network, rng)
-    poses, occupied = fleet_poses(fleet, world.table), tr.occupancy(fleet, network)
+        extend_plan(fleet, i, network, rng)
+    poses, occupied = fleet_poses(fleet, world.table), occupancy(fleet, network)
     before = _fleet_layout(fleet)
     direct_scenarios(sim, poses, occupied)
     world.statics = sim.statics
     if _fleet_layout(fleet) != before:  # vehicles added, a lane change or pull-out started
         for i in range(before[0], len(fleet)):
-            tr.extend_plan(fleet, i, network, rng)
+            extend_plan(fleet, i, network, rng)
         grown = np.full(len(fleet) - len(world.v0_cache), np.nan)
         world.v0_cache = np.concatenate([world.v0_cache, grown])
-        poses, occupied = fleet_poses(fleet, world.table), tr.occupancy(fleet, network)
+        poses, occupied = fleet_poses(fleet, world.table), occupancy(fleet, network)
     peds = world.peds
     walking = peds.poses()[on_road_pedestrians(peds) & (peds.crosswalk != WALKER), :2]
     # and where walking jaywalkers will be: drivers brake for one stepping into the road
@@ -416,24 +443,24 @@ def plan_step(world: WorldState, network: RoadNetwork, k: int) -> tuple[np.ndarr
     acc, gaps, lead = accelerations(
         fleet, network, world.plans, walking, t, world.v0_cache, k, poses, occupied
     )
-    blockage = gaps[0] if lead[0] >= 0 and tr.immovable(fleet, t)[lead[0]] else tr.FAR
+    blockage = gaps[0] if lead[0] >= 0 and immovable(fleet, t)[lead[0]] else FAR
     # not while a hard-braking leader is being set up (its leader is the car to brake). A cut-in
     # being set up no longer stops it: armed most of the time, that suppressed most overtakes
     # (builder 8), and passing slow cars is how the ego meets the neighbouring lane's traffic
     # (completed cut-ins 7 -> 15 on a 40-log world)
-    if lead[0] >= 0 and blockage >= tr.FAR and "lead_brake" not in sim.armed:
+    if lead[0] >= 0 and blockage >= FAR and "lead_brake" not in sim.armed:
         leader = (float(gaps[0]), float(fleet.v[lead[0]]))
         ex.consider_overtaking(
             expert, fleet, network, occupied, leader, world.v0_cache[0], blocked_lanes(sim)
         )
     ex.try_lane_change(expert, fleet, network, occupied, blockage)
     traffic_lane_changes(sim, occupied, gaps, lead)
-    acc[0] = ex.smooth_acceleration(expert, acc[0], tr.DT)
-    acc = np.maximum(acc, -fleet.v / tr.DT)  # a vehicle stops, it does not reverse
+    acc[0] = ex.smooth_acceleration(expert, acc[0], DT)
+    acc = np.maximum(acc, -fleet.v / DT)  # a vehicle stops, it does not reverse
     return poses, acc
 
 
-def _fleet_layout(fleet: tr.Fleet) -> tuple[int, int, int, float]:
+def _fleet_layout(fleet: Fleet) -> tuple[int, int, int, float]:
     """What poses and lane occupancy depend on, besides motion (which the director leaves)."""
     return len(fleet), int(fleet.seg.sum()), int(fleet.parked.sum()), float(fleet.lat0.sum())
 
@@ -444,12 +471,12 @@ def finish_step(
     """Integrate vehicles and pedestrians over one step."""
     fleet, expert = world.fleet, world.expert
     fleet.a = acc
-    tr.advance(fleet, network)
+    advance(fleet, network)
     if fleet.v[0] == 0.0:
         expert.a_prev = max(expert.a_prev, 0.0)
-    tr.update_lateral(fleet)
-    tr.release_commitments(fleet, network)
-    step_pedestrians(world.peds, world.plans, k * tr.DT, tr.DT, poses[:, :2], world.rng)
+    update_lateral(fleet)
+    release_commitments(fleet, network)
+    step_pedestrians(world.peds, world.plans, k * DT, DT, poses[:, :2], world.rng)
 
 
 def advance_world(world: WorldState, network: RoadNetwork, k_from: int, k_to: int) -> None:
@@ -466,7 +493,7 @@ def record_world(
     unlogged driving for the route."""
     fleet = world.fleet
     logged = (num_frames - 1) * STEPS_PER_FRAME + 1
-    steps = logged + int(round(tail_s / tr.DT))
+    steps = logged + int(round(tail_s / DT))
     rec = SimRecord(
         np.zeros((steps, 3)),
         np.zeros(steps),
@@ -481,15 +508,15 @@ def record_world(
         rec.ego_pose[r], rec.ego_speed[r], rec.ego_accel[r] = poses[0], fleet.v[0], acc[0]
         rec.ego_group[r] = network.segments[int(fleet.seg[0])].group
         if r < logged and r % STEPS_PER_FRAME == 0:
-            rec.ego_chain.append(tr.path_chain(fleet, 0, network))
+            rec.ego_chain.append(path_chain(fleet, 0, network))
             rec.snapshots.append(
-                snapshot(fleet, poses, world.peds, world.statics, network, world.plans, k * tr.DT)
+                snapshot(fleet, poses, world.peds, world.statics, network, world.plans, k * DT)
             )
         finish_step(world, network, k, poses, acc)
     rec.lane_changes = world.expert.lane_changes
     rec.scenario_events = dict(world.scenarios.events)
     rec.timeline = list(world.scenarios.timeline)
-    tr.extend_plan(fleet, 0, network, world.rng, lookahead=250.0)  # the route goes on past the log
+    extend_plan(fleet, 0, network, world.rng, lookahead=250.0)  # the route goes on past the log
     rec.final_plan_groups = [network.segments[f].group for f in [int(fleet.seg[0]), *fleet.plan[0]]]
     return rec
 
@@ -502,6 +529,6 @@ def simulate_log(
     rates: ScenarioRates = ScenarioRates(),
 ) -> SimRecord:
     world = start_world(network, rng, params, rates)
-    warm = int(round(params.warmup_s / tr.DT))
+    warm = int(round(params.warmup_s / DT))
     advance_world(world, network, 0, warm)
     return record_world(world, network, warm, num_frames, params.tail_s)

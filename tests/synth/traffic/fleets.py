@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from flowdrive_pipeline.synth.traffic import fleet as tr
+from flowdrive_pipeline.synth.traffic.fleet import Fleet
 
 
-def make_fleet(lanes: list[int], s: list[float], v: list[float]) -> tr.Fleet:
+def make_fleet(lanes: list[int], s: list[float], v: list[float]) -> Fleet:
     n = len(lanes)
     ones = np.ones(n)
-    return tr.Fleet(
+    return Fleet(
         np.array(lanes),
         np.array(s),
         np.array(v),

@@ -174,17 +174,22 @@ def _follow_to_a_stop(v_init: float, extra_gap: float) -> np.ndarray:
     then its late stop behind the standing car, jerk-limited, as in the world). (T, 4) leader
     front position and speed, ego rear axle position and speed at 10 Hz."""
     from flowdrive_pipeline.synth.traffic import expert as ex
-    from flowdrive_pipeline.synth.traffic import fleet as tr
+    from flowdrive_pipeline.synth.traffic.fleet import FAR
+    from flowdrive_pipeline.synth.traffic.following import (
+        TRAFFIC_DRIVER,
+        following_acceleration,
+        idm_acceleration,
+    )
 
     dt, half_length = 0.1, 2.4
     xl, vl, xe, ve = 30.0 + extra_gap, v_init, 0.0, v_init
     expert, ego = ex.Expert(np.random.default_rng(0)), _lone_ego(ex.STOP_ONSET[0])
     rows = []
     for _ in range(400):
-        al = max(tr.idm_acceleration(vl, 13.4, 150.0 - xl, vl, tr.TRAFFIC_DRIVER), -4.0)
+        al = max(idm_acceleration(vl, 13.4, 150.0 - xl, vl, TRAFFIC_DRIVER), -4.0)
         gap = xl - half_length - xe - ex.EGO_FRONT
         ego.v[0] = ve
-        a = tr.following_acceleration(ego, 0, 13.4, gap, vl, tr.FAR, ex.EGO_DRIVER)
+        a = following_acceleration(ego, 0, 13.4, gap, vl, FAR, ex.EGO_DRIVER)
         a = ex.smooth_acceleration(expert, max(a, -ex.EGO_DRIVER.b_max), dt)
         rows.append((xl, vl, xe, ve))
         vl = max(vl + al * dt, 0.0)
@@ -200,14 +205,17 @@ def _cv_forecast_plan_hits(track: np.ndarray, k: int) -> bool:
     """A planner like navsim's PDM-Closed IDM (accel 1.5, decel 3, headway 1.5 s, 1 m gap),
     forecasting the leader at constant velocity from frame k for 4 s: does it hit the leader
     that really drives on?"""
-    from flowdrive_pipeline.synth.traffic import fleet as tr
     from flowdrive_pipeline.synth.traffic.expert import EGO_FRONT
+    from flowdrive_pipeline.synth.traffic.following import (
+        DriverParams,
+        idm_acceleration,
+    )
 
-    pdm = tr.DriverParams(a_max=1.5, b_comf=3.0, b_max=3.0, headway=1.5, min_gap=1.0)
+    pdm = DriverParams(a_max=1.5, b_comf=3.0, b_max=3.0, headway=1.5, min_gap=1.0)
     xl0, vl0, x, v = track[k]
     for j in range(1, 41):
         gap = xl0 + vl0 * j * 0.1 - 2.4 - x - EGO_FRONT
-        a = max(tr.idm_acceleration(v, 13.4, gap, v - vl0, pdm), -pdm.b_max)
+        a = max(idm_acceleration(v, 13.4, gap, v - vl0, pdm), -pdm.b_max)
         v = max(v + a * 0.1, 0.0)
         x += v * 0.1
         if track[k + j, 0] - 2.4 - x - EGO_FRONT < 0.0:
@@ -235,14 +243,16 @@ def _approach_a_stop(v_init: float, onset: float, ahead: float = 90.0) -> np.nda
     """1-D: the expert at v_init m/s (its desired speed) meets a fixed point (a red stop line)
     `ahead` m beyond its front bumper. (T, 3) gap to the point, speed, acceleration at 10 Hz."""
     from flowdrive_pipeline.synth.traffic import expert as ex
-    from flowdrive_pipeline.synth.traffic import fleet as tr
+    from flowdrive_pipeline.synth.traffic.fleet import FAR
+    from flowdrive_pipeline.synth.traffic.following import (
+        following_acceleration,
+    )
 
     expert, ego = ex.Expert(np.random.default_rng(0)), _lone_ego(onset)
     x, v, rows = 0.0, v_init, []
     for _ in range(300):
         ego.v[0] = v
-        wanted = tr.following_acceleration(ego, 0, v_init, tr.FAR, v_init, ahead - x,
-                                           ex.EGO_DRIVER)
+        wanted = following_acceleration(ego, 0, v_init, FAR, v_init, ahead - x, ex.EGO_DRIVER)
         a = ex.smooth_acceleration(expert, max(wanted, -ex.EGO_DRIVER.b_max), 0.1)
         a = max(a, -v / 0.1)
         rows.append((ahead - x, v, a))
@@ -259,7 +269,9 @@ def test_expert_stops_for_a_fixed_point_late_and_firmly(v_init: float) -> None:
     would be needed; then it stops just short of the point, never past it, within the
     comfort bounds."""
     from flowdrive_pipeline.synth.traffic import expert as ex
-    from flowdrive_pipeline.synth.traffic import fleet as tr
+    from flowdrive_pipeline.synth.traffic.following import (
+        STOP_MARGIN,
+    )
 
     for onset in ex.STOP_ONSET:
         track = _approach_a_stop(v_init, onset)
@@ -270,6 +282,6 @@ def test_expert_stops_for_a_fixed_point_late_and_firmly(v_init: float) -> None:
         build_up = v_init * onset / ex.JERK_DOWN
         assert gap[first_brake] < 1.3 * v_init**2 / (2 * onset) + build_up
         assert gap.min() >= 0.0
-        assert speed[-1] == 0.0 and gap[-1] < tr.STOP_MARGIN + 1.0
+        assert speed[-1] == 0.0 and gap[-1] < STOP_MARGIN + 1.0
         assert accel.min() >= -ex.EGO_DRIVER.b_max - 1e-9
         assert accel.min() <= -0.8 * onset  # firm, not a creep

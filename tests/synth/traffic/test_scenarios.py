@@ -9,7 +9,24 @@ import pytest
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.synth.map.roads import LANE_WIDTH
 from flowdrive_pipeline.synth.map.town import build_network
-from flowdrive_pipeline.synth.traffic import fleet as tr
+from flowdrive_pipeline.synth.traffic.fleet import (
+    DT,
+    FAR,
+    Fleet,
+    SegmentTable,
+    lateral_offsets,
+    occupancy,
+    path_chain,
+    start_lane_change,
+    station_on,
+    update_lateral,
+)
+from flowdrive_pipeline.synth.traffic.following import (
+    lane_change_gaps,
+    lane_change_safe,
+    leader_gaps,
+    pedestrian_gap,
+)
 from flowdrive_pipeline.synth.traffic.scenarios.director import (
     ScenarioRates,
     _accelerated,
@@ -27,44 +44,44 @@ OUTER = NETWORK.segments[INNER.right]
 
 def test_lane_change_keeps_the_pose_and_ends_on_the_new_lane() -> None:
     fleet = make_fleet([INNER.fid], [40.0], [10.0])
-    table = tr.SegmentTable(NETWORK)
+    table = SegmentTable(NETWORK)
     before = fleet_poses(fleet, table)[0]
-    tr.start_lane_change(fleet, 0, OUTER.fid, NETWORK, 30.0)
+    start_lane_change(fleet, 0, OUTER.fid, NETWORK, 30.0)
     after = fleet_poses(fleet, table)[0]
     assert fleet.seg[0] == OUTER.fid and fleet.lat0[0] == pytest.approx(LANE_WIDTH)
     assert np.allclose(before[:2], after[:2], atol=0.05)  # no jump sideways
     for _ in range(40):  # 40 m at 10 m/s > 30 m
-        fleet.s = fleet.s + fleet.v * tr.DT
-        tr.update_lateral(fleet)
+        fleet.s = fleet.s + fleet.v * DT
+        update_lateral(fleet)
     assert fleet.lat0[0] == 0.0 and fleet.old_lane[0] == -1
-    d, slope = tr.lateral_offsets(fleet)
+    d, slope = lateral_offsets(fleet)
     assert d[0] == 0.0 and slope[0] == 0.0
 
 
 def test_a_lane_changer_holds_its_old_lane_until_most_of_the_move() -> None:
     fleet = make_fleet([INNER.fid, INNER.fid], [40.0, 10.0], [10.0, 10.0])
-    tr.start_lane_change(fleet, 0, OUTER.fid, NETWORK, 30.0)
-    occupied = tr.occupancy(fleet, NETWORK)
+    start_lane_change(fleet, 0, OUTER.fid, NETWORK, 30.0)
+    occupied = occupancy(fleet, NETWORK)
     assert 0 in [j for j, _ in occupied[INNER.fid]] and 0 in [j for j, _ in occupied[OUTER.fid]]
     fleet.lat_travel[0] = 0.8 * 30.0  # past OLD_LANE_RELEASE of the move
-    occupied = tr.occupancy(fleet, NETWORK)
+    occupied = occupancy(fleet, NETWORK)
     assert 0 not in [j for j, _ in occupied[INNER.fid]]
     # a car parked in the strip is on no lane
     fleet.parked[1] = True
-    assert 1 not in [j for j, _ in tr.occupancy(fleet, NETWORK).get(INNER.fid, [])]
+    assert 1 not in [j for j, _ in occupancy(fleet, NETWORK).get(INNER.fid, [])]
 
 
 def test_lane_change_gaps_and_safety() -> None:
     fleet = make_fleet([INNER.fid, OUTER.fid, OUTER.fid], [50.0, 40.0, 90.0], [10.0, 12.0, 10.0])
-    occupied = tr.occupancy(fleet, NETWORK)
-    ahead, behind, v_b, j_b = tr.lane_change_gaps(fleet, 0, OUTER.fid, NETWORK, occupied)
-    s_t = tr.station_on(NETWORK, 50.0, INNER.fid, OUTER.fid)
+    occupied = occupancy(fleet, NETWORK)
+    ahead, behind, v_b, j_b = lane_change_gaps(fleet, 0, OUTER.fid, NETWORK, occupied)
+    s_t = station_on(NETWORK, 50.0, INNER.fid, OUTER.fid)
     assert j_b == 1 and v_b == 12.0
     assert behind == pytest.approx(s_t - 2.0 - (40.0 + 2.0))
     assert ahead == pytest.approx(90.0 - 2.0 - (s_t + 2.0))
-    assert not tr.lane_change_safe(fleet, 0, OUTER.fid, NETWORK, occupied)  # 6 m behind: no
+    assert not lane_change_safe(fleet, 0, OUTER.fid, NETWORK, occupied)  # 6 m behind: no
     fleet.s[1] = 5.0
-    assert tr.lane_change_safe(fleet, 0, OUTER.fid, NETWORK, tr.occupancy(fleet, NETWORK))
+    assert lane_change_safe(fleet, 0, OUTER.fid, NETWORK, occupancy(fleet, NETWORK))
 
 
 def test_leader_index_and_the_vehicle_appended() -> None:
@@ -80,8 +97,8 @@ def test_leader_index_and_the_vehicle_appended() -> None:
             True,
         ]
     )
-    chains = [tr.path_chain(fleet, i, NETWORK) for i in range(2)]
-    gap, _, leader = tr.leader_gaps(fleet, chains, tr.occupancy(fleet, NETWORK))
+    chains = [path_chain(fleet, i, NETWORK) for i in range(2)]
+    gap, _, leader = leader_gaps(fleet, chains, occupancy(fleet, NETWORK))
     assert leader[0] == 1 and gap[0] == pytest.approx(40.0 - 5.0 - 10.0 - 2.0)
 
 
@@ -147,7 +164,7 @@ def test_the_ego_asks_to_overtake_a_slow_leader_once_per_lane() -> None:
     from flowdrive_pipeline.synth.traffic import expert as ex
 
     fleet = make_fleet([INNER.fid, INNER.fid], [40.0, 65.0], [12.0, 4.0])
-    occupied = tr.occupancy(fleet, NETWORK)
+    occupied = occupancy(fleet, NETWORK)
     expert = ex.Expert(np.random.default_rng(0))
     ex.consider_overtaking(expert, fleet, NETWORK, occupied, (20.0, 4.0), 13.4)
     assert expert.lane_change_to == OUTER.fid
@@ -176,7 +193,7 @@ def test_the_ego_overtakes_only_into_a_freer_unblocked_lane(
     if other_ahead is not None:
         lanes, s, v = [*lanes, OUTER.fid], [*s, other_ahead], [*v, 4.0]
     fleet = make_fleet(lanes, s, v)
-    occupied = tr.occupancy(fleet, NETWORK)
+    occupied = occupancy(fleet, NETWORK)
     expert = ex.Expert(np.random.default_rng(0))
     gap = 65.0 - fleet.rear[1] - (40.0 + fleet.front[0])
     avoid = frozenset({OUTER.fid}) if blocked else frozenset()
@@ -214,10 +231,10 @@ def test_drivers_brake_for_where_a_walking_jaywalker_will_be() -> None:
     along = (ahead - kerb) @ left
     np.testing.assert_allclose(along, 1.5 * 0.5 * np.arange(1, steps + 1), atol=1e-6)
     fleet = make_fleet([OUTER.fid], [50.0], [10.0])
-    chain = tr.path_chain(fleet, 0, NETWORK)
+    chain = path_chain(fleet, 0, NETWORK)
     now = peds.poses()[:1, :2]
-    assert tr.pedestrian_gap(chain, NETWORK, now, 1.0, 2.0) == tr.FAR  # 5 m from its path
-    gap = tr.pedestrian_gap(chain, NETWORK, np.concatenate([now, ahead]), 1.0, 2.0)
+    assert pedestrian_gap(chain, NETWORK, now, 1.0, 2.0) == FAR  # 5 m from its path
+    gap = pedestrian_gap(chain, NETWORK, np.concatenate([now, ahead]), 1.0, 2.0)
     # within 2 m of the path from 28.4 m along (1.25 m off it): the first 1 m sample, less the
     # front (2 m) and 1 m
     assert gap == pytest.approx(29.0 - 2.0 - 1.0)
@@ -250,7 +267,7 @@ def test_the_ego_overtakes_unless_a_lead_brake_is_being_set_up(
     assert (expert.overtook_from == INNER.fid) == overtakes
 
 
-def _sim_with(fleet: tr.Fleet, t: float = 10.0):  # a director state over a hand-built fleet
+def _sim_with(fleet: Fleet, t: float = 10.0):  # a director state over a hand-built fleet
     from flowdrive_pipeline.synth.traffic.world import start_world
 
     world = start_world(NETWORK, np.random.default_rng(0))
@@ -286,9 +303,9 @@ def test_traffic_does_not_change_into_a_lane_blocked_ahead() -> None:
             fleet.append(OUTER.fid, 120.0, 0.0, (4.8, 1.95, 1.7), blocker=True)
         sim = _sim_with(fleet)
         sim.rates = ScenarioRates(traffic_lane_changes=1e9)
-        occupied = tr.occupancy(fleet, NETWORK)
+        occupied = occupancy(fleet, NETWORK)
         n = len(fleet)
-        traffic_lane_changes(sim, occupied, np.full(n, tr.FAR), np.full(n, -1))
+        traffic_lane_changes(sim, occupied, np.full(n, FAR), np.full(n, -1))
         assert (fleet.seg[1] == OUTER.fid) != blocked, blocked
 
 
@@ -308,7 +325,7 @@ def test_a_slow_car_that_can_no_longer_serve_its_scenario_is_let_go(
     fleet = make_fleet([INNER.fid, fid], [40.0, s], [10.0, 4.0])
     sim = _sim_with(fleet)
     sim.helper[kind] = 1
-    poses = fleet_poses(fleet, tr.SegmentTable(NETWORK))
+    poses = fleet_poses(fleet, SegmentTable(NETWORK))
     assert _helper_in_play(sim, poses, kind) == in_play
 
 
@@ -325,7 +342,7 @@ def test_a_jaywalker_steps_out_right_behind_a_passing_car(
 
     fleet = make_fleet([INNER.fid, OUTER.fid], [20.0, s], [8.0, v])  # the ego far behind
     sim = _sim_with(fleet)
-    poses = fleet_poses(fleet, tr.SegmentTable(NETWORK))
+    poses = fleet_poses(fleet, SegmentTable(NETWORK))
     x, y, h = OUTER.line.pose_at(80.0)  # the crossing, across the outer lane at station 80
     right = np.array([np.sin(h), -np.cos(h)])
     start = np.array([x, y]) + (fleet.width[1] / 2 + 0.5 + 1.5 * 2.4) * right  # 2.4 s away

@@ -3,23 +3,42 @@ from __future__ import annotations
 import pytest
 
 from flowdrive_pipeline.synth.map.town import build_network
-from flowdrive_pipeline.synth.traffic import fleet as tr
+from flowdrive_pipeline.synth.traffic.fleet import (
+    FAR,
+    TURN_WEIGHTS,
+    choose_successor,
+    occupancy,
+    path_chain,
+)
+from flowdrive_pipeline.synth.traffic.following import (
+    TRAFFIC_DRIVER,
+    DriverParams,
+    idm_acceleration,
+    leader_gaps,
+    travel_time,
+)
+from flowdrive_pipeline.synth.traffic.junctions import (
+    may_enter,
+    next_junction,
+    oncoming_traffic,
+    signal_gap,
+)
 from tests.synth.traffic.fleets import make_fleet
 
 
 def test_idm_free_road_and_standstill() -> None:
-    p = tr.DriverParams()
-    assert tr.idm_acceleration(0.0, 10.0, tr.FAR, 0.0, p) == pytest.approx(p.a_max, rel=1e-4)
-    assert tr.idm_acceleration(10.0, 10.0, tr.FAR, 0.0, p) == pytest.approx(0.0, abs=1e-3)
+    p = DriverParams()
+    assert idm_acceleration(0.0, 10.0, FAR, 0.0, p) == pytest.approx(p.a_max, rel=1e-4)
+    assert idm_acceleration(10.0, 10.0, FAR, 0.0, p) == pytest.approx(0.0, abs=1e-3)
     # at standstill exactly min_gap behind a stopped leader: 1 - 0 - 1 = 0
-    assert tr.idm_acceleration(0.0, 10.0, p.min_gap, 0.0, p) == pytest.approx(0.0, abs=1e-9)
-    assert tr.idm_acceleration(10.0, 10.0, 10.0, 10.0, p) < -p.b_comf
+    assert idm_acceleration(0.0, 10.0, p.min_gap, 0.0, p) == pytest.approx(0.0, abs=1e-9)
+    assert idm_acceleration(10.0, 10.0, 10.0, 10.0, p) < -p.b_comf
 
 
 def test_travel_time() -> None:
-    assert tr.travel_time(50.0, 0.0, 1.0, 10.0) == pytest.approx(10.0)  # 50 m accelerating
-    assert tr.travel_time(100.0, 0.0, 1.0, 10.0) == pytest.approx(15.0)
-    assert tr.travel_time(30.0, 10.0, 1.0, 10.0) == pytest.approx(3.0)
+    assert travel_time(50.0, 0.0, 1.0, 10.0) == pytest.approx(10.0)  # 50 m accelerating
+    assert travel_time(100.0, 0.0, 1.0, 10.0) == pytest.approx(15.0)
+    assert travel_time(30.0, 10.0, 1.0, 10.0) == pytest.approx(3.0)
 
 
 def test_leader_gap_along_lane_and_onto_next_segment() -> None:
@@ -28,11 +47,11 @@ def test_leader_gap_along_lane_and_onto_next_segment() -> None:
     conn = network.segments[lane.successors[0]]
     fleet = make_fleet([lane.fid, lane.fid, conn.fid], [10.0, 30.0, 5.0], [5.0, 3.0, 2.0])
     fleet.plan = [[conn.fid], [conn.fid], []]
-    chains = [tr.path_chain(fleet, i, network) for i in range(3)]
-    gap, speed, leader = tr.leader_gaps(fleet, chains, tr.occupancy(fleet, network))
+    chains = [path_chain(fleet, i, network) for i in range(3)]
+    gap, speed, leader = leader_gaps(fleet, chains, occupancy(fleet, network))
     assert gap[0] == pytest.approx(30.0 - 10.0 - 4.0) and speed[0] == 3.0  # bumper to bumper
     assert gap[1] == pytest.approx(lane.line.length - 30.0 + 5.0 - 4.0) and speed[1] == 2.0
-    assert gap[2] == tr.FAR
+    assert gap[2] == FAR
     assert leader.tolist() == [1, 2, -1]
 
 
@@ -44,17 +63,17 @@ def test_red_light_stops_a_vehicle_at_the_stop_line() -> None:
     conn = network.segments[lane.successors[0]]
     fleet = make_fleet([lane.fid], [20.0], [8.0])
     fleet.plan = [[conn.fid, conn.successors[0]]]
-    chain = tr.path_chain(fleet, 0, network)
-    view = tr.next_junction(fleet, 0, chain, network, tr.TRAFFIC_DRIVER)
+    chain = path_chain(fleet, 0, network)
+    view = next_junction(fleet, 0, chain, network, TRAFFIC_DRIVER)
     assert view is not None and view.connector == conn.fid
     assert view.stop_gap == pytest.approx(lane.stop_s - 20.0 - 2.0)
     plans = [SignalPlan(((9,),), 0.0)] * len(network.junctions)  # arm 9 never exists: all red
-    gap = tr.signal_gap(fleet, 0, view, tr.FAR, plans, 0.0, tr.TRAFFIC_DRIVER, network)
+    gap = signal_gap(fleet, 0, view, FAR, plans, 0.0, TRAFFIC_DRIVER, network)
     assert gap == pytest.approx(view.stop_gap)
     green = [SignalPlan(((0, 1, 2, 3),), 0.0)] * len(network.junctions)
     fleet.s[0] = lane.stop_s - 10.0  # within the commit distance: commits and goes
-    view = tr.next_junction(fleet, 0, tr.path_chain(fleet, 0, network), network, tr.TRAFFIC_DRIVER)
-    assert tr.signal_gap(fleet, 0, view, tr.FAR, green, 0.0, tr.TRAFFIC_DRIVER, network) == tr.FAR
+    view = next_junction(fleet, 0, path_chain(fleet, 0, network), network, TRAFFIC_DRIVER)
+    assert signal_gap(fleet, 0, view, FAR, green, 0.0, TRAFFIC_DRIVER, network) == FAR
     assert fleet.committed[0] == conn.junction
 
 
@@ -98,11 +117,11 @@ def test_left_turn_yields_only_to_oncoming_traffic_that_arrives_in_time(
         [conn.fid, conn.successors[0]],
         [opp_conn, network.segments[opp_conn].successors[0]],
     ]
-    view = tr.next_junction(fleet, 0, tr.path_chain(fleet, 0, network), network, tr.TRAFFIC_DRIVER)
+    view = next_junction(fleet, 0, path_chain(fleet, 0, network), network, TRAFFIC_DRIVER)
     plans = _green_for(18.0, conn.arm, len(network.junctions))
     plans = [type(p)(((conn.arm, (conn.arm + 2) % 4),), p.offset) for p in plans]
-    assert tr.oncoming_traffic(fleet, network, 0, view, plans, 0.0, tr.TRAFFIC_DRIVER) == yields
-    go = tr.may_enter(fleet, 0, view, tr.FAR, plans, 0.0, tr.TRAFFIC_DRIVER, network)
+    assert oncoming_traffic(fleet, network, 0, view, plans, 0.0, TRAFFIC_DRIVER) == yields
+    go = may_enter(fleet, 0, view, FAR, plans, 0.0, TRAFFIC_DRIVER, network)
     assert go == (not yields)
 
 
@@ -113,7 +132,7 @@ def _standing_at_a_stop_line() -> tuple:
     conn = network.segments[lane.successors[0]]
     fleet = make_fleet([lane.fid], [lane.stop_s - 4.0], [0.0])
     fleet.plan = [[conn.fid, conn.successors[0]]]
-    view = tr.next_junction(fleet, 0, tr.path_chain(fleet, 0, network), network, tr.TRAFFIC_DRIVER)
+    view = next_junction(fleet, 0, path_chain(fleet, 0, network), network, TRAFFIC_DRIVER)
     return network, lane, fleet, view
 
 
@@ -124,10 +143,10 @@ def test_traffic_enters_late_in_the_green_the_expert_clears_before_red() -> None
 
     network, lane, fleet, view = _standing_at_a_stop_line()
     plans = _green_for(7.0, lane.arm, len(network.junctions))
-    assert tr.may_enter(fleet, 0, view, tr.FAR, plans, 0.0, tr.TRAFFIC_DRIVER, network)
-    assert not tr.may_enter(fleet, 0, view, tr.FAR, plans, 0.0, EGO_DRIVER, network)
+    assert may_enter(fleet, 0, view, FAR, plans, 0.0, TRAFFIC_DRIVER, network)
+    assert not may_enter(fleet, 0, view, FAR, plans, 0.0, EGO_DRIVER, network)
     late = _green_for(2.0, lane.arm, len(network.junctions))  # too late to enter for anyone
-    assert not tr.may_enter(fleet, 0, view, tr.FAR, late, 0.0, tr.TRAFFIC_DRIVER, network)
+    assert not may_enter(fleet, 0, view, FAR, late, 0.0, TRAFFIC_DRIVER, network)
 
 
 def test_traffic_follows_a_leader_driving_off_the_expert_waits_for_room() -> None:
@@ -144,10 +163,10 @@ def test_traffic_follows_a_leader_driving_off_the_expert_waits_for_room() -> Non
         (6.0, True, True),
     ):
         args = (fleet, 0, view, short, plans, 0.0)
-        assert tr.may_enter(*args, tr.TRAFFIC_DRIVER, network, lead_speed) == traffic_goes
-        assert tr.may_enter(*args, EGO_DRIVER, network, lead_speed) == expert_goes
+        assert may_enter(*args, TRAFFIC_DRIVER, network, lead_speed) == traffic_goes
+        assert may_enter(*args, EGO_DRIVER, network, lead_speed) == expert_goes
     roomy = view.clear_distance + fleet.length[0] + 3.0
-    assert tr.may_enter(fleet, 0, view, roomy, plans, 0.0, EGO_DRIVER, network, 0.0)
+    assert may_enter(fleet, 0, view, roomy, plans, 0.0, EGO_DRIVER, network, 0.0)
 
 
 def test_traffic_mostly_goes_straight() -> None:
@@ -161,10 +180,10 @@ def test_traffic_mostly_goes_straight() -> None:
     )
     rng = np.random.default_rng(0)
     picks = [
-        network.segments[tr.choose_successor(network, lane.fid, rng)].turn for _ in range(2000)
+        network.segments[choose_successor(network, lane.fid, rng)].turn for _ in range(2000)
     ]
     share = picks.count("straight") / len(picks)
-    weights = tr.TURN_WEIGHTS
+    weights = TURN_WEIGHTS
     assert share == pytest.approx(
         weights["straight"] / (weights["straight"] + weights["left"]), abs=0.04
     )
@@ -187,9 +206,9 @@ def test_the_expert_drives_on_at_green_until_it_must_decide(
     conn = network.segments[lane.successors[0]]
     fleet = make_fleet([lane.fid], [lane.stop_s - stop_gap - 2.0], [10.0])
     fleet.plan = [[conn.fid, conn.successors[0]]]
-    view = tr.next_junction(fleet, 0, tr.path_chain(fleet, 0, network), network, EGO_DRIVER)
+    view = next_junction(fleet, 0, path_chain(fleet, 0, network), network, EGO_DRIVER)
     plans = _green_for(to_red, lane.arm, len(network.junctions))
     if to_red == 0.0:
         plans = [type(p)(((9,),), 0.0) for p in plans]  # no arm ever green
-    gap = tr.signal_gap(fleet, 0, view, tr.FAR, plans, 0.0, EGO_DRIVER, network)
-    assert (gap == pytest.approx(view.stop_gap)) if brakes else (gap == tr.FAR)
+    gap = signal_gap(fleet, 0, view, FAR, plans, 0.0, EGO_DRIVER, network)
+    assert (gap == pytest.approx(view.stop_gap)) if brakes else (gap == FAR)

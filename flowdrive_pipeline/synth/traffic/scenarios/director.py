@@ -37,6 +37,7 @@ import numpy as np
 from flowdrive_pipeline.geometry import global_to_local
 from flowdrive_pipeline.synth.map.polyline import Polyline, resample
 from flowdrive_pipeline.synth.map.roads import (
+    JUNCTION_HALF,
     KERB_HALF,
     LANE_WIDTH,
     PARKING_WIDTH,
@@ -45,9 +46,23 @@ from flowdrive_pipeline.synth.map.roads import (
     RoadNetwork,
 )
 from flowdrive_pipeline.synth.map.signals import SignalPlan
-from flowdrive_pipeline.synth.traffic import fleet as tr
 from flowdrive_pipeline.synth.traffic.agents import CAR_SIZE, JAYWALKER, Pedestrians, StaticObjects
 from flowdrive_pipeline.synth.traffic.expert import EGO_DRIVER, EGO_FRONT, Expert
+from flowdrive_pipeline.synth.traffic.fleet import (
+    DT,
+    Fleet,
+    immovable,
+    path_chain,
+    start_lane_change,
+    station_on,
+)
+from flowdrive_pipeline.synth.traffic.following import (
+    lane_change_gaps,
+    lane_change_safe,
+    leader_gaps,
+    travel_time,
+)
+from flowdrive_pipeline.synth.traffic.junctions import FOLLOW_UP, next_junction
 
 SPAWN_CLEAR = 85.0  # m from the ego: beyond the rendered (80 m) and annotated (60 m) radius
 SPAWN_ALONG = (88.0, 130.0)  # m along the ego's planned path where things are placed
@@ -105,7 +120,7 @@ class Jaywalker:
 @dataclass
 class SimState:
     network: RoadNetwork
-    fleet: tr.Fleet
+    fleet: Fleet
     peds: Pedestrians
     statics: StaticObjects
     expert: Expert
@@ -140,7 +155,7 @@ def route_lane_point(
     """(lane, station) on the ego's planned path SPAWN_ALONG m ahead, away from its ends and
     >= SPAWN_CLEAR m from the ego; None when the plan has no such lane stretch."""
     fleet, network = sim.fleet, sim.network
-    chain = tr.path_chain(fleet, 0, network)
+    chain = path_chain(fleet, 0, network)
     ego_xy = network.segments[int(fleet.seg[0])].line.pose_at(float(fleet.s[0]))[:2]
     along_range, clear = (START_ALONG, 0.0) if sim.t == 0.0 else (SPAWN_ALONG, SPAWN_CLEAR)
     # the ego's lane and the exit lane of its next connector: further on, its route may change
@@ -196,7 +211,7 @@ def place_slow_car(sim: SimState, occupied: dict, neighbour: bool) -> int:
         other = target.right if target.right is not None else target.left
         if other is None:
             return -1
-        s, lane = tr.station_on(network, s, lane, other), other
+        s, lane = station_on(network, s, lane, other), other
         target = network.segments[lane]
     if s > target.stop_s - 60.0 or not lane_free(sim, occupied, lane, s, 20.0):
         return -1
@@ -218,7 +233,7 @@ def _place_escort(sim: SimState, occupied: dict, neighbour: bool) -> int:
     elif sim.red_start:
         return -1  # it would only lead the ego into a stop at the red light
     dims = _car_dims(rng)
-    s = tr.station_on(network, float(fleet.s[0]), seg.fid, lane)
+    s = station_on(network, float(fleet.s[0]), seg.fid, lane)
     if neighbour:  # close to the ego's pace, so it is still a little ahead when cut-ins start
         s += EGO_FRONT + float(rng.uniform(15.0, 25.0)) + dims[0] / 2
         scale = 0.97
@@ -265,7 +280,7 @@ def try_cut_in(sim: SimState, occupied: dict) -> bool:
                 continue
             v_j = float(fleet.v[j])
             gap = (
-                tr.station_on(network, sj, other, lane.fid)
+                station_on(network, sj, other, lane.fid)
                 - fleet.rear[j]
                 - (float(fleet.s[0]) + EGO_FRONT)
             )
@@ -275,16 +290,16 @@ def try_cut_in(sim: SimState, occupied: dict) -> bool:
             room = network.segments[other].stop_s - sj
             if not (need <= gap <= need + 20.0) or room < length + 5.0 or v_j < 2.0:
                 continue
-            ahead, _, _, _ = tr.lane_change_gaps(fleet, j, lane.fid, network, occupied)
+            ahead, _, _, _ = lane_change_gaps(fleet, j, lane.fid, network, occupied)
             if ahead < max(6.0, 0.8 * v_j + 2.0):
                 continue
-            tr.start_lane_change(fleet, j, lane.fid, network, length)
+            start_lane_change(fleet, j, lane.fid, network, length)
             fleet.v0_scale[j] = max(float(fleet.v0_scale[j]), 1.0)  # it wanted the faster lane
             return True
     return False
 
 
-def _free_to_manoeuvre(fleet: tr.Fleet, j: int) -> bool:
+def _free_to_manoeuvre(fleet: Fleet, j: int) -> bool:
     return bool(
         j != 0
         and fleet.kind[j] == 0
@@ -299,8 +314,8 @@ def _free_to_manoeuvre(fleet: tr.Fleet, j: int) -> bool:
 def try_lead_brake(sim: SimState, occupied: dict) -> bool:
     """The ego's leader brakes hard now if the ego can stop behind it even if it stops dead."""
     fleet, network = sim.fleet, sim.network
-    chains = [tr.path_chain(fleet, 0, network)] + [[] for _ in range(len(fleet) - 1)]
-    gaps, _, lead = tr.leader_gaps(fleet, chains, occupied, only=0)
+    chains = [path_chain(fleet, 0, network)] + [[] for _ in range(len(fleet) - 1)]
+    gaps, _, lead = leader_gaps(fleet, chains, occupied, only=0)
     j, gap = int(lead[0]), float(gaps[0])
     if j < 0 or not _free_to_manoeuvre(fleet, j) or fleet.hold_until[j] > sim.t:
         return False
@@ -332,7 +347,7 @@ def place_blockage(sim: SimState, occupied: dict) -> bool:
     kind = str(rng.choice(["cones", "broken_down", "double_parked"], p=[0.35, 0.25, 0.4]))
     if kind == "double_parked":  # next to the parked cars: the outer lane
         outer = network.roadblock_lanes[network.segments[lane].group][-1]
-        s, lane = tr.station_on(network, s, lane, outer), outer
+        s, lane = station_on(network, s, lane, outer), outer
     if not lane_free(sim, occupied, lane, s, 25.0) or not _road_stays_open(sim, lane):
         return False
     if kind == "cones":
@@ -352,14 +367,14 @@ def _road_stays_open(sim: SimState, lane: int) -> bool:
     cannot weave between them."""
     fleet, network = sim.fleet, sim.network
     others = set(network.roadblock_lanes[network.segments[lane].group]) - {lane}
-    still = tr.immovable(fleet, sim.t, within=0.0) & ~fleet.parked
+    still = immovable(fleet, sim.t, within=0.0) & ~fleet.parked
     return not any(int(fleet.seg[j]) in others for j in np.flatnonzero(still))
 
 
 def blocked_lanes(sim: SimState) -> frozenset[int]:
     """Lanes with a vehicle that will not move, ahead of the ego where the ego is on them."""
     fleet = sim.fleet
-    still = tr.immovable(fleet, sim.t)
+    still = immovable(fleet, sim.t)
     out = set()
     for j in np.flatnonzero(still & ~fleet.parked):
         lane = int(fleet.seg[j])
@@ -378,7 +393,7 @@ def place_parked_exit(sim: SimState) -> bool:
     lane, s = point
     network = sim.network
     outer = network.roadblock_lanes[network.segments[lane].group][-1]
-    s = tr.station_on(network, s, lane, outer)
+    s = station_on(network, s, lane, outer)
     x, y, h = network.segments[outer].line.pose_at(s)
     spot = np.array([x, y]) - STRIP_OFFSET * np.array([-np.sin(h), np.cos(h)])
     if not _strip_free(sim, spot, 6.5):
@@ -422,7 +437,7 @@ def release_exits(sim: SimState, poses: np.ndarray, occupied: dict) -> None:
         along = ego_along(sim, lane, float(fleet.s[j]))
         if along is not None and not 10.0 <= along - EGO_FRONT <= 60.0 and along > 0.0:
             continue  # pull out in front of the ego (or once it is past)
-        ahead, behind, v_b, _ = tr.lane_change_gaps(fleet, j, lane, sim.network, occupied)
+        ahead, behind, v_b, _ = lane_change_gaps(fleet, j, lane, sim.network, occupied)
         if ahead < 8.0 or behind < _stop_distance(v_b, 2.5, 1.0) + 6.0:
             continue
         fleet.parked[j], fleet.hold_until[j] = False, -np.inf
@@ -435,9 +450,9 @@ def ego_along(sim: SimState, lane: int, s: float) -> float | None:
     (or the same place on a parallel lane of its roadblock); None when off its path."""
     network = sim.network
     group = network.segments[lane].group
-    for fid, start in tr.path_chain(sim.fleet, 0, network):
+    for fid, start in path_chain(sim.fleet, 0, network):
         if network.segments[fid].group == group:
-            return start + tr.station_on(network, s, lane, fid)
+            return start + station_on(network, s, lane, fid)
     return None
 
 
@@ -450,7 +465,7 @@ def place_jaywalker(sim: SimState) -> bool:
     lane, s = point
     network, rng = sim.network, sim.rng
     inner = network.roadblock_lanes[network.segments[lane].group][0]
-    x, y, h = network.segments[inner].line.pose_at(tr.station_on(network, s, lane, inner))
+    x, y, h = network.segments[inner].line.pose_at(station_on(network, s, lane, inner))
     left = np.array([-np.sin(h), np.cos(h)])
     along = np.array([np.cos(h), np.sin(h)])
     divider = np.array([x, y]) + LANE_WIDTH / 2 * left
@@ -472,7 +487,7 @@ def place_jaywalker(sim: SimState) -> bool:
         sim.statics = sim.statics.plus(np.array(boxes), ["vehicle", "vehicle"])
     line = Polyline(resample(np.stack([start, end])))
     k = sim.peds.add(line, JAYWALKER, float(rng.uniform(1.3, 1.7)))
-    s_inner = tr.station_on(network, s, lane, inner)
+    s_inner = station_on(network, s, lane, inner)
     group = network.segments[lane].group
     walker = Jaywalker(k, divider, float(np.linalg.norm(divider - start)), group, inner, s_inner)
     sim.jaywalkers.append(walker)
@@ -529,11 +544,11 @@ def _lateral_distance(point: np.ndarray, pose: np.ndarray) -> float:
 
 
 def _passes_first(
-    fleet: tr.Fleet, poses: np.ndarray, j: int, x: float, walker: tuple[np.ndarray, float]
+    fleet: Fleet, poses: np.ndarray, j: int, x: float, walker: tuple[np.ndarray, float]
 ) -> bool:
     """Vehicle j, its reference point `x` m before the crossing, is past it before the walker
     reaches its side. Only once its reference point is past (x < 0): until then the walker is
-    in its path ahead, it brakes for it (traffic.pedestrian_gap) and stopped on the crossing,
+    in its path ahead, it brakes for it (following.pedestrian_gap) and stopped on the crossing,
     into the walker's way (14 pedestrian-vehicle overlaps on 40 logs when any car that would
     pass in time counted)."""
     v = float(fleet.v[j])
@@ -596,7 +611,7 @@ def _ego_moment(sim: SimState, poses: np.ndarray, jw: Jaywalker) -> bool:
     lane = int(fleet.seg[0]) if network.segments[int(fleet.seg[0])].group == jw.roadblock else -1
     lane = lane if lane >= 0 else jw.inner
     start = sim.peds.lines[jw.ped].points[0]
-    pose = network.segments[lane].line.pose_at(tr.station_on(network, jw.inner_s, jw.inner, lane))
+    pose = network.segments[lane].line.pose_at(station_on(network, jw.inner_s, jw.inner, lane))
     lateral = _lateral_distance(start, pose)
     d = along - EGO_FRONT
     # until the ego sees the pedestrian coming (anticipated_jaywalkers) it may speed up (the
@@ -625,7 +640,7 @@ def serve_left_turn(sim: SimState, occupied: dict) -> None:
     """An oncoming car for the ego's unprotected left turn: the moment the ego commits to the
     turn (it has accepted the gap), a car on the opposite approach (>= SPAWN_CLEAR m away)
     going straight at a steady 5-11 m/s, placed to reach the ego's path 1-4 s after the ego's
-    clearing time + traffic.FOLLOW_UP, so the ego turns in front of it while it comes."""
+    clearing time + junctions.FOLLOW_UP, so the ego turns in front of it while it comes."""
     fleet, network, expert = sim.fleet, sim.network, sim.expert
     conn_fid = expert.target_connector
     if conn_fid < 0 or conn_fid in sim.served_lefts:
@@ -634,25 +649,25 @@ def serve_left_turn(sim: SimState, occupied: dict) -> None:
     lane = network.segments[int(fleet.seg[0])]
     if conn.turn != "left" or lane.is_connector or int(fleet.commit_conn[0]) != conn_fid:
         return
-    view = tr.next_junction(fleet, 0, tr.path_chain(fleet, 0, network), network, EGO_DRIVER)
+    view = next_junction(fleet, 0, path_chain(fleet, 0, network), network, EGO_DRIVER)
     if view is None or view.connector != conn_fid:
         return
     sim.served_lefts.add(conn_fid)
     lanes = network.junctions[conn.junction].incoming.get((conn.arm + 2) % 4, [])
     if not lanes or sim.rng.random() >= sim.rates.oncoming_share:
         return
-    clear = tr.travel_time(
+    clear = travel_time(
         view.clear_distance, float(fleet.v[0]), EGO_DRIVER.a_max, view.connector_speed
     )
-    arrive = clear + tr.FOLLOW_UP + float(sim.rng.uniform(1.0, 4.0))
+    arrive = clear + FOLLOW_UP + float(sim.rng.uniform(1.0, 4.0))
     fid = lanes[int(sim.rng.integers(len(lanes)))]
     opp = network.segments[fid]
     straight = [c for c in opp.successors if network.segments[c].turn == "straight"]
-    # its front reaches the ego's path about half-way into the box (as traffic.oncoming_traffic);
+    # its front reaches the ego's path about half-way into the box (as junctions.oncoming_traffic);
     # slower on a short approach, so that it starts on it
-    reach = opp.line.length - 7.5 + tr.JUNCTION_HALF / 2
+    reach = opp.line.length - 7.5 + JUNCTION_HALF / 2
     v = min(float(sim.rng.uniform(7.0, 11.0)), reach / arrive)
-    s = opp.line.length - (v * arrive - tr.JUNCTION_HALF / 2) - 2.5
+    s = opp.line.length - (v * arrive - JUNCTION_HALF / 2) - 2.5
     if v < 5.0:
         return
     ego_xy = lane.line.pose_at(float(fleet.s[0]))[:2]
@@ -668,8 +683,8 @@ def serve_left_turn(sim: SimState, occupied: dict) -> None:
 def traffic_lane_changes(sim: SimState, occupied: dict, gaps: np.ndarray, lead: np.ndarray) -> None:
     """Traffic changes lanes at random, and to get past a vehicle that will not move."""
     fleet, network = sim.fleet, sim.network
-    still = tr.immovable(fleet, sim.t)
-    whim = sim.rng.random(len(fleet)) < sim.rates.traffic_lane_changes * tr.DT / 60.0
+    still = immovable(fleet, sim.t)
+    whim = sim.rng.random(len(fleet)) < sim.rates.traffic_lane_changes * DT / 60.0
     for i in range(1, len(fleet)):
         blocked = bool(lead[i] >= 0 and still[lead[i]] and gaps[i] < 40.0)
         if not (blocked or whim[i]) or not _free_to_manoeuvre(fleet, i):
@@ -689,8 +704,8 @@ def traffic_lane_changes(sim: SimState, occupied: dict, gaps: np.ndarray, lead: 
         target = targets[int(sim.rng.integers(len(targets)))]
         if _blocked_ahead(sim, i, target, still):
             continue
-        if tr.lane_change_safe(fleet, i, target, network, occupied):
-            tr.start_lane_change(fleet, i, target, network, length)
+        if lane_change_safe(fleet, i, target, network, occupied):
+            start_lane_change(fleet, i, target, network, length)
 
 
 def _blocked_ahead(sim: SimState, i: int, lane: int, still: np.ndarray) -> bool:
@@ -698,7 +713,7 @@ def _blocked_ahead(sim: SimState, i: int, lane: int, still: np.ndarray) -> bool:
     lane ends behind it: at standstill a lane change does not end, and a car stuck halfway
     held up the lane it came from for the rest of the log (builder 12)."""
     fleet, network = sim.fleet, sim.network
-    s_i = tr.station_on(network, float(fleet.s[i]), int(fleet.seg[i]), lane)
+    s_i = station_on(network, float(fleet.s[i]), int(fleet.seg[i]), lane)
     ahead = still & (fleet.seg == lane) & (fleet.s > s_i) & ~fleet.parked
     return bool(ahead.any())
 
@@ -724,7 +739,7 @@ def _arm(sim: SimState) -> None:
         rate = getattr(sim.rates, kind)
         if kind in sim.armed or sim.t < sim.next_arm.get(kind, 0.0):
             continue
-        if sim.rng.random() < rate * tr.DT / 60.0:
+        if sim.rng.random() < rate * DT / 60.0:
             sim.armed[kind] = sim.t
 
 
