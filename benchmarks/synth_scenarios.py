@@ -13,7 +13,7 @@ import numpy as np
 
 from flowdrive_pipeline.navsim.scene import MAP_LOCATIONS
 from flowdrive_pipeline.synth.map.town import build_network
-from flowdrive_pipeline.synth.traffic.scenarios.director import ScenarioRates
+from flowdrive_pipeline.synth.traffic.scenarios.state import ScenarioRates
 from flowdrive_pipeline.synth.traffic.world import simulate_log
 
 OFF = ScenarioRates(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)

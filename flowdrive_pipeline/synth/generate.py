@@ -21,7 +21,7 @@ from flowdrive_pipeline.synth.map.town import build_network
 from flowdrive_pipeline.synth.output.logs import LogIdentity, log_frames
 from flowdrive_pipeline.synth.output.tags import log_scene_tags
 from flowdrive_pipeline.synth.sensors.rigs import default_camera_rigs, rendered_camera_rigs
-from flowdrive_pipeline.synth.traffic.scenarios.director import ScenarioRates
+from flowdrive_pipeline.synth.traffic.scenarios.state import ScenarioRates
 from flowdrive_pipeline.synth.traffic.world import SimRecord, simulate_log
 from flowdrive_pipeline.workspace import Workspace
 

@@ -37,7 +37,7 @@ from flowdrive_pipeline.synth.generate import (
 from flowdrive_pipeline.synth.map.roads import MAP_VERSION
 from flowdrive_pipeline.synth.output.logs import LogIdentity
 from flowdrive_pipeline.synth.output.tags import tag_counts
-from flowdrive_pipeline.synth.traffic.scenarios.director import ScenarioRates
+from flowdrive_pipeline.synth.traffic.scenarios.state import ScenarioRates
 from flowdrive_pipeline.workspace import Workspace
 
 STAGE = "synth"

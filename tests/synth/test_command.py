@@ -15,7 +15,7 @@ from flowdrive_pipeline.config import stage_defaults
 from flowdrive_pipeline.navsim.splits import load_split
 from flowdrive_pipeline.synth.command import synth
 from flowdrive_pipeline.synth.stage import SCENARIO_PARAMS, SynthConfig
-from flowdrive_pipeline.synth.traffic.scenarios.director import ScenarioRates
+from flowdrive_pipeline.synth.traffic.scenarios.state import ScenarioRates
 from flowdrive_pipeline.workspace import Workspace
 
 

@@ -54,16 +54,14 @@ from flowdrive_pipeline.synth.traffic.junctions import (
     release_commitments,
     signal_gap,
 )
-from flowdrive_pipeline.synth.traffic.scenarios.director import (
-    CAR_DIMENSIONS,
-    ScenarioRates,
-    SimState,
+from flowdrive_pipeline.synth.traffic.scenarios.director import direct_scenarios
+from flowdrive_pipeline.synth.traffic.scenarios.jaywalkers import (
     anticipated_jaywalkers,
-    blocked_lanes,
-    direct_scenarios,
     on_road_pedestrians,
-    traffic_lane_changes,
 )
+from flowdrive_pipeline.synth.traffic.scenarios.lane_changes import traffic_lane_changes
+from flowdrive_pipeline.synth.traffic.scenarios.obstacles import blocked_lanes
+from flowdrive_pipeline.synth.traffic.scenarios.state import CAR_DIMENSIONS, ScenarioRates, SimState
 
 STEPS_PER_FRAME = 5  # 10 Hz simulation, 2 Hz log
 

@@ -27,11 +27,8 @@ from flowdrive_pipeline.synth.traffic.following import (
     leader_gaps,
     pedestrian_gap,
 )
-from flowdrive_pipeline.synth.traffic.scenarios.director import (
-    ScenarioRates,
-    _accelerated,
-    ego_stop_distance,
-)
+from flowdrive_pipeline.synth.traffic.scenarios.jaywalkers import _accelerated
+from flowdrive_pipeline.synth.traffic.scenarios.state import ScenarioRates, ego_stop_distance
 from flowdrive_pipeline.synth.traffic.world import cone_zone_boxes, fleet_poses
 from tests.synth.traffic.fleets import make_fleet
 
@@ -207,7 +204,7 @@ def test_drivers_brake_for_where_a_walking_jaywalker_will_be() -> None:
     from the kerb while it is still 3 m outside its lane."""
     from flowdrive_pipeline.synth.map.polyline import Polyline, resample
     from flowdrive_pipeline.synth.traffic.agents import JAYWALKER, WALKER, Pedestrians
-    from flowdrive_pipeline.synth.traffic.scenarios.director import (
+    from flowdrive_pipeline.synth.traffic.scenarios.jaywalkers import (
         ANTICIPATE,
         anticipated_jaywalkers,
     )
@@ -280,7 +277,7 @@ def _sim_with(fleet: Fleet, t: float = 10.0):  # a director state over a hand-bu
 def test_a_blockage_never_closes_the_road_beside_another(hold: float, closes: bool) -> None:
     """Cones stand in the inner lane 200 m on: no lane of that road takes a second blockage,
     not even far from the first; a double-parked car blocks only until it leaves."""
-    from flowdrive_pipeline.synth.traffic.scenarios.director import _road_stays_open
+    from flowdrive_pipeline.synth.traffic.scenarios.obstacles import _road_stays_open
 
     fleet = make_fleet([INNER.fid], [20.0], [10.0])
     assert _road_stays_open(_sim_with(fleet), OUTER.fid)
@@ -295,7 +292,7 @@ def test_a_blockage_never_closes_the_road_beside_another(hold: float, closes: bo
 def test_traffic_does_not_change_into_a_lane_blocked_ahead() -> None:
     """A car on the inner lane wants the outer one (whim rate huge); a broken-down car stands on
     the outer lane ahead of it: it stays, where it would change with the outer lane free."""
-    from flowdrive_pipeline.synth.traffic.scenarios.director import traffic_lane_changes
+    from flowdrive_pipeline.synth.traffic.scenarios.lane_changes import traffic_lane_changes
 
     for blocked in (False, True):
         fleet = make_fleet([INNER.fid, INNER.fid], [10.0, 30.0], [0.0, 10.0])
@@ -338,7 +335,7 @@ def test_a_slow_car_that_can_no_longer_serve_its_scenario_is_let_go(
 def test_a_jaywalker_steps_out_right_behind_a_passing_car(
     s: float, v: float, walker: bool, safe: bool
 ) -> None:
-    from flowdrive_pipeline.synth.traffic.scenarios.director import crossing_safe
+    from flowdrive_pipeline.synth.traffic.scenarios.jaywalkers import crossing_safe
 
     fleet = make_fleet([INNER.fid, OUTER.fid], [20.0, s], [8.0, v])  # the ego far behind
     sim = _sim_with(fleet)
