@@ -58,9 +58,9 @@ from flowdrive_pipeline.synth.output.synthetic_pickles import scene_pickle
 from flowdrive_pipeline.synth.sensors.rigs import rendered_camera_rigs
 from flowdrive_pipeline.synth.stage import SynthConfig, log_jobs
 from flowdrive_pipeline.synth.traffic.fleet import DT, lateral_offsets
+from flowdrive_pipeline.synth.traffic.spawn import WorldParams
 from flowdrive_pipeline.synth.traffic.world import (
     STEPS_PER_FRAME,
-    WorldParams,
     WorldState,
     advance_world,
     fork_world,

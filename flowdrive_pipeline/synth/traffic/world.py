@@ -17,8 +17,6 @@ from flowdrive_pipeline.synth.map.roads import RoadNetwork
 from flowdrive_pipeline.synth.map.signals import SignalPlan, signal_plans
 from flowdrive_pipeline.synth.traffic import expert as ex
 from flowdrive_pipeline.synth.traffic.agents import (
-    PEDESTRIAN_SIZE,
-    STATIC_SIZES,
     WALKER,
     Pedestrians,
     StaticObjects,
@@ -61,33 +59,11 @@ from flowdrive_pipeline.synth.traffic.scenarios.jaywalkers import (
 )
 from flowdrive_pipeline.synth.traffic.scenarios.lane_changes import traffic_lane_changes
 from flowdrive_pipeline.synth.traffic.scenarios.obstacles import blocked_lanes
-from flowdrive_pipeline.synth.traffic.scenarios.state import CAR_DIMENSIONS, ScenarioRates, SimState
+from flowdrive_pipeline.synth.traffic.scenarios.state import ScenarioRates, SimState
+from flowdrive_pipeline.synth.traffic.snapshot import Snapshot, snapshot
+from flowdrive_pipeline.synth.traffic.spawn import WorldParams, spawn_fleet
 
 STEPS_PER_FRAME = 5  # 10 Hz simulation, 2 Hz log
-
-
-@dataclass(frozen=True)
-class WorldParams:
-    warmup_s: float = 6.0
-    tail_s: float = 6.0  # simulated after the last frame, for the route
-    vehicles_per_lane_km: float = 7.0
-    walkers: int = 14
-    crossers: int = 10
-    parked: int = 14
-    static_objects: int = 8
-
-
-@dataclass
-class Snapshot:
-    """Agents and lights at one 2 Hz frame (global frame)."""
-
-    boxes: np.ndarray  # (N, 7) x, y, z, l, w, h, yaw
-    names: list[str]
-    velocities: np.ndarray  # (N, 2)
-    track_ids: list[int]  # stable per agent
-    lights: list[tuple[int, bool]]
-    # (junction, approach arm) -> "green" / "yellow" / "red": what the signal heads show
-    signal_states: dict[tuple[int, int], str] = field(default_factory=dict)
 
 
 @dataclass
@@ -102,105 +78,6 @@ class SimRecord:
     final_plan_groups: list[int] = field(default_factory=list)  # the ego's plan at the end
     scenario_events: dict[str, int] = field(default_factory=dict)  # set up, by kind:outcome
     timeline: list[tuple[float, str]] = field(default_factory=list)  # (sim time s, event)
-
-
-# A red start's light turns red this long (s) before the ego would arrive at cruise speed: it
-# sees the red from 50-100 m while its status still says cruise (an ego-status planner runs it;
-# navsim's PDM-Closed, seeing the red connector, stops). Before, the light turned red as it
-# arrived, and at yellow a planner seeing the current state only cannot tell stop from go. With
-# 4-9 s the yellow still came within PDM-Closed's 4 s reach in some scenes, and it drove on into
-# the red: its TLC was 0.983 / 0.975 on seed-1 / seed-3 worlds; 0.998 / 0.991 with 6-11 s.
-RED_BEFORE_ARRIVAL = (6.0, 11.0)
-
-
-def red_before_arrival(plan: SignalPlan, arm: int, arrival: float) -> bool:
-    """The approach turns red RED_BEFORE_ARRIVAL s before `arrival` and is still red 8 s after."""
-    early, late = RED_BEFORE_ARRIVAL
-    turns_red = 0.0 < plan.time_to_red(arm, arrival - late) <= late - early
-    return turns_red and plan.is_red(arm, arrival + 8.0)
-
-
-def ego_start(
-    network: RoadNetwork,
-    params: WorldParams,
-    rng: np.random.Generator,
-    plans: list[SignalPlan],
-    red: bool = False,
-) -> tuple[int, float]:
-    """(lane, station) of the ego: 60-140 m before a stop line that it reaches, at ~9 m/s after
-    the warm-up, on green with >= 6 s to spare, so a log of 30 s sees it cross a junction
-    rather than wait out a red (a junction's approach is green only ~39 % of its cycle); with
-    `red`, 60-200 m before one whose light turns red 6-11 s before it would arrive
-    (`red_before_arrival`) and stays red: it drives on towards a red light in view (50-100 m
-    out), then has to stop."""
-    lanes = [lane for lane in network.lanes if lane.stop_s > 150.0]
-    # a red start's window is ~5 s of a 69 s cycle and may not exist in a town's plans: then
-    # the ego starts as for green
-    for attempt in range(450 if red else 50):
-        lane = lanes[int(rng.integers(len(lanes)))]
-        far = min(lane.stop_s - 5.0, 200.0) if red else 140.0  # red: a wider window
-        ahead = float(rng.uniform(60.0, far))
-        arrival = params.warmup_s + ahead / 9.0
-        plan = plans[lane.junction]
-        if red and attempt < 400:
-            if red_before_arrival(plan, lane.arm, arrival):
-                break
-        elif plan.time_to_red(lane.arm, arrival) >= 6.0:
-            break
-    return lane.fid, lane.stop_s - ahead
-
-
-def spawn_fleet(
-    network: RoadNetwork,
-    params: WorldParams,
-    rng: np.random.Generator,
-    plans: list[SignalPlan] | None = None,
-    red_start: bool = False,
-) -> Fleet:
-    """Traffic at `vehicles_per_lane_km`, with the ego (index 0) first when `plans` are given:
-    40 m kept clear around it on its roadblock; on a red start (`ego_start`) also its lane up
-    to the stop line, so the ego itself meets the light, not a queue."""
-    lanes = network.lanes
-    total_km = sum(l.line.length for l in lanes) / 1000.0
-    n = 1 + int(params.vehicles_per_lane_km * total_km)
-    seg: list[int] = []
-    s: list[float] = []
-    if plans is not None:
-        first, pos = ego_start(network, params, rng, plans, red_start)
-        seg.append(first)
-        s.append(pos)
-    for _ in range(n * 5):
-        if len(seg) == n:
-            break
-        lane = lanes[int(rng.integers(len(lanes)))]
-        pos = float(rng.uniform(5.0, 30.0) if not seg else rng.uniform(5.0, lane.stop_s - 8.0))
-        crowded = any(f == lane.fid and abs(pos - p) < 12.0 for f, p in zip(seg, s, strict=True))
-        if seg:  # keep 40 m clear around the ego (index 0) on its roadblock
-            ego_lane = network.segments[seg[0]]
-            near_ego = lane.group == ego_lane.group and abs(pos - s[0]) < 40.0
-            ahead_of_ego = red_start and lane.fid == seg[0] and pos > s[0]
-            crowded = crowded or near_ego or ahead_of_ego
-        if not crowded:
-            seg.append(lane.fid)
-            s.append(pos)
-    m = len(seg)
-    dims = np.array([CAR_DIMENSIONS[int(i)] for i in rng.integers(len(CAR_DIMENSIONS), size=m)])
-    dims[0] = (ex.PACIFICA.length, ex.PACIFICA.width, ex.PACIFICA.height)
-    front, rear = dims[:, 0] / 2.0, dims[:, 0] / 2.0
-    front[0], rear[0] = ex.EGO_FRONT, ex.EGO_REAR
-    v = rng.uniform(3.0, 8.0, m)
-    return Fleet(
-        np.array(seg),
-        np.array(s),
-        v,
-        np.zeros(m),
-        dims[:, 0],
-        dims[:, 1],
-        dims[:, 2],
-        front,
-        rear,
-        [[] for _ in range(m)],
-    )
 
 
 def fleet_poses(fleet: Fleet, table: SegmentTable) -> np.ndarray:
@@ -272,85 +149,6 @@ def accelerations(
             a = min(a, -float(fleet.brake[i]))
         acc[i] = max(a, -b_max)
     return acc, gaps, lead
-
-
-PEDESTRIAN_TRACKS = 100_001  # track ids: vehicles 1.., pedestrians, statics, cones of zones
-STATIC_TRACKS = 200_001
-CONE_TRACKS = 300_001
-
-
-def cone_zone_boxes(pose: np.ndarray, length: float, width: float) -> np.ndarray:
-    """(11, 7) a lane closure: a barrier across its upstream end, cones along both edges."""
-    h = pose[2]
-    along, across = np.array([np.cos(h), np.sin(h)]), np.array([-np.sin(h), np.cos(h)])
-    rows = []
-    for x in np.linspace(-length / 2 + 1.0, length / 2, 5):
-        for y in (-width / 2 + 0.2, width / 2 - 0.2):
-            xy = pose[:2] + x * along + y * across
-            rows.append(
-                [*xy, STATIC_SIZES["traffic_cone"][2] / 2, *STATIC_SIZES["traffic_cone"], h]
-            )
-    xy = pose[:2] - (length / 2 - 0.3) * along
-    rows.append([*xy, STATIC_SIZES["barrier"][2] / 2, *STATIC_SIZES["barrier"], h])
-    return np.array(rows)
-
-
-def snapshot(
-    fleet: Fleet,
-    poses: np.ndarray,
-    peds: Pedestrians,
-    statics: StaticObjects,
-    network: RoadNetwork,
-    plans: list[SignalPlan],
-    t: float,
-) -> Snapshot:
-    cars = np.flatnonzero(fleet.kind == 0)[1:]  # the ego (0) is no agent
-    veh = np.column_stack(
-        [
-            poses[cars, :2],
-            fleet.height[cars] / 2,
-            fleet.length[cars],
-            fleet.width[cars],
-            fleet.height[cars],
-            poses[cars, 2],
-        ]
-    )
-    veh_vel = fleet.v[cars, None] * np.stack([np.cos(poses[cars, 2]), np.sin(poses[cars, 2])], -1)
-    pp = peds.poses()
-    ped = np.column_stack(
-        [
-            pp[:, :2],
-            np.full(len(pp), PEDESTRIAN_SIZE[2] / 2),
-            np.tile(PEDESTRIAN_SIZE, (len(pp), 1)),
-            pp[:, 2],
-        ]
-    )
-    zones = [
-        cone_zone_boxes(poses[i], fleet.length[i], fleet.width[i])
-        for i in np.flatnonzero(fleet.kind == 1)
-    ]
-    zone_boxes = np.concatenate(zones) if zones else np.zeros((0, 7))
-    zone_names = [("traffic_cone" if b[3] < 0.5 else "barrier") for b in zone_boxes]
-    zone_ids = [CONE_TRACKS + 16 * i + m for i, z in enumerate(zones) for m in range(len(z))]
-    boxes = np.concatenate([veh, ped.reshape(-1, 7), statics.boxes, zone_boxes])
-    velocities = np.concatenate(
-        [
-            veh_vel,
-            peds.velocities().reshape(-1, 2),
-            np.zeros((len(statics.boxes) + len(zone_boxes), 2)),
-        ]
-    )
-    names = ["vehicle"] * len(cars) + ["pedestrian"] * len(pp) + list(statics.names) + zone_names
-    track_ids = (
-        [int(i) for i in cars]
-        + [PEDESTRIAN_TRACKS + k for k in range(len(pp))]
-        + [STATIC_TRACKS + k for k in range(len(statics.boxes))]
-        + zone_ids
-    )
-    lights = [(c.fid, plans[c.junction].is_red(c.arm, t)) for c in network.connectors]
-    states = {(j.index, arm): plans[j.index].state(arm, t) for j in network.junctions
-              for arm in j.incoming}
-    return Snapshot(boxes, names, velocities, track_ids, lights, states)
 
 
 @dataclass

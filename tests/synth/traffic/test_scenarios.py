@@ -29,7 +29,8 @@ from flowdrive_pipeline.synth.traffic.following import (
 )
 from flowdrive_pipeline.synth.traffic.scenarios.jaywalkers import _accelerated
 from flowdrive_pipeline.synth.traffic.scenarios.state import ScenarioRates, ego_stop_distance
-from flowdrive_pipeline.synth.traffic.world import cone_zone_boxes, fleet_poses
+from flowdrive_pipeline.synth.traffic.snapshot import cone_zone_boxes
+from flowdrive_pipeline.synth.traffic.world import fleet_poses
 from tests.synth.traffic.fleets import make_fleet
 
 NETWORK = build_network("sg-one-north")
@@ -135,7 +136,7 @@ def test_ego_starts_to_meet_its_first_light_green_or_red(red: bool) -> None:
     or 6-11 s after the light turned red (still red 8 s later); on a red start its lane ahead is
     empty."""
     from flowdrive_pipeline.synth.map.signals import signal_plans
-    from flowdrive_pipeline.synth.traffic.world import WorldParams, red_before_arrival, spawn_fleet
+    from flowdrive_pipeline.synth.traffic.spawn import WorldParams, red_before_arrival, spawn_fleet
 
     params = WorldParams()
     reds = 0

@@ -36,7 +36,7 @@ class ScenarioRates:
     left_weight: float = 5.0  # ego's left-turn connector weight (straight 0.8, right 1)
     oncoming_share: float = 1.0  # ego left turns that get oncoming traffic
     traffic_lane_changes: float = 0.5  # per traffic vehicle and minute
-    red_start: float = 0.25  # logs whose ego meets its first light on red (world.ego_start)
+    red_start: float = 0.25  # logs whose ego meets its first light on red (spawn.ego_start)
 
     def validate(self) -> None:
         from flowdrive_pipeline.errors import ConfigError
