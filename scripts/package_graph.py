@@ -3,10 +3,12 @@
 A package is a first-level folder (`metrics`, `cache`, ...); each top-level module (`errors.py`,
 `config.py`, ...) counts as its own node. Every import is counted, at module level or inside a
 function, so a dependency hidden behind a lazy import still shows. Each edge lists the modules
-that make it, so a cycle points at the files to move.
+that make it, so a cycle points at the files to move. With `--inside synth` the nodes are one
+package's subpackages and its own modules instead (`synth.map`, `synth.stage`, ...).
 
     .venv/bin/python scripts/package_graph.py            # edges, then the cycles
     .venv/bin/python scripts/package_graph.py --edges-only
+    .venv/bin/python scripts/package_graph.py --inside synth
 """
 
 from __future__ import annotations
@@ -25,10 +27,16 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def package_of(module: str) -> str:
-    """`flowdrive_pipeline.metrics.epdms` -> `metrics`; `flowdrive_pipeline` -> `__init__`."""
-    parts = module.split(".")
-    return parts[1] if len(parts) > 1 else "__init__"
+def package_of(module: str, top: str = ROOT) -> str:
+    """The node of `module` below package `top`: `flowdrive_pipeline.metrics.epdms` -> `metrics`,
+    `flowdrive_pipeline` -> `__init__`; below `flowdrive_pipeline.synth`,
+    `flowdrive_pipeline.synth.map.roads` -> `map`."""
+    rest = module.removeprefix(top).removeprefix(".")
+    return rest.split(".")[0] if rest else "__init__"
+
+
+def is_below(module: str, top: str) -> bool:
+    return module == top or module.startswith(top + ".")
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -43,16 +51,22 @@ def imported_modules(path: Path) -> set[str]:
     return {name for name in out if name == ROOT or name.startswith(ROOT + ".")}
 
 
-def package_edges() -> dict[tuple[str, str], set[str]]:
-    """(importer package, imported package) -> the importing modules; self-edges left out."""
+def package_edges(inside: str | None = None) -> dict[tuple[str, str], set[str]]:
+    """(importer package, imported package) -> the importing modules; self-edges left out. With
+    `inside` (`synth`): between that package's subpackages and modules, imports within it only."""
+    top = ROOT if inside is None else f"{ROOT}.{inside}"
     modules = {module_name(p): p for p in PACKAGE.rglob("*.py")}
     edges: dict[tuple[str, str], set[str]] = defaultdict(set)
     for name, path in modules.items():
+        if not is_below(name, top):
+            continue
         for target in imported_modules(path):
             # `from a.b import c` names a.b.c even when c is a function: keep the known module
             while target not in modules and "." in target:
                 target = target.rsplit(".", 1)[0]
-            src, dst = package_of(name), package_of(target)
+            if not is_below(target, top):
+                continue
+            src, dst = package_of(name, top), package_of(target, top)
             if src != dst and dst != "__init__":
                 edges[(src, dst)].add(name.removeprefix(ROOT + "."))
     return dict(edges)
@@ -102,8 +116,9 @@ def strongly_connected(graph: dict[str, set[str]]) -> list[list[str]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--edges-only", action="store_true", help="no module lists, no cycles")
+    parser.add_argument("--inside", metavar="PACKAGE", help="the graph inside one package")
     args = parser.parse_args()
-    edges = package_edges()
+    edges = package_edges(args.inside)
     graph: dict[str, set[str]] = defaultdict(set)
     for src, dst in edges:
         graph[src].add(dst)

@@ -105,7 +105,7 @@ class RoadNetwork:
     crosswalk_lines: list[tuple[int, int, Polyline]] = field(default_factory=list)  # (j, arm, line)
     parking_lines: list[Polyline] = field(default_factory=list)  # parking-strip centres
     parking_lot: np.ndarray | None = None  # (4,) minx, miny, maxx, maxy of the carpark lot
-    map_api: object = None  # MapAPI, filled by town.build_network (map_layers.build_layers)
+    map_api: object = None  # MapAPI, filled by town.build_network (layers.build_layers)
     conflicts: dict[int, set[int]] = field(default_factory=dict)  # connector -> crossing ones
 
     @property

@@ -1,5 +1,5 @@
 """A synthetic town: the road network of a nuPlan location (roads.py) with its nuPlan map
-layers (map_layers.py) and the connector conflicts traffic yields on.
+layers (layers.py) and the connector conflicts traffic yields on.
 
     network = build_network("us-nv-las-vegas-strip")
     network.map_api                                  # MapAPI of the nuPlan layers

@@ -1,2 +1,2 @@
-"""What the generator writes: navsim log pickles and their frames, scenario tags read back from
-the logged frames, synthetic scene pickles of follow-up scenes, and scene preview figures."""
+"""What the generator writes: a simulated log as OpenScene frame dicts, scenario tags read back
+from the logged frames, synthetic scene pickles of follow-up scenes, and scene preview figures."""
