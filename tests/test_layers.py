@@ -125,12 +125,9 @@ def test_synth_imports_follow_its_layers() -> None:
 
 
 def test_a_reverse_import_inside_synth_is_caught() -> None:
-    edges = {
-        ("map", "traffic"): {"synth.map.roads"},
-        ("traffic", "map"): {"synth.traffic.fleet"},
-        ("stage", "generate"): {"synth.stage"},
-        ("output", "stage"): {"synth.output.logs"},
-    }
+    # map (layer 1) importing traffic (2), output importing a stage; stages import each other
+    edges = {("map", "traffic"): {"synth.map.roads"}, ("traffic", "map"): {"synth.traffic.fleet"},
+             ("stage", "generate"): {"synth.stage"}, ("output", "stage"): {"synth.output.logs"}}
     assert violations(edges, SYNTH_LAYERS, SYNTH_OPEN) == [
         "map -> traffic (synth.map.roads): layer 1 imports layer 2",
         "output -> stage (synth.output.logs): layer 4 imports layer 5",
