@@ -1,22 +1,12 @@
+"""Right of way at junctions: red lights, yielding left turns, entering and clearing the box."""
+
 from __future__ import annotations
 
 import pytest
 
 from flowdrive_pipeline.synth.map.town import build_network
-from flowdrive_pipeline.synth.traffic.fleet import (
-    FAR,
-    TURN_WEIGHTS,
-    choose_successor,
-    occupancy,
-    path_chain,
-)
-from flowdrive_pipeline.synth.traffic.following import (
-    TRAFFIC_DRIVER,
-    DriverParams,
-    idm_acceleration,
-    leader_gaps,
-    travel_time,
-)
+from flowdrive_pipeline.synth.traffic.fleet import FAR, path_chain
+from flowdrive_pipeline.synth.traffic.following import TRAFFIC_DRIVER
 from flowdrive_pipeline.synth.traffic.junctions import (
     may_enter,
     next_junction,
@@ -24,35 +14,6 @@ from flowdrive_pipeline.synth.traffic.junctions import (
     signal_gap,
 )
 from tests.synth.traffic.fleets import make_fleet
-
-
-def test_idm_free_road_and_standstill() -> None:
-    p = DriverParams()
-    assert idm_acceleration(0.0, 10.0, FAR, 0.0, p) == pytest.approx(p.a_max, rel=1e-4)
-    assert idm_acceleration(10.0, 10.0, FAR, 0.0, p) == pytest.approx(0.0, abs=1e-3)
-    # at standstill exactly min_gap behind a stopped leader: 1 - 0 - 1 = 0
-    assert idm_acceleration(0.0, 10.0, p.min_gap, 0.0, p) == pytest.approx(0.0, abs=1e-9)
-    assert idm_acceleration(10.0, 10.0, 10.0, 10.0, p) < -p.b_comf
-
-
-def test_travel_time() -> None:
-    assert travel_time(50.0, 0.0, 1.0, 10.0) == pytest.approx(10.0)  # 50 m accelerating
-    assert travel_time(100.0, 0.0, 1.0, 10.0) == pytest.approx(15.0)
-    assert travel_time(30.0, 10.0, 1.0, 10.0) == pytest.approx(3.0)
-
-
-def test_leader_gap_along_lane_and_onto_next_segment() -> None:
-    network = build_network("sg-one-north")
-    lane = network.lanes[0]
-    conn = network.segments[lane.successors[0]]
-    fleet = make_fleet([lane.fid, lane.fid, conn.fid], [10.0, 30.0, 5.0], [5.0, 3.0, 2.0])
-    fleet.plan = [[conn.fid], [conn.fid], []]
-    chains = [path_chain(fleet, i, network) for i in range(3)]
-    gap, speed, leader = leader_gaps(fleet, chains, occupancy(fleet, network))
-    assert gap[0] == pytest.approx(30.0 - 10.0 - 4.0) and speed[0] == 3.0  # bumper to bumper
-    assert gap[1] == pytest.approx(lane.line.length - 30.0 + 5.0 - 4.0) and speed[1] == 2.0
-    assert gap[2] == FAR
-    assert leader.tolist() == [1, 2, -1]
 
 
 def test_red_light_stops_a_vehicle_at_the_stop_line() -> None:
@@ -167,26 +128,6 @@ def test_traffic_follows_a_leader_driving_off_the_expert_waits_for_room() -> Non
         assert may_enter(*args, EGO_DRIVER, network, lead_speed) == expert_goes
     roomy = view.clear_distance + fleet.length[0] + 3.0
     assert may_enter(fleet, 0, view, roomy, plans, 0.0, EGO_DRIVER, network, 0.0)
-
-
-def test_traffic_mostly_goes_straight() -> None:
-    import numpy as np
-
-    network = build_network("us-nv-las-vegas-strip")
-    lane = next(
-        l
-        for l in network.lanes
-        if {network.segments[c].turn for c in l.successors} == {"straight", "left"}
-    )
-    rng = np.random.default_rng(0)
-    picks = [
-        network.segments[choose_successor(network, lane.fid, rng)].turn for _ in range(2000)
-    ]
-    share = picks.count("straight") / len(picks)
-    weights = TURN_WEIGHTS
-    assert share == pytest.approx(
-        weights["straight"] / (weights["straight"] + weights["left"]), abs=0.04
-    )
 
 
 @pytest.mark.parametrize(
