@@ -1,6 +1,7 @@
 """Expert quality on >= 500 scenes of a metric-only world with every interactive scenario
 (synth/traffic/scenarios/), checked on the GPKG read back: no collision with any agent box, inside
-the drivable area, never in a red on-route connector, comfortable."""
+the drivable area, never in a red on-route connector, comfortable; and its overtaking decisions
+on a hand-built road."""
 
 from __future__ import annotations
 
@@ -14,7 +15,9 @@ from flowdrive_pipeline.navsim.gpkg import map_gpkg_path, read_gpkg
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.navsim.splits import load_scenes
 from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
+from flowdrive_pipeline.synth.traffic.fleet import occupancy
 from flowdrive_pipeline.workspace import Workspace
+from tests.synth.traffic.fleets import INNER, NETWORK, OUTER, make_fleet
 
 # 12 logs x 56 frames: 43 scenes per log, 516 in all; its own seed, no sensors (fast). Such a
 # world sees 0-4 oncoming cars for an unprotected left and 3-7 completed cut-ins; of seeds 0-10
@@ -285,3 +288,44 @@ def test_expert_stops_for_a_fixed_point_late_and_firmly(v_init: float) -> None:
         assert speed[-1] == 0.0 and gap[-1] < STOP_MARGIN + 1.0
         assert accel.min() >= -ex.EGO_DRIVER.b_max - 1e-9
         assert accel.min() <= -0.8 * onset  # firm, not a creep
+
+
+def test_the_ego_asks_to_overtake_a_slow_leader_once_per_lane() -> None:
+    from flowdrive_pipeline.synth.traffic import expert as ex
+
+    fleet = make_fleet([INNER.fid, INNER.fid], [40.0, 65.0], [12.0, 4.0])
+    occupied = occupancy(fleet, NETWORK)
+    expert = ex.Expert(np.random.default_rng(0))
+    ex.consider_overtaking(expert, fleet, NETWORK, occupied, (20.0, 4.0), 13.4)
+    assert expert.lane_change_to == OUTER.fid
+    assert expert.target_connector in NETWORK.segments[OUTER.fid].successors
+    expert.lane_change_to = -1  # given up (say, no gap): it does not ask again on this lane
+    ex.consider_overtaking(expert, fleet, NETWORK, occupied, (20.0, 4.0), 13.4)
+    assert expert.lane_change_to == -1
+    for gap, lead_v in ((20.0, 11.0), (60.0, 4.0), (20.0, 0.5)):  # fast, far, standing
+        fresh = ex.Expert(np.random.default_rng(0))
+        ex.consider_overtaking(fresh, fleet, NETWORK, occupied, (gap, lead_v), 13.4)
+        assert fresh.lane_change_to == -1
+
+
+@pytest.mark.parametrize("other_ahead, blocked, overtakes", [
+    (None, False, True),  # the other lane is free
+    (90.0, False, True),  # free 25 m beyond the leader: 46 m ahead >= 21 + 20
+    (75.0, False, False),  # 31 m ahead: not 20 m freer (the zigzag between slow cars)
+    (None, True, False),  # blocked further on: it would strand the ego behind the blockage
+])  # fmt: skip
+def test_the_ego_overtakes_only_into_a_freer_unblocked_lane(
+    other_ahead: float | None, blocked: bool, overtakes: bool
+) -> None:
+    from flowdrive_pipeline.synth.traffic import expert as ex
+
+    lanes, s, v = [INNER.fid, INNER.fid], [40.0, 65.0], [12.0, 4.0]
+    if other_ahead is not None:
+        lanes, s, v = [*lanes, OUTER.fid], [*s, other_ahead], [*v, 4.0]
+    fleet = make_fleet(lanes, s, v)
+    occupied = occupancy(fleet, NETWORK)
+    expert = ex.Expert(np.random.default_rng(0))
+    gap = 65.0 - fleet.rear[1] - (40.0 + fleet.front[0])
+    avoid = frozenset({OUTER.fid}) if blocked else frozenset()
+    ex.consider_overtaking(expert, fleet, NETWORK, occupied, (gap, 4.0), 13.4, avoid)
+    assert (expert.lane_change_to == OUTER.fid) == overtakes
