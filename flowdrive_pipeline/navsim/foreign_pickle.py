@@ -14,8 +14,9 @@ runs: a stand-in must hold what the foreign `__init__` would have left, e.g. sor
 The pure-Python pickler (`pickle._Pickler`) lets us choose the name written for a class
 (`save_global`); the C pickler does not.
 
-numpy 2 names its pickle helpers `numpy._core.*`; nuPlan pins numpy 1.23, which only has
-`numpy.core.*` (numpy 2 still resolves the old names), so those are written as `numpy.core.*`.
+Arrays and numpy scalars are written as navsim/numpy_pickle.py writes them, under numpy 1's
+names (`numpy.core.multiarray._reconstruct`): nuPlan pins numpy 1.23, which has no
+`numpy._core`, and numpy 2 loads those names without a warning.
 Reading goes through the project's restricted unpickler (navsim/safe_pickle.py): builtins,
 numpy and exactly the foreign names given, mapped back to the stand-ins.
 """
@@ -24,16 +25,15 @@ from __future__ import annotations
 
 import io
 import pickle
-import types
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from flowdrive_pipeline.navsim.numpy_pickle import PortablePickler
 from flowdrive_pipeline.navsim.safe_pickle import loads_restricted
 
 # {stand-in class: (foreign module, foreign qualname)}
 ForeignNames = Mapping[type, tuple[str, str]]
-_NUMPY_2, _NUMPY_1 = "numpy._core", "numpy.core"
 
 
 class ByValue:
@@ -44,37 +44,16 @@ class ByValue:
         return type(self), (self.value,)  # type: ignore[attr-defined]
 
 
-class ForeignPickler(pickle._Pickler):  # the pure-Python pickler lets us name globals
-    """Writes the stand-in classes under their foreign names and numpy 2's helpers under
-    numpy 1's; everything else as pickle would."""
+class ForeignPickler(PortablePickler):
+    """Writes the stand-in classes under their foreign names, and numpy as PortablePickler
+    does (numpy 1's names); everything else as pickle would."""
 
     def __init__(self, file: io.BytesIO, names: ForeignNames, protocol: int) -> None:
-        if protocol < 4:  # STACK_GLOBAL below
-            raise ValueError(f"foreign pickles need protocol >= 4, not {protocol}")
         super().__init__(file, protocol=protocol)
         self._names = names
 
-    def _save_function(self, obj: types.FunctionType) -> None:
-        self.save_global(obj)
-
-    # the base dispatch table calls `_Pickler.save_global` itself for Python functions
-    # (numpy's `_frombuffer`), bypassing the override below; route them through it
-    dispatch = {**pickle._Pickler.dispatch, types.FunctionType: _save_function}
-
-    def save_global(self, obj: Any, name: str | None = None) -> None:
-        target = self._names.get(obj)
-        if target is None:
-            module = getattr(obj, "__module__", None) or ""
-            if module == _NUMPY_2 or module.startswith(_NUMPY_2 + "."):
-                target = (_NUMPY_1 + module.removeprefix(_NUMPY_2), name or obj.__qualname__)
-        if target is None:
-            super().save_global(obj, name)
-            return
-        module_name, qualname = target
-        self.save(module_name)
-        self.save(qualname)
-        self.write(pickle.STACK_GLOBAL)
-        self.memoize(obj)
+    def renamed(self, obj: Any, name: str | None) -> tuple[str, str] | None:
+        return self._names.get(obj) or super().renamed(obj, name)
 
 
 def foreign_dumps(obj: Any, names: ForeignNames, protocol: int = pickle.HIGHEST_PROTOCOL) -> bytes:

@@ -11,7 +11,6 @@ that are too short or whose current frame has no route dropped.
 
 from __future__ import annotations
 
-import pickle
 from collections.abc import Mapping, Sequence
 from functools import lru_cache
 from pathlib import Path
@@ -22,6 +21,7 @@ import numpy as np
 from flowdrive_pipeline.atomic import write_bytes
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.geometry import quaternion_yaw
+from flowdrive_pipeline.navsim.numpy_pickle import portable_dumps
 from flowdrive_pipeline.navsim.safe_pickle import load_pickle
 from flowdrive_pipeline.navsim.scene import (
     MAP_ALIASES,
@@ -231,5 +231,6 @@ def log_paths(logs_dir: Path, log_names: Sequence[str] | None = None) -> list[Pa
 
 
 def write_log(path: Path, frames: list[dict[str, Any]]) -> None:
-    """Write a log pickle (list of OpenScene frame dicts) atomically; for the synthetic world."""
-    write_bytes(path, pickle.dumps(frames, protocol=pickle.HIGHEST_PROTOCOL))
+    """Write a log pickle (list of OpenScene frame dicts) atomically; for the synthetic world.
+    numpy 1.x (navsim's) and 2 both load it (navsim/numpy_pickle.py)."""
+    write_bytes(path, portable_dumps(frames))

@@ -36,7 +36,6 @@ import csv
 import dataclasses
 import hashlib
 import io
-import pickle
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -48,6 +47,7 @@ from flowdrive_pipeline.config import as_params
 from flowdrive_pipeline.errors import ConfigError, DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
 from flowdrive_pipeline.navsim.logs import read_log
+from flowdrive_pipeline.navsim.numpy_pickle import portable_dumps
 from flowdrive_pipeline.navsim.scenarios import read_scenario_tags
 from flowdrive_pipeline.navsim.splits import SplitSpec, load_split, write_workspace_split
 from flowdrive_pipeline.parallel import check_failure_rate, run_items
@@ -215,7 +215,7 @@ def write_branch(
                      "lateral_offset_m": job.perturbations[branch][0],
                      "speed_factor": job.perturbations[branch][1]})  # fmt: skip
     meta = workspace.synthetic_meta_dir(job.folder) / f"{scenes['now']}.pkl"
-    atomic.write_bytes(meta, pickle.dumps(frames[:SENSOR_FRAMES], protocol=pickle.HIGHEST_PROTOCOL))
+    atomic.write_bytes(meta, portable_dumps(frames[:SENSOR_FRAMES]))
     for row, pair in zip(rows[::-1], (scenes["prev"], scenes["now"]), strict=True):
         row["pair_token"] = pair  # syn_now's partner is syn_prev and back
     return rows[::-1]

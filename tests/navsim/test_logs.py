@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.navsim.logs import cut_scenes, log_paths, log_scenes, read_log, write_log
 from flowdrive_pipeline.workspace import Workspace
+from tests.navsim.pickle_globals import pickle_globals
 
 from .conftest import make_log_frames
 
@@ -90,6 +92,21 @@ def test_missing_key_and_unknown_map_are_data_errors(workspace: Workspace) -> No
     path = _write(workspace, make_log_frames(map_location="atlantis"), name="other")
     with pytest.raises(DataError, match="unknown map_location 'atlantis'"):
         read_log(path)
+
+
+def test_written_log_is_numpy_1_readable_and_loads_back_equal(workspace: Workspace) -> None:
+    """navsim's numpy 1.x has no `numpy._core` (the names numpy 2 pickles under): the log names
+    numpy 1's globals only, and plain `pickle.load` gives the frames back."""
+    frames = make_log_frames(n=3)
+    data = _write(workspace, frames).read_bytes()
+    assert {module for module, _ in pickle_globals(data)} <= {"numpy", "numpy.core.multiarray"}
+    assert b"numpy._core" not in data
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy 2 warns on some numpy.core names, not these
+        back = pickle.loads(data)
+    assert back[1].keys() == frames[1].keys() and back[1]["token"] == frames[1]["token"]
+    np.testing.assert_array_equal(back[2]["anns"]["gt_boxes"], frames[2]["anns"]["gt_boxes"])
+    assert read_log(workspace.logs_dir("trainval") / f"{LOG}.pkl")[2].token == frames[2]["token"]
 
 
 def test_cache_rereads_a_rewritten_log(workspace: Workspace) -> None:
