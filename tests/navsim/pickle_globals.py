@@ -9,9 +9,9 @@ import pickletools
 
 import pytest
 
-# numpy 2 loads the numpy 1 names our foreign pickles write (for nuPlan's numpy 1.23) with a
-# DeprecationWarning: expected in tests that unpickle with plain pickle
-numpy_1_names = pytest.mark.filterwarnings("ignore:numpy.core.*deprecated:DeprecationWarning")
+# our pickles name numpy 1's globals (for nuPlan's numpy 1.23) that numpy 2 resolves without
+# a warning (navsim/numpy_pickle.py); one that warns fails a test that unpickles with pickle
+numpy_1_names = pytest.mark.filterwarnings("error:numpy.core.*deprecated:DeprecationWarning")
 
 _STRINGS = ("SHORT_BINUNICODE", "BINUNICODE", "UNICODE", "BINUNICODE8")
 
