@@ -15,6 +15,7 @@ difference. Two NaN values (EC without a previous frame) agree. Needs only the s
 `--expect-differ FILE` (one token a line) names the tokens allowed to differ, e.g. those whose
 navsim PDM-Closed reference depends on the caching order (benchmarks/navsim_reference_order.py,
 docs/navsim-deviations.md): the script then exits 1 when a token outside the file differs.
+`--require-all` exits 1 when a token is in one file only (a check meant to cover every token).
 """
 
 from __future__ import annotations
@@ -100,6 +101,7 @@ def agreement_table(
     lines = [
         f"{len(tokens)} joined tokens ({len(ours)} ours, {len(theirs)} navsim); "
         f"agree = |difference| <= {tolerance:g}",
+        *unjoined(ours, theirs),
         f"{'metric':32s} {'agree':>9s} {'>0.01':>6s} {'max |d|':>9s} {'ours':>8s} {'navsim':>8s}",
     ]
     for metric in METRICS:
@@ -111,9 +113,20 @@ def agreement_table(
         ]
         large = sum(d > 0.01 for d in diffs)
         lines.append(
-            f"{metric:32s} {same:4d}/{len(tokens):<4d} {large:6d} {max(diffs, default=0.0):9.4f} "
+            f"{metric:32s} {same:4d}/{len(tokens):<4d} {large:6d} {max(diffs, default=0.0):9.1e} "
             f"{_mean(a):8.4f} {_mean(b):8.4f}"
         )
+    return lines
+
+
+def unjoined(ours: dict[str, dict[str, float]], theirs: dict[str, dict[str, float]]) -> list[str]:
+    """One line per file holding tokens the other lacks (the first five named)."""
+    lines = []
+    for name, a, b in (("ours", ours, theirs), ("navsim", theirs, ours)):
+        alone = sorted(set(a) - set(b))
+        if alone:
+            lines.append(f"{len(alone)} tokens only in {name}: {', '.join(alone[:5])}"
+                         + (", ..." if len(alone) > 5 else ""))  # fmt: skip
     return lines
 
 
@@ -141,6 +154,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tolerance", type=float, default=1e-6)
     parser.add_argument("--worst", type=int, default=5, help="tokens with the largest gap")
     parser.add_argument("--expect-differ", type=Path, help="tokens allowed to differ (a file)")
+    parser.add_argument("--require-all", action="store_true", help="fail on unjoined tokens")
     args = parser.parse_args(argv)
     ours, theirs = read_scores(args.ours), read_scores(args.navsim)
     if not set(ours) & set(theirs):
@@ -156,6 +170,8 @@ def main(argv: list[str] | None = None) -> None:
         print("\n".join(lines))
         if unexpected:
             sys.exit(1)
+    if args.require_all and set(ours) != set(theirs):
+        sys.exit(1)
 
 
 def differing_tokens(

@@ -99,3 +99,14 @@ def test_an_unexpected_difference_fails_the_check(tmp_path: Path, capsys) -> Non
         compare.main([str(ours), str(theirs), "--expect-differ", str(expected)])
     assert stop.value.code == 1
     assert "unexpected: a" in capsys.readouterr().out
+
+
+def test_tokens_in_one_file_only_are_named_and_fail_require_all(tmp_path: Path, capsys) -> None:
+    ours = _two_stage(tmp_path / "ours.csv", [("a", 1, [*ONE, "1.0"]), ("b", 2, [*ONE, "1.0"])])
+    theirs = _two_stage(tmp_path / "navsim.csv", [("a", 1, [*ONE, "1.0"])])
+    compare.main([str(ours), str(theirs)])
+    assert "1 tokens only in ours: b" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as stop:
+        compare.main([str(ours), str(theirs), "--require-all"])
+    assert stop.value.code == 1
+    compare.main([str(ours), str(ours), "--require-all"])  # every token joined: no exit
