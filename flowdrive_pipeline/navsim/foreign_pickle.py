@@ -15,7 +15,7 @@ The pure-Python pickler (`pickle._Pickler`) lets us choose the name written for 
 (`save_global`); the C pickler does not.
 
 Arrays and numpy scalars are written as navsim/numpy_pickle.py writes them, under numpy 1's
-names (`numpy.core.multiarray._reconstruct`): nuPlan pins numpy 1.23, which has no
+names (`numpy.core.multiarray._reconstruct`): nuPlan pins numpy 1.23.4, which has no
 `numpy._core`, and numpy 2 loads those names without a warning.
 Reading goes through the project's restricted unpickler (navsim/safe_pickle.py): builtins,
 numpy and exactly the foreign names given, mapped back to the stand-ins.

@@ -5,8 +5,8 @@
 numpy 2 renamed `numpy.core` to `numpy._core` and pickles under the new names: an array as
 `numpy._core.multiarray._reconstruct` (any protocol) or, at protocol 5,
 `numpy._core.numeric._frombuffer`; a numpy scalar as `numpy._core.multiarray.scalar`. numpy
-1.x has no `numpy._core` (1.26, navsim v2.2's pin, has stubs without `numeric`; 1.23,
-nuplan-devkit's pin, none), so navsim cannot read such a pickle. numpy 1.x itself writes
+1.x has no `numpy._core` (navsim v2.2 and nuplan-devkit pin 1.23.4, which has none; 1.26 has
+stubs without `numeric`), so navsim cannot read such a pickle. numpy 1.x itself writes
 `numpy.core.multiarray._reconstruct` / `scalar`, `numpy.ndarray` and `numpy.dtype` (plus
 `numpy.core.numeric._frombuffer` at protocol 5), which numpy 2 still resolves:
 `numpy/core/multiarray.py` keeps `_reconstruct` and `scalar` "to support old pickle files"
