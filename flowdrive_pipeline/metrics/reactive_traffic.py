@@ -13,7 +13,8 @@ idm_agent_manager.py, idm_policy.py) with navsim's builder and manager. What is 
   the lane connector whose baseline heading is closest to its own; snapped onto the baseline
   unless more than `snap_threshold` m off it; dropped if the snapped box meets the ego or a
   vehicle placed before it. Its speed is |v|, its target the lane's speed limit, else 10 m/s.
-- Its path is that one baseline: navsim hands the manager no traffic-light status
+- Its path is that one baseline, less its last vertex (nuPlan's `create_path_from_se2` drops
+  it, `Rail.idm_path`): navsim hands the manager no traffic-light status
   (`getattr(metric_cache, "traffic_light_status", None)` is None), so `plan_route` never
   extends the route and no stop lines are inserted; the end of the path acts as a stopped
   leader (the free-road case: gap = progress to go - length / 2).
@@ -84,6 +85,7 @@ class Rail:
     _stations: list[float] = field(init=False, repr=False)
     _points: list[list[float]] = field(init=False, repr=False)
     _headings: list[float] = field(init=False, repr=False)  # (P - 1,) of each segment
+    _idm_path: Rail | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._stations = self.stations.tolist()
@@ -104,6 +106,18 @@ class Rail:
     @property
     def length(self) -> float:
         return self._stations[-1]
+
+    def idm_path(self) -> Rail:
+        """The path an IDM agent on this baseline follows: the baseline less its last vertex.
+        nuPlan idm/utils.py::create_path_from_se2 zips the states with the P - 1 entries of its
+        repeated-state mask (`np.diff` of the progress), so the last state never makes it into
+        the agent's InterpolatedPath; the path, and the free-road gap to its end, stop one
+        vertex (0.5 m on nuPlan baselines) short. Stations are unchanged, so a progress
+        measured on the baseline (the builder's) holds on the path."""
+        if self._idm_path is None:
+            keep = self.points[:-1] if len(self.points) > 2 else self.points
+            self._idm_path = Rail.of(keep, self.speed_limit)
+        return self._idm_path
 
     def clamp(self, s: float) -> float:
         return min(max(float(s), 0.0), self.length)
@@ -303,8 +317,9 @@ def build_agents(
                 Unsimulated(int(j), box, _open_loop_eligible(cache, j, rails, rail, lateral, p))
             )
             continue
-        agent = IDMAgent(int(j), rail, progress, float(cache.agent_speed[j]), float(length),
-                         float(width), rail.speed_limit or p.target_velocity)  # fmt: skip
+        speed, limit = float(cache.agent_speed[j]), rail.speed_limit or p.target_velocity
+        agent = IDMAgent(int(j), rail.idm_path(), progress, speed, float(length), float(width),
+                         limit)  # fmt: skip
         snapped = agent.box()
         if any(snapped.intersects(g) for g in placed):
             left.append(Unsimulated(int(j), box, False))  # in lane, within snap: case 1/2 fail

@@ -48,8 +48,9 @@ from flowdrive_pipeline.predictions import read_selected_lenient
 from flowdrive_pipeline.workspace import Workspace
 
 # bump when the reactive traffic or the aggregation changes; 2: t = 0 overlaps are collisions
-# under reactive traffic, as navsim scores them (ScenePrep.from_cache, log_replay=False)
-TWO_STAGE_VERSION = "2"
+# under reactive traffic, as navsim scores them (ScenePrep.from_cache, log_replay=False); 3: an
+# IDM agent's path ends one baseline vertex short, as nuPlan's (Rail.idm_path)
+TWO_STAGE_VERSION = "3"
 Item = tuple[TwoStageGroup, dict[str, np.ndarray], dict[str, str]]
 
 

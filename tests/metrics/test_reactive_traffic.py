@@ -13,9 +13,12 @@ from flowdrive_pipeline.metrics.reactive_traffic import (
     Rail,
     ReactiveParams,
     _leader,
+    build_agents,
     ego_polygon,
+    map_rails,
     reactive_agent_boxes,
     reactive_cache,
+    starting_rail,
 )
 from flowdrive_pipeline.metrics.two_stage import reactive_metrics
 from flowdrive_pipeline.pdm import geometry_ops as G
@@ -117,6 +120,23 @@ def test_a_car_grazing_the_path_corridor_is_the_leader(edge: float, leads: bool)
         assert gap == pytest.approx(40.0 - (10.0 + 2.4)) and speed == pytest.approx(3.0)
     else:  # free road: the end of the path
         assert (gap, speed, rear) == (pytest.approx(190.0), 0.0, pytest.approx(2.4))
+
+
+def test_an_idm_agent_path_ends_one_baseline_vertex_short_as_nuplans(build, road) -> None:
+    """nuPlan idm/utils.py::create_path_from_se2 zips the baseline's states with the P - 1
+    entries of `np.diff(progress)`, so an IDM agent's path (and its free-road gap) ends at the
+    last-but-one vertex: on navsim's run of a generated world, a car 9.371 m before its lane's
+    end had 8.871 m to go (0.5 m vertex spacing)."""
+    car = Track("car", "vehicle", 30.0, 0.0, speed=8.0)
+    cache = build(SceneSpec(x=0.0, y=LANE_WIDTH, speed=8.0, tracks=[car]))
+    rails = map_rails(road)
+    (agent,), _ = build_agents(cache, rails, initial_state_array(cache.ego_state), ReactiveParams())
+    baseline, _, _ = starting_rail(rails, cache.agent_boxes[0, agent.track, :3])
+    np.testing.assert_array_equal(agent.rail.points, baseline.points[:-1])
+    assert agent.rail.length == pytest.approx(baseline.length - 0.5)
+    occupancy = {agent.track: agent.box()}
+    gap, _, _ = _leader(agent, agent.box(), occupancy, np.zeros(11), {}, ReactiveParams())
+    assert gap == pytest.approx(baseline.length - 0.5 - agent.progress)
 
 
 # --------------------------------------------------------------------------- t = 0 overlaps
