@@ -17,8 +17,8 @@ without a warning, while `numpy.core.numeric._frombuffer` raises a DeprecationWa
 `numpy.core.*` name: the pickle names only `numpy.core.multiarray._reconstruct`,
 `numpy.core.multiarray.scalar`, `numpy.ndarray` and `numpy.dtype`, which both load silently.
 It is the pure-Python pickler (`pickle._Pickler`), the only one whose `save_global` can
-write another name than the object's own `__module__` (about 15x slower than the C one: a
-log of 60 frames takes a fraction of a second).
+write another name than the object's own `__module__`: about 10x slower than the C one, 0.5 s
+for a 60-frame log (250 kB) on a busy core, against the tens of seconds its simulation takes.
 """
 
 from __future__ import annotations
