@@ -16,6 +16,8 @@ from functools import cached_property
 import numpy as np
 import shapely
 
+from flowdrive_pipeline.pdm.geometry_ops import LineLocator
+
 
 class PDMPath:
     """(P, 3) discrete path; progress is the cumulative vertex distance."""
@@ -38,23 +40,20 @@ class PDMPath:
     def line(self) -> shapely.LineString:
         return shapely.linestrings(self.states[:, :2])
 
+    @cached_property
+    def locator(self) -> LineLocator:
+        return LineLocator(self.states[:, :2])
+
     def project(self, points: np.ndarray) -> np.ndarray:
-        """(K, 2) points or (K,) geometries -> (K,) arc length of the nearest point (shapely)."""
-        geoms = points if points.dtype == object else shapely.points(points)
-        return shapely.line_locate_point(self.line, geoms)
+        """(K, 2) points or (K,) point geometries -> (K,) arc length of the nearest point
+        (shapely line_locate_point on `line`, bit for bit)."""
+        xy = shapely.get_coordinates(points) if points.dtype == object else points
+        return self.locator.locate(xy)
 
     def interpolate(self, distances: np.ndarray) -> np.ndarray:
         """(K,) arc lengths -> (K, 3) poses: PDMPath.interpolate = scipy interp1d (linear) over
         the unwrapped states at distances clipped to [1e-5, length], heading normalised."""
-        q = np.minimum(np.maximum(np.asarray(distances, np.float64), 1e-5), self.length)
-        x = self.progress
-        hi = np.minimum(np.maximum(np.searchsorted(x, q), 1), len(x) - 1)
-        lo = hi - 1
-        slope = (self.states[hi] - self.states[lo]) / (x[hi] - x[lo])[:, None]
-        out = slope * (q - x[lo])[:, None] + self.states[lo]
-        out[..., 2] = np.arctan2(np.sin(out[..., 2]), np.cos(out[..., 2]))
-        out[np.isnan(out)] = 0.0
-        return out
+        return ParallelPaths([self]).interpolate(np.asarray(distances, np.float64)[None])
 
     def substring(self, start: float, end: float) -> shapely.LineString:
         """PDMPath.substring: the vertices whose progress lies in [start, end] when there are
@@ -77,3 +76,31 @@ class PDMPath:
         shifted[:, 0] = self.discrete[:, 0] + np.cos(theta) * offset
         shifted[:, 1] = self.discrete[:, 1] + np.sin(theta) * offset
         return PDMPath(shifted)
+
+
+
+class ParallelPaths:
+    """PDMPath.interpolate and .project of Q paths with the same vertex count (a path and its
+    parallels) at once; each row equals its own path's answer."""
+
+    def __init__(self, paths: list[PDMPath]) -> None:
+        self.paths = paths
+        self.progress = np.stack([p.progress for p in paths])  # (Q, P)
+        self.states = np.stack([p.states for p in paths])  # (Q, P, 3)
+        self.length = self.progress[:, -1:]  # (Q, 1)
+        self.locator = LineLocator(self.states[..., :2])  # the paths' `line`s
+
+    def interpolate(self, distances: np.ndarray) -> np.ndarray:
+        """(Q, K) arc lengths -> (Q * K, 3) poses, path-major."""
+        x, num_p = self.progress, self.progress.shape[1]
+        q = np.minimum(np.maximum(distances, 1e-5), self.length)  # (Q, K)
+        hi = np.stack([np.searchsorted(xq, qq) for xq, qq in zip(x, q, strict=True)])
+        hi = np.minimum(np.maximum(hi, 1), num_p - 1)
+        lo = hi - 1
+        path = np.arange(len(x))[:, None]  # (Q, 1)
+        x_lo, s_lo = x[path, lo], self.states[path, lo]  # (Q, K), (Q, K, 3)
+        slope = (self.states[path, hi] - s_lo) / (x[path, hi] - x_lo)[..., None]
+        out = slope * (q - x_lo)[..., None] + s_lo
+        out[..., 2] = np.arctan2(np.sin(out[..., 2]), np.cos(out[..., 2]))
+        out[np.isnan(out)] = 0.0
+        return out.reshape(-1, 3)

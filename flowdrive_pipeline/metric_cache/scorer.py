@@ -101,7 +101,7 @@ class ScenePrep:
             drivable_kinds=cache.drivable_kinds,
             lane_on_route=np.isin(cache.lane_ids, cache.route_lane_ids),
             red_polygons=red,
-            centerline=G.Polyline(cache.centerline),
+            centerline=G.shared_polyline(cache.centerline),
         )
 
 
@@ -141,34 +141,37 @@ def _overlapping(polygons: np.ndarray, points: np.ndarray) -> np.ndarray:
     )
 
 
+def _inside(polygons: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(G, P) shapely `contains_xy` of every polygon and point (boundary outside), in one
+    vectorised call on the pairs whose bounds meet (the others hold nothing)."""
+    inside = np.zeros((len(polygons), len(points)), bool)
+    if not inside.size:
+        return inside
+    x0, y0, x1, y1 = shapely.bounds(polygons).T[..., None]  # (G, 1) each
+    x, y = points[:, 0], points[:, 1]
+    g, p = np.nonzero((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1))
+    inside[g, p] = shapely.contains_xy(polygons[g], x[p], y[p])
+    return inside
+
+
 def ego_areas(coords: np.ndarray, rear_axle: np.ndarray, prep: ScenePrep) -> EgoAreas:
     """pdm_scorer.py::_calculate_ego_area on (B, T, 5, 2) coordinates (+ the rear axle, for
-    TTC's intersection test). Each polygon is tested once on all points it is needed for;
-    per-corner flags are combined column by column (reductions over a length-4 axis are slow)."""
+    TTC's intersection test). Every (polygon, point) pair is one `contains_xy` call; per-corner
+    flags are combined column by column (reductions over a length-4 axis are slow)."""
     shape = coords.shape[:2]
     points = np.concatenate([coords, rear_axle[:, :, None]], 2).reshape(-1, 2)  # (B*T*6, 2)
-    covered = np.zeros((points.shape[0] // 6, 4), bool)  # per corner
-    in_intersection = np.zeros((points.shape[0] // 6, 2), bool)  # centre, rear axle
-    corners = coords[:, :, :4].reshape(-1, 2)
-    for i in _overlapping(prep.drivable, points):
-        if prep.drivable_kinds[i] == INTERSECTION:  # corners, centre and rear axle
-            inside = G.points_in_polygon(prep.drivable[i], points).reshape(-1, 6)
-            covered |= inside[:, :4]
-            in_intersection |= inside[:, 4:]
-        else:  # corners only
-            covered |= G.points_in_polygon(prep.drivable[i], corners).reshape(-1, 4)
-    count = covered.shape[0]
-    lanes_touched = np.zeros(count, np.int32)
-    single_lane = np.zeros(count, bool)
-    center_on_route = np.zeros(count, bool)
+    near = _overlapping(prep.drivable, points)
+    inside = _inside(prep.drivable[near], points).reshape(len(near), -1, 6)  # (D', B*T, 6)
+    crossing = prep.drivable_kinds[near] == INTERSECTION  # corners, centre and rear axle
+    covered = inside[:, :, :4].any(0)  # (B*T, 4): corners count in every drivable kind
+    in_intersection = inside[crossing][:, :, 4:].any(0)  # (B*T, 2): centre, rear axle
     lane_points = coords.reshape(-1, 2)  # corners + centre
-    for i in _overlapping(prep.lane_polygons, lane_points):
-        inside = G.points_in_polygon(prep.lane_polygons[i], lane_points).reshape(-1, 5)
-        c0, c1, c2, c3 = inside[:, 0], inside[:, 1], inside[:, 2], inside[:, 3]
-        lanes_touched += c0 | c1 | c2 | c3
-        single_lane |= c0 & c1 & c2 & c3
-        if prep.lane_on_route[i]:
-            center_on_route |= inside[:, 4]
+    near = _overlapping(prep.lane_polygons, lane_points)
+    inside = _inside(prep.lane_polygons[near], lane_points).reshape(len(near), -1, 5)
+    c0, c1, c2, c3 = inside[..., 0], inside[..., 1], inside[..., 2], inside[..., 3]  # (M', B*T)
+    lanes_touched = (c0 | c1 | c2 | c3).sum(0)
+    single_lane = (c0 & c1 & c2 & c3).any(0)
+    center_on_route = inside[prep.lane_on_route[near], :, 4].any(0)
     all_covered = covered[:, 0] & covered[:, 1] & covered[:, 2] & covered[:, 3]
     return EgoAreas(
         multiple_lanes=((lanes_touched > 1) & ~single_lane).reshape(shape),

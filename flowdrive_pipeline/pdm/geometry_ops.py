@@ -8,6 +8,7 @@ among their 4 edge normals.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from functools import cached_property
 
 import numpy as np
@@ -124,6 +125,93 @@ def prepare_all(polygons: np.ndarray) -> None:
         shapely.prepare(np.asarray(polygons, dtype=object))
 
 
+def _point_distance(px: np.ndarray, py: np.ndarray, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
+    """GEOS Coordinate::distance: sqrt(dx * dx + dy * dy)."""
+    dx, dy = px - qx, py - qy
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def _segment_distance_and_measure(
+    p: np.ndarray, a: np.ndarray, b: np.ndarray, length: np.ndarray, start: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points p (K, 2) against segments a -> b (K, 2) with GEOS's arithmetic, operation for
+    operation: (K,) Distance::pointToSegment and (K,) LengthIndexOfPoint::segmentNearestMeasure
+    (start measure + LineSegment::projectionFactor x length, the factor clamped to [0, 1])."""
+    px, py, ax, ay, bx, by = p[:, 0], p[:, 1], a[:, 0], a[:, 1], b[:, 0], b[:, 1]
+    ex, ey = bx - ax, by - ay
+    len2 = ex * ex + ey * ey
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = ((px - ax) * ex + (py - ay) * ey) / len2  # NaN / inf on a zero-length segment
+        s = ((ay - py) * ex - (ax - px) * ey) / len2
+    distance = np.where(
+        r <= 0.0,
+        _point_distance(px, py, ax, ay),
+        np.where(r >= 1.0, _point_distance(px, py, bx, by), np.abs(s) * np.sqrt(len2)),
+    )
+    degenerate = (ax == bx) & (ay == by)
+    distance[degenerate] = _point_distance(px, py, ax, ay)[degenerate]
+    measure = np.where(r <= 0.0, start, np.where(r <= 1.0, start + r * length, start + length))
+    # projectionFactor returns exactly 0 / 1 when p is an end point; r equals those there
+    return distance, np.where(degenerate, start, measure)
+
+
+class LineLocator:
+    """shapely.line_locate_point of points on Q LineStrings of the same vertex count (a path
+    and its parallels), bit for bit, without GEOS's scan of every segment.
+
+    GEOS (linearref/LengthIndexOfPoint.cpp::indexOfFromStart) returns the measure on the first
+    segment at the least distance, measures being running sums of segment lengths. A segment
+    within the nearest-vertex distance d of a point has an end within d + (longest segment) / 2
+    of it, so only the segments at such vertices are evaluated, with GEOS's formulas; the least
+    one and its ties are among them."""
+
+    def __init__(self, lines: np.ndarray) -> None:
+        lines = np.asarray(lines, np.float64)
+        self.lines = lines[None] if lines.ndim == 2 else lines  # (Q, P, 2)
+        a, b = self.lines[:, :-1], self.lines[:, 1:]
+        self.length = _point_distance(a[..., 0], a[..., 1], b[..., 0], b[..., 1])  # (Q, P-1)
+        running = np.cumsum(self.length, axis=1)  # sequential, as GEOS's measure +=
+        self.start = np.concatenate([np.zeros((len(running), 1)), running[:, :-1]], 1)
+        self.reach = self.length.max(1) / 2.0 if self.length.size else np.zeros(len(self.lines))
+
+    @cached_property
+    def shapes(self) -> np.ndarray | None:
+        """(Q,) the LineStrings, for the points this class leaves to shapely."""
+        return shapely.linestrings(self.lines) if self.lines.shape[1] > 1 else None
+
+    def locate(self, xy: np.ndarray, line: np.ndarray | int = 0) -> np.ndarray:
+        """(K, 2) points, each on line `line` ((K,) indices or one) -> (K,) measures."""
+        xy = np.asarray(xy, np.float64).reshape(-1, 2)
+        line = np.broadcast_to(np.asarray(line, np.int64), (len(xy),))
+        if self.lines.shape[1] < 2 or not len(xy) or not np.isfinite(xy).all():
+            return shapely.line_locate_point(
+                None if self.shapes is None else self.shapes[line], shapely.points(xy)
+            )
+        owner, vertex = self._candidate_vertices(xy, line)
+        owner, seg = np.concatenate([owner, owner]), np.concatenate([vertex - 1, vertex])
+        keep = (seg >= 0) & (seg < self.length.shape[1])
+        owner, seg = owner[keep], seg[keep]
+        q = line[owner]
+        dist, measure = _segment_distance_and_measure(
+            xy[owner], self.lines[q, seg], self.lines[q, seg + 1], self.length[q, seg],
+            self.start[q, seg],
+        )  # fmt: skip
+        order = np.lexsort((seg, dist, owner))  # per point: least distance, then first segment
+        first = np.ones(len(order), bool)
+        first[1:] = owner[order][1:] != owner[order][:-1]
+        return measure[order[first]]
+
+    def _candidate_vertices(self, xy: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(C,) point and (C,) vertex indices: every vertex within (nearest-vertex distance +
+        reach) of each point, from the squared distances to all its line's vertices (K, P)."""
+        vertices = self.lines[line]  # (K, P, 2)
+        dx = xy[:, 0, None] - vertices[..., 0]
+        dy = xy[:, 1, None] - vertices[..., 1]
+        d2 = dx * dx + dy * dy  # (K, P)
+        radius = (np.sqrt(d2.min(1)) + self.reach[line]) * (1.0 + 1e-9) + 1e-9  # margin
+        return np.nonzero(d2 <= (radius * radius)[:, None])
+
+
 DENSE_QUERY_POINTS = 20_000  # queries larger than this use the resampled tree
 SMALL_QUERY_POINTS = 32  # projections of at most this many points go straight to shapely
 
@@ -137,6 +225,7 @@ class Polyline:
         seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
         self.arc = np.concatenate([[0.0], np.cumsum(seg)])
         self.max_segment = float(seg.max()) if len(seg) else 0.0
+        self.locator = LineLocator(self.points)  # exact shapely projections of a few points
         self.tree = cKDTree(self.points)
         self.line = shapely.LineString(self.points)
 
@@ -195,10 +284,30 @@ class Polyline:
         """(P, 2) -> (P,) arc length of the nearest line point (shapely line_locate_point)."""
         if len(self.points) < 2:
             return np.zeros(len(xy))
-        if len(xy) <= SMALL_QUERY_POINTS:  # a few points: shapely itself is cheaper
-            return shapely.line_locate_point(self.line, shapely.points(xy))
+        if len(xy) <= SMALL_QUERY_POINTS:  # a few points: GEOS's own answer, computed locally
+            return self.locator.locate(xy)
         _, out, complete = self._nearest(xy)
         redo = np.flatnonzero(~complete)
         if len(redo):
-            out[redo] = shapely.line_locate_point(self.line, shapely.points(xy[redo]))
+            out[redo] = self.locator.locate(xy[redo])
         return out
+
+
+_RECENT_POLYLINES: OrderedDict[tuple[tuple[int, ...], bytes], Polyline] = OrderedDict()
+RECENT_POLYLINES = 16
+
+
+def shared_polyline(points: np.ndarray) -> Polyline:
+    """Polyline(points), shared by the scenes with the same centreline (the scenes of a log
+    mostly follow one route), so its KD-tree and LineString are built once; equal inputs, so
+    equal answers."""
+    points = np.asarray(points, np.float64)
+    key = (points.shape, points.tobytes())
+    line = _RECENT_POLYLINES.get(key)
+    if line is None:
+        line = _RECENT_POLYLINES[key] = Polyline(points)
+        if len(_RECENT_POLYLINES) > RECENT_POLYLINES:
+            _RECENT_POLYLINES.popitem(last=False)
+    else:
+        _RECENT_POLYLINES.move_to_end(key)
+    return line
