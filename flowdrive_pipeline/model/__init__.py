@@ -8,15 +8,20 @@ pred = model.predict(batch)                # poses (B, K, 8, 3), scores (B, K)
 
 from __future__ import annotations
 
-import torch
-from torch import nn
+from typing import TYPE_CHECKING
 
 from flowdrive_pipeline.model.config import ModelConfig
 from flowdrive_pipeline.planners import build_planner, planner_entry
 
+if TYPE_CHECKING:  # torch is imported by build_model: the config side (`flowdrive status`,
+    import torch  # train/config.py) stays torch-free
+    from torch import nn
+
 
 def build_model(cfg: ModelConfig, anchors: torch.Tensor | None = None) -> nn.Module:
     """The learned planner named by `cfg.kind`; FlowDrive needs the K-Means anchors (K, 8, 2)."""
+    import torch
+
     cfg.validate()
     if not needs_anchors(cfg):
         return build_planner(cfg.kind, cfg)  # type: ignore[return-value]

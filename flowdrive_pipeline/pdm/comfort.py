@@ -9,7 +9,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from flowdrive_pipeline.geometry import PACIFICA
 from flowdrive_pipeline.pdm.simulation import (
@@ -36,7 +35,11 @@ EC_OVERLAP = 5  # round(0.5 s / 0.1 s)
 
 @lru_cache(maxsize=64)
 def _savgol_matrix(n: int, window: int, poly: int, deriv: int) -> np.ndarray:
-    """savgol_filter (mode "interp") is linear in y: its (n, n) operator, applied as y @ M."""
+    """savgol_filter (mode "interp") is linear in y: its (n, n) operator, applied as y @ M.
+    scipy is imported here, not with the module: the scorer's importers (`flowdrive status`
+    through metrics.stage) stay light."""
+    from scipy.signal import savgol_filter
+
     return savgol_filter(
         np.eye(n), window_length=window, polyorder=poly, deriv=deriv, delta=DT, axis=-1
     )

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
-from scipy.spatial import cKDTree
 
 from flowdrive_pipeline.geometry import PACIFICA, VehicleParameters
+
+if TYPE_CHECKING:  # scipy is imported where a Polyline is built (light module imports)
+    from scipy.spatial import cKDTree
 
 # navsim BBCoordsIndex: FRONT_LEFT, REAR_LEFT, REAR_RIGHT, FRONT_RIGHT, CENTER
 FRONT_LEFT, REAR_LEFT, REAR_RIGHT, FRONT_RIGHT, CENTER = range(5)
@@ -221,6 +224,8 @@ class Polyline:
     and projections, computing exact segment geometry only where vertex bounds are ambiguous."""
 
     def __init__(self, points: np.ndarray) -> None:
+        from scipy.spatial import cKDTree
+
         self.points = np.asarray(points, np.float64)
         seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
         self.arc = np.concatenate([[0.0], np.cumsum(seg)])
@@ -233,6 +238,8 @@ class Polyline:
     def _dense(self) -> tuple[cKDTree, float]:
         """Points on the line every <= 0.1 m (built on first use by a large query): their
         nearest distance brackets the line distance within 0.05 m."""
+        from scipy.spatial import cKDTree
+
         seg = np.diff(self.arc)
         steps = np.maximum(np.ceil(seg / 0.1).astype(int), 1)
         owner = np.repeat(np.arange(len(seg)), steps)  # segment of every dense point
