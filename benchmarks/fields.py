@@ -67,7 +67,10 @@ def naive_fields(scene: Scene, route: RouteCenterlines, p: FieldParams) -> np.nd
                                                 / (2 * p.sigma_m**2)) for ax, ay in agents)
             point = shapely.Point(x, y)
             d = min(line.distance(point) for line in route.lines)
-            out[1, i, j] = 0.5 * p.k_lat * d**2 + p.k_lon * (path.length - path.project(point))
+            # L - s: the route left after the point's projection on the local stretch, plus
+            # the route beyond that stretch (scene_fields.local_reference)
+            remaining = path.length + route.beyond - path.project(point)
+            out[1, i, j] = 0.5 * p.k_lat * d**2 + p.k_lon * remaining
     return out
 
 
