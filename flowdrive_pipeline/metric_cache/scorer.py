@@ -343,22 +343,19 @@ def time_to_collision(
     b0, t0, n0 = hits  # offset 0 is the unshifted box: NC's overlaps at steps 0..31
     keep = (t0 <= steps[-1]) & (speed[b0, t0] >= TTC_STOPPED_SPEED)
     events = [(b0[keep], t0[keep], n0[keep], np.zeros(keep.sum(), np.int64))]
-    num_n = max(prep.corners.shape[1], 1)
-    # earliest event step per (proposal, track) so far: later candidates cannot come first
-    earliest = np.full(num_b * num_n, len(steps), np.int64)
-    np.minimum.at(earliest, events[0][0] * num_n + events[0][2], events[0][1])
-    for k, offset in enumerate(TTC_OFFSETS):
-        if offset == 0:
-            continue
-        shift = direction[:, steps] * (offset * 0.1)  # (B, S, 2)
-        b, s, n = _candidate_pairs(coords[:, steps, 4] + shift, radius, prep, steps + offset)
-        keep = (speed[b, s] >= TTC_STOPPED_SPEED) & (s < earliest[b * num_n + n])
-        b, s, n = b[keep], s[keep], n[keep]
-        boxes = coords[b, s, :4] + shift[b, s][:, None]
-        hit = _overlapping_boxes(boxes, b, s, n, s + offset, prep)
-        b, s, n = b[hit], s[hit], n[hit]
-        np.minimum.at(earliest, b * num_n + n, s)
-        events.append((b, s, n, np.full(len(b), k)))
+    # the shifted offsets at once, as columns (offset k - 1) * S + s: only the first event per
+    # (proposal, track) counts, so testing all of them gives the same first events
+    shifted = TTC_OFFSETS[1:]  # (O,)
+    shift = direction[:, steps][:, None] * (shifted[:, None, None] * 0.1)  # (B, O, S, 2)
+    centers = (coords[:, steps, 4][:, None] + shift).reshape(num_b, -1, 2)  # (B, O*S, 2)
+    time_idx = (steps[None] + shifted[:, None]).reshape(-1)  # (O*S,)
+    b, col, n = _candidate_pairs(centers, radius, prep, time_idx)
+    k, s = col // len(steps) + 1, col % len(steps)
+    keep = speed[b, s] >= TTC_STOPPED_SPEED
+    b, s, n, k = b[keep], s[keep], n[keep], k[keep]
+    boxes = coords[b, s, :4] + shift.reshape(num_b, -1, 2)[b, (k - 1) * len(steps) + s][:, None]
+    hit = _overlapping_boxes(boxes, b, s, n, s + TTC_OFFSETS[k], prep)
+    events.append((b[hit], s[hit], n[hit], k[hit]))
     b, s, n, k = (np.concatenate(x) for x in zip(*events, strict=True))
     score = np.ones(num_b)
     if len(b) == 0:
