@@ -17,6 +17,7 @@ from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.planners import LEARNED
 
 POSITIVES = ("prediction", "kmeans", "refined")
+SELECTIONS = ("argmax", "blend")  # planner.selection (predict/selection.py)
 PERCEPTION_SOURCES = ("sensors", "ground_truth")
 NUM_POSES = 8  # 4 s at 0.5 s (NAVSIM trajectory sampling)
 STATUS_DIM = 8  # driving command 4 + velocity 2 + acceleration 2 (navsim TransFuser status)
@@ -118,7 +119,7 @@ class PlannerConfig:
     focal_alpha: float = 0.25
     # the plan driven among the N candidates: "argmax" (the most confident, DiffusionDrive's
     # rule) or "blend" (their score^(1/T)-weighted mean, steadier from frame to frame for EC);
-    # predict/selection.py
+    # predict/selection.py; SELECTIONS
     selection: str = "argmax"
     selection_temperature: float = 2.0
 
@@ -183,8 +184,8 @@ class ModelConfig:
             raise ConfigError("planner.mode_loss must be 'bce', 'focal' or 'ce'")
         if pl.positive not in POSITIVES:
             raise ConfigError(f"planner.positive must be one of {POSITIVES}")
-        if pl.selection not in ("argmax", "blend") or pl.selection_temperature <= 0:
-            raise ConfigError("planner.selection must be 'argmax' or 'blend', "
+        if pl.selection not in SELECTIONS or pl.selection_temperature <= 0:
+            raise ConfigError(f"planner.selection must be one of {SELECTIONS}, "
                               "planner.selection_temperature > 0")  # fmt: skip
         if pl.later_step_base not in ("previous", "anchor"):
             raise ConfigError("planner.later_step_base must be 'previous' or 'anchor'")

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-SELECTIONS = ("argmax", "blend")
+from flowdrive_pipeline.model.config import SELECTIONS
 
 
 def blend_candidates(poses: np.ndarray, scores: np.ndarray, temperature: float) -> np.ndarray:
