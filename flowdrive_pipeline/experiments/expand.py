@@ -22,7 +22,10 @@ from flowdrive_pipeline.predict.variants import predictions_name, reads_sensors
 from flowdrive_pipeline.workspace import Workspace, seeded_run, two_stage_folder
 
 COMMAND = "flowdrive_pipeline.{}.command:{}"
-NOT_PARAMS = {"workspace", "workers"}  # where and how fast, not what: never make a step stale
+# where and how fast, not what: never make a step stale. A config file's location is not what
+# either: the train step records the experiment it resolves to (its `experiment` parameter), so
+# a moved clone or another worktree finds its runs current.
+NOT_PARAMS = {"workspace", "workers", "config"}
 
 
 def _step(stage: str, what: str, output: Path, action: Action, deps: list[str],

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -167,3 +169,21 @@ def test_run_epochs_trains_one_row_longer_than_the_plans_epochs(tmp_path: Path) 
     path.write_text('[plan]\nname = "x"\ntables = ["demo"]\nrun_epochs = { mlp = 30 }\n')
     with pytest.raises(ConfigError, match=r"plan\.toml: \[plan\] run_epochs names .*'mlp'"):
         plan_from_toml(path)
+
+
+def test_a_config_moved_to_another_clone_leaves_its_train_steps_params_unchanged(
+    tmp_path: Path,
+) -> None:
+    """The train step records the experiment the config resolves to, not where the file lies:
+    the same plan read from another clone (or worktree) finds its runs current."""
+    clone = tmp_path / "clone"
+    shutil.copytree(EXPERIMENTS_DIR, clone)
+    plan = plan_from_toml(EXPERIMENTS_DIR / "demo.toml")
+    moved_runs = tuple(replace(r, config=clone / r.config.name) for r in plan.runs)
+    ws = Workspace.at(tmp_path / "ws")
+    here = {s.id: s for s in expand(plan, ws)}
+    moved = {s.id: s for s in expand(replace(plan, runs=moved_runs), ws)}
+    assert here.keys() == moved.keys()
+    train = "train:tiny-s0"
+    assert here[train].action.kwargs["config"] != moved[train].action.kwargs["config"]
+    assert here[train].params == moved[train].params and "config" not in here[train].params
