@@ -24,6 +24,10 @@ ParallelOption = Annotated[
     int, typer.Option("--workers", help="Steps run side by side (one GPU each where present).")
 ]
 BackendOption = Annotated[str, typer.Option("--backend", help="process (local) or ray.")]
+WorldOption = Annotated[
+    list[str] | None,
+    typer.Option("--world", help="Replace a \\[world] synth flag: --world logs=8 (repeatable)."),
+]
 RayAddressOption = Annotated[
     str | None, typer.Option("--address", help="Ray cluster address for --backend ray.")
 ]
@@ -65,13 +69,14 @@ def run(
     backend: BackendOption = "process",
     address: RayAddressOption = None,
     epochs: Annotated[int | None, typer.Option(help="Override the plan's epochs.")] = None,
+    world: WorldOption = None,
 ) -> None:
     """Make every artifact of an experiment plan (stage DAG of stages/*.toml), then its report."""
     from dataclasses import replace
 
-    from flowdrive_pipeline.experiments.plan import plan_from_toml
+    from flowdrive_pipeline.experiments.plan import plan_from_toml, with_world_overrides
 
-    plan = plan_from_toml(plan_path)
+    plan = with_world_overrides(plan_from_toml(plan_path), world or [])
     plan = replace(plan, epochs=epochs) if epochs is not None else plan
     ws = Workspace.at(workspace)
     execute_plan(plan, ws, ws.root / "experiments" / plan.name / "state.json", workers,
@@ -93,13 +98,15 @@ def run(
 def status(
     plan_path: PlanArgument,
     workspace: WorkspaceOption = Workspace.at().root,
+    world: WorldOption = None,
 ) -> None:
     """List every artifact of a plan as current, stale (and why) or missing."""
     from flowdrive_pipeline.experiments.expand import expand
-    from flowdrive_pipeline.experiments.plan import plan_from_toml
+    from flowdrive_pipeline.experiments.plan import plan_from_toml, with_world_overrides
     from flowdrive_pipeline.experiments.state import format_status, statuses
 
-    steps = expand(plan_from_toml(plan_path), Workspace.at(workspace))
+    plan = with_world_overrides(plan_from_toml(plan_path), world or [])
+    steps = expand(plan, Workspace.at(workspace))
     typer.echo(format_status(steps, statuses(steps)))
 
 

@@ -239,6 +239,33 @@ def _command_table(path: Path, raw: dict[str, Any], table: str, command: str,
     return values
 
 
+def world_keys() -> set[str]:
+    """The `flowdrive synth` flags a plan's [world] may set."""
+    return {*stage_defaults("synth"), "no_cameras"}
+
+
+def with_world_overrides(plan: Plan, assignments: list[str]) -> Plan:
+    """The plan with `flowdrive run --world KEY=VALUE` replacing [world] keys (a value is read
+    as TOML: 8, 0.25, true, "CAM_F0"; a bare word is a string), e.g. a smaller demo world."""
+    if not assignments:
+        return plan
+    if plan.world is None:
+        raise ConfigError(f"plan {plan.name}: --world given, but the plan makes no world "
+                          "(it has no [world] table)")  # fmt: skip
+    world, allowed = dict(plan.world), world_keys()
+    for item in assignments:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in allowed:
+            raise ConfigError(f"--world {item!r}: expected KEY=VALUE, KEY one of "
+                              f"{sorted(allowed)}")  # fmt: skip
+        try:
+            world[key] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            world[key] = text.strip()
+    return replace(plan, world=world)
+
+
 def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.toml") -> Plan:
     try:
         raw = tomllib.loads(path.read_text())
@@ -258,7 +285,7 @@ def plan_from_toml(path: Path, tables_path: Path = EXPERIMENTS_DIR / "tables.tom
     # the split names come from the tables (two_stage_split) and the plan (test_split)
     followups = _command_table(path, raw, "followups", "synth-followups",
                                set(stage_defaults("synth-followups")) - {"split", "source_split"})
-    world = _command_table(path, raw, "world", "synth", {*stage_defaults("synth"), "no_cameras"})
+    world = _command_table(path, raw, "world", "synth", world_keys())
     sweep = None
     if "sweep" in raw:
         sw = dict(raw["sweep"])

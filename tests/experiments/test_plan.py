@@ -9,7 +9,11 @@ import pytest
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.experiments.dag import load_stages, paths_overlap, stage_order
 from flowdrive_pipeline.experiments.expand import expand
-from flowdrive_pipeline.experiments.plan import check_against_dag, plan_from_toml
+from flowdrive_pipeline.experiments.plan import (
+    check_against_dag,
+    plan_from_toml,
+    with_world_overrides,
+)
 from flowdrive_pipeline.experiments.state import sweep_points
 from flowdrive_pipeline.experiments.steps import Action, Step
 from flowdrive_pipeline.workspace import EXPERIMENTS_DIR, Workspace
@@ -75,11 +79,43 @@ def test_demo_plan_is_small(tmp_path: Path) -> None:
     trains = sorted(s.id for s in steps if s.stage == "train")
     assert trains == ["train:ego-mlp-s0", "train:tiny-diffusiondrive-s0",
                       "train:tiny-gt-perception-s0", "train:tiny-s0"]  # fmt: skip
-    # its world is made before the run (scripts/demo.sh): what reads it lists it as a source
-    raw = Workspace.at(tmp_path).raw
-    readers = sorted(s.id for s in steps if s.sources == (raw, raw / "curation"))
-    assert readers == ["cache:navhard", "cache:navtest", "cache:navtrain",
-                       "synth-followups:navhard"]  # fmt: skip
+    assert [s.id for s in steps][:2] == ["synth:world", "curate:world"]
+
+
+def test_paper_after_the_demo_reuses_the_demos_world_caches_fields_and_shared_runs(
+    tmp_path: Path,
+) -> None:
+    """demo.toml's world is paper-cpu.toml's: every step the two plans share, up to the
+    trainings of the demo's runs, has the same parameters and inputs, so `make paper` after
+    `make demo` finds them current (only the navhard follow-ups differ: the demo's are smaller)."""
+    ws = Workspace.at(tmp_path)
+    demo = {s.id: s for s in expand(plan_from_toml(EXPERIMENTS_DIR / "demo.toml"), ws)}
+    paper = {s.id: s for s in expand(plan_from_toml(EXPERIMENTS_DIR / "paper-cpu.toml"), ws)}
+    shared = [i for i in demo if i in paper and "navhard" not in i]
+    for run in ("tiny", "ego-mlp", "tiny-diffusiondrive", "tiny-gt-perception"):
+        assert f"train:{run}-s0" in shared and f"evaluate:{run}-s0/navtest" in shared
+    assert {"synth:world", "curate:world", "cache:navtrain", "anchors:k20"} <= set(shared)
+    for step_id in shared:
+        assert demo[step_id].params == paper[step_id].params, step_id
+        assert demo[step_id].deps == paper[step_id].deps, step_id
+    assert demo["synth:world"].action.kwargs["preview"] == 2  # figures, not a parameter
+
+
+def test_run_world_flags_replace_the_plans_world_keys(tmp_path: Path) -> None:
+    plan = plan_from_toml(EXPERIMENTS_DIR / "demo.toml")
+    small = with_world_overrides(plan, ["logs=8", "frames-per-log=40", "cameras=CAM_F0"])
+    assert small.world is not None and plan.world is not None
+    assert (small.world["logs"], small.world["frames_per_log"]) == (8, 40)
+    assert small.world["cameras"] == "CAM_F0" and small.world["seed"] == plan.world["seed"]
+    steps = {s.id: s for s in expand(small, Workspace.at(tmp_path))}
+    assert steps["synth:world"].params["logs"] == 8
+    with pytest.raises(ConfigError, match="KEY one of"):
+        with_world_overrides(plan, ["lgos=8"])
+    with pytest.raises(ConfigError, match="KEY=VALUE"):
+        with_world_overrides(plan, ["logs"])
+    no_world = plan_from_toml(EXPERIMENTS_DIR / "paper-cpu-small.toml")
+    with pytest.raises(ConfigError, match="makes no world"):
+        with_world_overrides(no_world, ["logs=8"])
 
 
 def test_every_step_action_names_a_function_that_exists(tmp_path: Path) -> None:
