@@ -18,14 +18,15 @@ flags=()
 [ -n "${DEMO_LOGS:-}" ] && flags+=(--world "logs=$DEMO_LOGS")
 [ -n "${DEMO_FRAMES:-}" ] && flags+=(--world "frames_per_log=$DEMO_FRAMES")
 [ -n "${DEMO_TEST_FRACTION:-}" ] && flags+=(--world "test_fraction=$DEMO_TEST_FRACTION")
-[ -n "${DEMO_EPOCHS:-}" ] && flags+=(--epochs "$DEMO_EPOCHS")
+epochs=()
+[ -n "${DEMO_EPOCHS:-}" ] && epochs=(--epochs "$DEMO_EPOCHS")
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # one thread per worker: 2 workers on 2 cores
 
 step() { printf '\n== %s\n' "$*"; }
 
 step "experiment plan $PLAN (status, then run)"
 $FD status -w "$WS" "$PLAN" "${flags[@]}" | tail -1
-$FD run -w "$WS" "$PLAN" --workers "$WORKERS" "${flags[@]}"
+$FD run -w "$WS" "$PLAN" --workers "$WORKERS" "${flags[@]}" "${epochs[@]}"
 step "previews"
 token=$(.venv/bin/python -c "import pyarrow.parquet as pq; print(pq.read_table('$WS/cache/navtest/scenes.parquet').column('token')[0])")
 $FD fields -w "$WS" --split navtest --preview "$token"

@@ -59,16 +59,38 @@ def _quaternion_matrix(q: Sequence[float]) -> np.ndarray:
     ])
 
 
-def _lidar2ego(raw: Mapping[str, Any]) -> np.ndarray:
+class Interner:
+    """Equal values of one log as one shared object. A log's camera calibrations, LiDAR mount,
+    traffic-light states and track tokens repeat frame after frame, and the stages that list a
+    split hold every scene's frames at once: sharing them, and copying arrays out of the
+    unpickled buffers, cuts the parsed frames' memory about 3x (benchmarks/scene_memory.py).
+    Shared arrays are read-only, so a caller that writes to one fails instead of changing
+    every frame."""
+
+    def __init__(self) -> None:
+        self._seen: dict[Any, Any] = {}
+
+    def array(self, value: Any, *shape: int) -> np.ndarray:
+        array = np.array(value, dtype=np.float64).reshape(shape)  # a copy owning its data
+        shared = self._seen.setdefault((array.shape, array.tobytes()), array)
+        shared.flags.writeable = False
+        return shared
+
+    def value(self, value: Any) -> Any:
+        """`value` (hashable), or the equal one seen before."""
+        return self._seen.setdefault(value, value)
+
+
+def _lidar2ego(raw: Mapping[str, Any], interner: Interner) -> np.ndarray:
     """(4, 4) LiDAR-to-ego transform: `lidar2ego`, else from its translation and rotation."""
     if raw.get("lidar2ego") is not None:
-        return np.asarray(raw["lidar2ego"], dtype=np.float64).reshape(4, 4)
+        return interner.array(raw["lidar2ego"], 4, 4)
     transform = np.eye(4)
     if raw.get("lidar2ego_rotation") is not None:
         transform[:3, :3] = _quaternion_matrix(raw["lidar2ego_rotation"])
     if raw.get("lidar2ego_translation") is not None:
         transform[:3, 3] = np.asarray(raw["lidar2ego_translation"], dtype=np.float64)
-    return transform
+    return interner.array(transform, 4, 4)
 
 
 def _ego_status(raw: Mapping[str, Any]) -> EgoStatus:
@@ -84,54 +106,56 @@ def _ego_status(raw: Mapping[str, Any]) -> EgoStatus:
     )
 
 
-def _annotations(anns: Mapping[str, Any]) -> Annotations:
+def _annotations(anns: Mapping[str, Any], interner: Interner) -> Annotations:
     # navsim dataclasses.py: Scene._build_annotations
-    boxes = np.asarray(anns["gt_boxes"], dtype=np.float64).reshape(-1, 7)  # (N, 7)
+    def names(values: Any) -> tuple[str, ...]:
+        return tuple(interner.value(str(v)) for v in values)
+
     return Annotations(
-        boxes=boxes,
-        names=tuple(str(n) for n in anns["gt_names"]),
-        velocity_3d=np.asarray(anns["gt_velocity_3d"], dtype=np.float64).reshape(-1, 3),  # (N, 3)
-        track_tokens=tuple(str(t) for t in anns["track_tokens"]),
-        instance_tokens=tuple(str(t) for t in anns.get("instance_tokens", ())),
+        boxes=np.array(anns["gt_boxes"], dtype=np.float64).reshape(-1, 7),  # (N, 7)
+        names=names(anns["gt_names"]),
+        velocity_3d=np.array(anns["gt_velocity_3d"], dtype=np.float64).reshape(-1, 3),  # (N, 3)
+        track_tokens=names(anns["track_tokens"]),
+        instance_tokens=names(anns.get("instance_tokens", ())),
     )
 
 
-def _array(value: Any, *shape: int) -> np.ndarray:
-    return np.asarray(value, dtype=np.float64).reshape(shape)
-
-
-def parse_cameras(cams: Mapping[str, Any]) -> dict[str, Camera]:
+def parse_cameras(cams: Mapping[str, Any], interner: Interner | None = None) -> dict[str, Camera]:
     """The cameras of an OpenScene frame dict that have an image (navsim writes `{}` for a
     camera without one, e.g. in synthetic scene pickles)."""
+    interner = interner or Interner()
     return {
         name: Camera(
             data_path=str(cam["data_path"]),
-            sensor2lidar_rotation=_array(cam["sensor2lidar_rotation"], 3, 3),
-            sensor2lidar_translation=_array(cam["sensor2lidar_translation"], 3),
-            intrinsic=_array(cam["cam_intrinsic"], 3, 3),
-            distortion=_array(cam.get("distortion", np.zeros(5)), -1),
+            sensor2lidar_rotation=interner.array(cam["sensor2lidar_rotation"], 3, 3),
+            sensor2lidar_translation=interner.array(cam["sensor2lidar_translation"], 3),
+            intrinsic=interner.array(cam["cam_intrinsic"], 3, 3),
+            distortion=interner.array(cam.get("distortion", np.zeros(5)), -1),
         )
         for name, cam in cams.items()
         if cam
     }
 
 
-def parse_frame(raw: Mapping[str, Any], path: Path) -> Frame:
-    """One OpenScene frame dict -> `Frame` (KeyError / ValueError propagate to `read_log`)."""
+def parse_frame(raw: Mapping[str, Any], path: Path, interner: Interner | None = None) -> Frame:
+    """One OpenScene frame dict -> `Frame` (KeyError / ValueError propagate to `read_log`);
+    `interner` shares equal values with the log's other frames."""
+    interner = interner or Interner()
     lidar_path = raw.get("lidar_path")
+    lights = (interner.value((int(lc), bool(red))) for lc, red in raw["traffic_lights"])
     return Frame(
         token=str(raw["token"]),
         timestamp=int(raw["timestamp"]),
-        log_name=str(raw["log_name"]),
-        scene_token=str(raw["scene_token"]),
+        log_name=interner.value(str(raw["log_name"])),
+        scene_token=interner.value(str(raw["scene_token"])),
         map_name=normalise_map_name(str(raw["map_location"]), path),
-        roadblock_ids=tuple(int(r) for r in raw["roadblock_ids"]),
-        traffic_lights=tuple((int(lc), bool(red)) for lc, red in raw["traffic_lights"]),
+        roadblock_ids=interner.value(tuple(int(r) for r in raw["roadblock_ids"])),
+        traffic_lights=interner.value(tuple(lights)),
         ego=_ego_status(raw),
-        annotations=_annotations(raw["anns"]),
+        annotations=_annotations(raw["anns"], interner),
         lidar_path=None if lidar_path is None else str(lidar_path),
-        cameras=parse_cameras(raw.get("cams") or {}),
-        lidar2ego=_lidar2ego(raw),
+        cameras=parse_cameras(raw.get("cams") or {}, interner),
+        lidar2ego=_lidar2ego(raw, interner),
     )
 
 
@@ -141,10 +165,10 @@ def _read_log_cached(path: str, mtime_ns: int, size: int) -> tuple[Frame, ...]:
     raw_frames = load_pickle(path)
     if not isinstance(raw_frames, list):
         raise DataError(path, f"log pickle holds {type(raw_frames).__name__}, expected a list")
-    frames = []
+    frames, interner = [], Interner()
     for index, raw in enumerate(raw_frames):
         try:
-            frames.append(parse_frame(raw, Path(path)))
+            frames.append(parse_frame(raw, Path(path), interner))
         except KeyError as exc:
             raise DataError(path, f"frame {index}: missing key {exc.args[0]!r}") from None
         except (TypeError, ValueError, IndexError, AttributeError) as exc:

@@ -4,12 +4,21 @@ import os
 import pickle
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.navsim.logs import cut_scenes, log_paths, log_scenes, read_log, write_log
+from flowdrive_pipeline.navsim.logs import (
+    Interner,
+    cut_scenes,
+    log_paths,
+    log_scenes,
+    parse_frame,
+    read_log,
+    write_log,
+)
 from flowdrive_pipeline.workspace import Workspace
 from tests.navsim.pickle_globals import pickle_globals
 
@@ -126,3 +135,28 @@ def test_log_paths(workspace: Workspace) -> None:
     assert [p.stem for p in log_paths(logs_dir)] == ["a", "b"]
     with pytest.raises(DataError, match="logs not found: c.pkl"):
         log_paths(logs_dir, ["a", "c"])
+
+
+class _NoSharing(Interner):
+    """Every value its own object, as the frames were parsed without an interner."""
+
+    def array(self, value: Any, *shape: int) -> np.ndarray:
+        return np.array(value, dtype=np.float64).reshape(shape)
+
+    def value(self, value: Any) -> Any:
+        return value
+
+
+def test_a_logs_frames_share_their_equal_calibrations_read_only(workspace: Workspace) -> None:
+    raw = make_log_frames()
+    frames = read_log(_write(workspace, raw))
+    first, last = frames[0].cameras["CAM_F0"], frames[-1].cameras["CAM_F0"]
+    assert first.intrinsic is last.intrinsic and frames[0].lidar2ego is frames[-1].lidar2ego
+    assert frames[2].traffic_lights == ((100, True),)  # the light alternates frame by frame
+    assert frames[2].traffic_lights is frames[4].traffic_lights
+    with pytest.raises(ValueError, match="read-only"):
+        first.intrinsic[0, 0] = 1.0
+    # the same values as frames parsed one by one, each with its own objects
+    unshared = [parse_frame(r, Path("log.pkl"), _NoSharing()) for r in raw]
+    for shared, alone in zip(frames, unshared, strict=True):
+        assert repr(shared) == repr(alone)
