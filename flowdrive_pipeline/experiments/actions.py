@@ -26,13 +26,15 @@ def train_run(
     fields: str | None, train_overrides: dict | None = None,
 ) -> None:  # fmt: skip
     """`flowdrive train` with a seed (the experiment's [train] seed overridden) and, for a
-    learning-curve point, other [train] values (`max_train_samples`)."""
+    learning-curve point, other [train] values (`max_train_samples`); an interrupted training
+    of the same request resumes."""
     from flowdrive_pipeline.train.config import load_experiment
     from flowdrive_pipeline.train.stage import run_train
 
     overrides = {"seed": seed, "epochs": epochs, "fields": fields, **(train_overrides or {})}
     experiment = load_experiment(Path(config), overrides)
-    result = run_train(experiment, Workspace.at(workspace), run, False)
+    # a training the run was killed in continues from its last checkpoint
+    result = run_train(experiment, Workspace.at(workspace), run, False, continue_interrupted=True)
     state = "up to date" if result.skipped else "trained"
     print(f"train {run}: {state} ({result.summary.get('step', 0)} steps)")
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import Manifest, manifest_fingerprint, read_manifest, stable_hash
@@ -87,18 +88,25 @@ def fit_flow_config(config: ExperimentConfig, train: Any) -> None:
     )
 
 
-def run_train(config: ExperimentConfig, ws: Workspace, run: str, resume: bool) -> TrainResult:
+REQUEST = "request.json"  # beside the checkpoints: the request they were trained for
+
+
+def run_train(config: ExperimentConfig, ws: Workspace, run: str, resume: bool,
+              continue_interrupted: bool = False) -> TrainResult:  # fmt: skip
     """Train `config` as run `run` (skipped when up to date); rank 0 writes the manifest.
+    `continue_interrupted` (a plan's train step) resumes from the last checkpoint when it was
+    written for the same request, so a killed `flowdrive run` loses at most one epoch.
 
     Rank 0 holds the run folder's lock throughout, so a second `flowdrive train --run R` (or a
     plan step) started meanwhile fails at once (StoreLocked) instead of interleaving
     checkpoints; the other ranks of the same job write nothing there."""
     rank0 = int(os.environ.get("RANK", "0")) == 0
     with store_lock(ws.run_dir(run), f"train {run}") if rank0 else contextlib.nullcontext():
-        return _train(config, ws, run, resume)
+        return _train(config, ws, run, resume, continue_interrupted)
 
 
-def _train(config: ExperimentConfig, ws: Workspace, run: str, resume: bool) -> TrainResult:
+def _train(config: ExperimentConfig, ws: Workspace, run: str, resume: bool,
+           continue_interrupted: bool) -> TrainResult:  # fmt: skip
     from flowdrive_pipeline.train.loop import run_training
 
     run_dir = ws.run_dir(run)
@@ -111,6 +119,12 @@ def _train(config: ExperimentConfig, ws: Workspace, run: str, resume: bool) -> T
     existing = read_manifest(run_dir) if (run_dir / "manifest.json").exists() else None
     if not resume and existing is not None and existing.extra.get("request") == request:
         return TrainResult(run_dir, True, {"step": existing.counts.get("steps", 0)})
+    recorded = last.parent / REQUEST
+    if continue_interrupted and last.exists() and recorded.exists():
+        resume = resume or recorded.read_text() == request
+    if int(os.environ.get("RANK", "0")) == 0 and not resume:  # a checkpoint of another request
+        last.unlink(missing_ok=True)                           # is never continued
+        atomic.write_text(recorded, request)
     train_set, val_set = training_datasets(ws, config)
     if needs_fields(config.model):
         fit_flow_config(config, train_set)
