@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from flowdrive_pipeline.errors import ConfigError, FlowdriveError
@@ -52,6 +53,13 @@ def gpu_count() -> int:
     return torch.cuda.device_count()
 
 
+def shared_store(step: Step) -> Path | None:
+    """The folder a step locks for its whole run when sibling steps write there too: every
+    evaluation of a run goes to its eval/ folder (one manifest), so a second one started beside
+    the first would fail (StoreLocked). None for a step with a store of its own."""
+    return step.output.parent if step.stage == "evaluate" else None
+
+
 class Scheduler:
     """Keeps track of which steps are finished and which may start."""
 
@@ -62,7 +70,10 @@ class Scheduler:
         self.on_update = on_update or (lambda outcomes: None)
 
     def ready(self) -> list[Step]:
+        """Steps whose inputs are finished, at most one per shared store (`shared_store`) and
+        none whose store a running step holds: all of them may start side by side."""
         out = []
+        held = {shared_store(self.steps[sid]) for sid in self.running}
         for sid, step in self.steps.items():
             if sid in self.outcomes or sid in self.running:
                 continue
@@ -71,7 +82,10 @@ class Scheduler:
             if failed:
                 self.finish(sid, StepOutcome("blocked", reason=f"{failed[0]} failed"))
             elif all(d in self.outcomes for d in step.deps):
-                out.append(step)
+                store = shared_store(step)
+                if store is None or store not in held:
+                    out.append(step)
+                    held.add(store)
         return out
 
     def inputs(self, step: Step) -> dict[str, str | None]:

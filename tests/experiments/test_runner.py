@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from flowdrive_pipeline.errors import DataError, StageFailed
-from flowdrive_pipeline.experiments.runner import execute
+from flowdrive_pipeline.experiments.runner import Scheduler, StepOutcome, execute
 from flowdrive_pipeline.experiments.state import statuses
 from flowdrive_pipeline.experiments.steps import Action, Step
 
@@ -191,3 +191,21 @@ def test_a_new_world_made_outside_the_plan_marks_its_readers_stale(tmp_path: Pat
     (tmp_path / "calls.log").unlink()
     execute(plan())
     assert len(calls(tmp_path)) == len(plan())
+
+
+def test_evaluations_into_one_folder_never_run_side_by_side(tmp_path: Path) -> None:
+    """evaluate locks its run's eval/ folder: the scheduler starts one evaluation per folder at
+    a time (a second beside it would fail with StoreLocked), other steps beside it."""
+    def evaluation(name: str, folder: str) -> Step:
+        out = tmp_path / folder / f"{name}.parquet"
+        return Step(f"evaluate:{folder}/{name}", "evaluate", out, {}, Action(TARGET, {}))
+
+    steps = [evaluation("navtest", "a"), evaluation("navhard", "a"), evaluation("navtest", "b"),
+             Step("fields:x", "fields", tmp_path / "x", {}, Action(TARGET, {}))]  # fmt: skip
+    scheduler = Scheduler(steps, None)
+    first = [s.id for s in scheduler.ready()]
+    assert first == ["evaluate:a/navtest", "evaluate:b/navtest", "fields:x"]
+    scheduler.running.update(first)
+    assert scheduler.ready() == []  # a/navhard waits for a/navtest
+    scheduler.finish("evaluate:a/navtest", StepOutcome("done"))
+    assert [s.id for s in scheduler.ready()] == ["evaluate:a/navhard"]
