@@ -14,7 +14,8 @@ import pytest
 from flowdrive_pipeline.cli import COMMANDS
 
 REPO = Path(__file__).resolve().parent.parent
-HEAVY = ("torch", "scipy", "matplotlib", "zarr", "cv2", "sklearn", "ray", "pyarrow")
+HEAVY = ("torch", "scipy", "matplotlib", "zarr", "cv2", "sklearn", "ray", "pyarrow", "numpy",
+         "shapely", "tqdm")
 
 # Runs the CLI as the `flowdrive` script does, then prints the heavy packages it imported.
 PROBE = """
@@ -60,4 +61,4 @@ def test_status_of_a_plan_imports_neither_torch_nor_scipy(tmp_path: Path) -> Non
 
 def test_the_probe_reports_a_heavy_import() -> None:
     # what a command module with `from scipy import signal` at its top would do
-    assert heavy_imports("--help", preamble="import scipy.signal") == ["scipy"]
+    assert heavy_imports("--help", preamble="import scipy.signal") == ["numpy", "scipy"]

@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from flowdrive_pipeline.cli_common import WorkspaceOption
 from flowdrive_pipeline.errors import StageFailed
-from flowdrive_pipeline.experiments.plan import Plan, SweepSpec
 from flowdrive_pipeline.workspace import Workspace
+
+if TYPE_CHECKING:  # experiments.plan imports numpy and shapely (via fields): not for `--help`
+    from flowdrive_pipeline.experiments.plan import Plan
 
 # `\[` keeps rich's markup (typer renders help through it) from taking `[plan]` for a style tag.
 PlanArgument = Annotated[Path, typer.Argument(help="An experiment plan with a \\[plan] table.")]
@@ -136,6 +138,7 @@ def sweep(
     data/sweeps/<prefix>/sweep.json; the table goes to data/reports/<prefix>/.
     """
     from flowdrive_pipeline.experiments.grid import parse_grid, parse_seeds
+    from flowdrive_pipeline.experiments.plan import Plan, SweepSpec
 
     seeds, rest = parse_seeds(list(ctx.args))
     grid = parse_grid(rest)

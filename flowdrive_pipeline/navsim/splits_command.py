@@ -10,14 +10,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from flowdrive_pipeline.cli_common import WorkspaceOption
 from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.navsim.splits import SplitSpec, load_split, split_sources
 from flowdrive_pipeline.workspace import Workspace
+
+if TYPE_CHECKING:  # navsim.splits imports numpy and shapely: not for `--help`
+    from flowdrive_pipeline.navsim.splits import SplitSpec
 
 splits_app = typer.Typer(help="The splits --split can name, and what each needs on disk.",
                          no_args_is_help=True)  # fmt: skip
@@ -59,6 +61,8 @@ def _count(values: tuple[str, ...] | None) -> str:
 def summary_row(workspace: Workspace, name: str, path: Path) -> str:
     """One markdown row of `splits list`."""
     try:
+        from flowdrive_pipeline.navsim.splits import load_split
+
         spec = load_split(str(path), workspace)
     except DataError as exc:
         return f"| {name} | error: {exc.problem} | | | | | | {path} |"
@@ -71,6 +75,8 @@ def summary_row(workspace: Workspace, name: str, path: Path) -> str:
 def list_splits(workspace: WorkspaceOption = Path("data")) -> None:
     """Every split --split can name: its data split, logs, tokens, synthetic tokens, groups,
     how many of its files are missing under the data root, and the file defining it."""
+    from flowdrive_pipeline.navsim.splits import split_sources
+
     ws = Workspace.at(workspace)
     typer.echo(f"data root {ws.raw}, maps root {ws.raw_maps}")
     typer.echo("| split | data split | logs | tokens | synthetic | groups | missing | file |")
@@ -85,6 +91,8 @@ def show_split(
     workspace: WorkspaceOption = Path("data"),
 ) -> None:
     """One split: where it is defined, its scene filter, and the files missing for it."""
+    from flowdrive_pipeline.navsim.splits import load_split
+
     ws = Workspace.at(workspace)
     spec = load_split(name, ws)
     frames = (f"{spec.num_history_frames} history + {spec.num_future_frames} future, interval "
