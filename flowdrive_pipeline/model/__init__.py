@@ -24,10 +24,15 @@ def build_model(cfg: ModelConfig, anchors: torch.Tensor | None = None) -> nn.Mod
 
     cfg.validate()
     if not needs_anchors(cfg):
-        return build_planner(cfg.kind, cfg)  # type: ignore[return-value]
-    if anchors is None:
+        model = build_planner(cfg.kind, cfg)
+    elif anchors is None:
         raise ValueError(f"{cfg.kind} needs anchors (K, 8, 2)")
-    return build_planner(cfg.kind, cfg, torch.as_tensor(anchors))  # type: ignore[return-value]
+    else:
+        model = build_planner(cfg.kind, cfg, torch.as_tensor(anchors))
+    # conv weights in channels-last (NHWC) layout, as `prepare_inputs` gives the sensors: oneDNN's
+    # NHWC convolutions are the faster ones on CPU (docs/benchmarks.md); the same numbers up to
+    # float rounding, and checkpoints load into either layout
+    return model.to(memory_format=torch.channels_last)  # type: ignore[union-attr,return-value]
 
 
 def needs_anchors(cfg: ModelConfig) -> bool:

@@ -15,11 +15,11 @@ longitudinal term does not swamp U_risk.
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from flowdrive_pipeline.model.config import FlowConfig
 from flowdrive_pipeline.model.perception import sine_position_2d
+from flowdrive_pipeline.model.resize import resize_bilinear
 
 
 class FlowFieldHead(nn.Module):
@@ -50,7 +50,7 @@ class FlowFieldHead(nn.Module):
         qh, qw = self.cfg.query_hw
         fields = self.field_mlp(flow_tokens).transpose(1, 2).reshape(B, 2, qh, qw)
         if tuple(self.cfg.field_hw) != (0, 0):
-            fields = F.interpolate(fields, size=tuple(self.cfg.field_hw), mode="bilinear")
+            fields = resize_bilinear(fields, tuple(self.cfg.field_hw))  # bilinear
         return flow_tokens, fields  # (B, N, D), (B, 2, Hf, Wf) standardised units
 
     def standardise(self, u_risk: Tensor, u_lane: Tensor) -> Tensor:

@@ -15,6 +15,7 @@ from torch import Tensor, nn
 from flowdrive_pipeline.errors import ConfigError
 from flowdrive_pipeline.model.backbone import build_backbone
 from flowdrive_pipeline.model.config import PerceptionConfig
+from flowdrive_pipeline.model.resize import resize_bilinear
 
 
 class GPTBlock(nn.Module):
@@ -55,8 +56,8 @@ class StageFusion(nn.Module):
         n_img = img_tok.shape[2]
         img_out = tokens[:, :n_img].transpose(1, 2).reshape(B, C, *self.image_hw)
         lid_out = tokens[:, n_img:].transpose(1, 2).reshape(B, C, *self.lidar_hw)
-        image = image + F.interpolate(img_out, size=image.shape[2:], mode="bilinear")
-        lidar = lidar + F.interpolate(lid_out, size=lidar.shape[2:], mode="bilinear")
+        image = image + resize_bilinear(img_out, image.shape[2:])  # F.interpolate bilinear
+        lidar = lidar + resize_bilinear(lid_out, lidar.shape[2:])
         return image, lidar
 
 
@@ -95,7 +96,7 @@ class TransFuserBackbone(nn.Module):
             image, bev = fusion(img_stage(image), lid_stage(bev))
         c5 = bev  # (B, C5, Hl/32, Wl/32)
         x = self.c5_conv(c5).relu()
-        x = F.interpolate(x, scale_factor=4, mode="bilinear")  # (B, Cb, Hl/8, Wl/8)
+        x = resize_bilinear(x, (4 * x.shape[2], 4 * x.shape[3]))  # (B, Cb, Hl/8, Wl/8)
         x = self.up_conv1(x).relu()
-        x = F.interpolate(x, size=self.bev_hw, mode="bilinear")  # (B, Cb, Hl/4, Wl/4)
+        x = resize_bilinear(x, self.bev_hw)  # (B, Cb, Hl/4, Wl/4)
         return c5, self.up_conv2(x).relu()

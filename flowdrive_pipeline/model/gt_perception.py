@@ -22,6 +22,7 @@ from torch import Tensor, nn
 
 from flowdrive_pipeline.model.config import STATUS_DIM, PerceptionConfig
 from flowdrive_pipeline.model.perception import BEV_RANGE_M, SEMANTIC_HW, sine_position_2d
+from flowdrive_pipeline.model.resize import resize_bilinear
 
 RASTER_PX = 128  # 0.5 m over [-32, 32] m (a car covers ~ 9 x 4 cells)
 AGENT_FEATURES = 9  # x, y, cos, sin, length, width, vx, vy, is_pedestrian
@@ -110,8 +111,7 @@ class GroundTruthPerception(nn.Module):
     def forward(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         raster = ground_truth_raster(batch, self.cfg.num_bev_classes)  # (B, 11, 128, 128)
         x = self.raster_encoder(raster)  # (B, Cb, 16, 16)
-        if x.shape[-2:] != self.bev_hw:
-            x = F.interpolate(x, size=self.bev_hw, mode="bilinear")
+        x = resize_bilinear(x, self.bev_hw)  # F.interpolate bilinear, as matmuls
         bev_map = self.bev_out(x).relu()  # (B, Cb, H, W)
         tokens = F.adaptive_avg_pool2d(self.token_proj(bev_map), self.token_hw)
         tokens = tokens.flatten(2).transpose(1, 2) + self.token_pos  # (B, T, D)

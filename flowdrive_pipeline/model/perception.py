@@ -16,6 +16,7 @@ from torch import Tensor, nn
 
 from flowdrive_pipeline.model.config import STATUS_DIM, PerceptionConfig
 from flowdrive_pipeline.model.fusion import TransFuserBackbone
+from flowdrive_pipeline.model.resize import resize_bilinear
 
 BEV_RANGE_M = 32.0  # LiDAR BEV half extent (navsim lidar_min/max_x/y)
 SEMANTIC_HW = (128, 256)  # navsim bev_semantic_map (H, W)
@@ -37,7 +38,8 @@ def prepare_inputs(camera: Tensor, lidar: Tensor, cfg: PerceptionConfig) -> tupl
     """uint8 camera (B, 3, 256, 1024) and LiDAR (B, C, 256, 256) -> model resolution floats.
 
     The input resolution is a parameter: the camera is bilinearly resized to `camera_hw`, the
-    LiDAR histogram average-pooled to `lidar_hw` (keeps point density meaningful).
+    LiDAR histogram average-pooled to `lidar_hw` (keeps point density meaningful). Both come out
+    channels-last (NHWC strides), the layout the backbone's weights are kept in (`build_model`).
     """
     cam = camera.float() / 255.0
     if cam.shape[-2:] != cfg.camera_hw:
@@ -48,7 +50,8 @@ def prepare_inputs(camera: Tensor, lidar: Tensor, cfg: PerceptionConfig) -> tupl
     lid = lidar.float()
     if lid.shape[-2:] != cfg.lidar_hw:
         lid = F.adaptive_avg_pool2d(lid, cfg.lidar_hw)  # (B, 1, Hl, Wl)
-    return cam, lid
+    nhwc = torch.channels_last
+    return cam.contiguous(memory_format=nhwc), lid.contiguous(memory_format=nhwc)
 
 
 POSITION_SCALE = 64.0  # normalised coordinate x this = radians at the highest frequency
@@ -150,5 +153,5 @@ class Perception(nn.Module):
         """Front half (x >= 0) of F_BEV upsampled to the navsim semantic map (B, 7, 128, 256)."""
         front = bev_map[:, :, bev_map.shape[2] // 2 :]  # (B, Cb, H/2, W) rows x in [0, 32)
         logits = self.semantic_head(front)
-        logits = F.interpolate(logits, size=SEMANTIC_HW, mode="bilinear")
+        logits = resize_bilinear(logits, SEMANTIC_HW)  # F.interpolate bilinear, as matmuls
         return logits  # row i = x in [i, i+1) * 0.25 m, as cache/targets.py paints the target

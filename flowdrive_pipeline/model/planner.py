@@ -98,14 +98,20 @@ class BEVPointAttention(nn.Module):
         self.out = nn.Linear(d_model, d_model)
 
     def forward(self, query: Tensor, xy: Tensor, bev: Tensor) -> Tensor:
-        """query (B, K, D), xy (B, K, 8, 2) m, bev (B, D, H, W) -> (B, K, D)."""
+        """query (B, K, D), xy (B, K, 8, 2) m, bev (B, D, H, W) -> (B, K, D).
+
+        The 1x1 value projection is applied to the K x 8 samples, not to the H x W map it is
+        sampled from: bilinear sampling with border padding mixes each channel with weights
+        summing to 1, so it commutes with a per-pixel affine map (the same values, for
+        K x 8 = 160 points instead of the 1,024 cells of a 32 x 32 F_BEV)."""
         # grid_sample: grid[..., 0] indexes columns (y), grid[..., 1] rows (x), in [-1, 1]
         grid = (xy.flip(-1) / BEV_RANGE_M).clamp(-1.0, 1.0)  # (B, K, 8, 2)
-        values = self.value_proj(bev)
         samples = F.grid_sample(
-            values, grid, mode="bilinear", padding_mode="border", align_corners=False
-        )
+            bev, grid, mode="bilinear", padding_mode="border", align_corners=False
+        )  # (B, D, K, 8)
+        weight = self.value_proj.weight.flatten(1)  # (D, D): the 1x1 conv as a linear map
         samples = samples.permute(0, 2, 3, 1)  # (B, K, 8, D)
+        samples = F.linear(samples, weight, self.value_proj.bias)  # (B, K, 8, D)
         w = self.point_weights(query).softmax(dim=-1)  # (B, K, 8)
         return self.out(torch.einsum("bkpd,bkp->bkd", samples, w))
 

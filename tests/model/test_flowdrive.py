@@ -145,3 +145,23 @@ def test_kmeans_positive_ignores_the_refinement() -> None:
     out = {"layers": [], "refined_anchors": refined}
     assert _model(positive="kmeans").positive(out, gt).tolist() == [2]
     assert _model(positive="refined").positive(out, gt).tolist() == [5]
+
+
+def test_conv_weights_and_sensor_inputs_are_channels_last(batch: dict) -> None:
+    from flowdrive_pipeline.model.perception import prepare_inputs
+
+    model = _model()
+    convs = [m for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert convs and all(
+        c.weight.is_contiguous(memory_format=torch.channels_last) for c in convs
+    )
+    cfg = model.cfg.perception
+    camera, lidar = prepare_inputs(batch["camera"], batch["lidar_bev"], cfg)
+    assert camera.is_contiguous(memory_format=torch.channels_last)
+    assert lidar.is_contiguous(memory_format=torch.channels_last)
+    # a checkpoint of a contiguous model loads into it, and the outputs are the same
+    plain = _model().to(memory_format=torch.contiguous_format)
+    model.load_state_dict(plain.state_dict())
+    model.eval(), plain.eval()
+    ours, theirs = model.predict(batch), plain.predict(batch)
+    torch.testing.assert_close(ours["poses"], theirs["poses"], rtol=1e-4, atol=1e-4)

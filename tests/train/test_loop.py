@@ -8,11 +8,12 @@ from pathlib import Path
 import pytest
 import torch
 
+from flowdrive_pipeline.model import build_model
 from flowdrive_pipeline.train.checkpoint import load_checkpoint
 from flowdrive_pipeline.train.config import ExperimentConfig, TrainConfig
 from flowdrive_pipeline.train.data import EpochSampler
-from flowdrive_pipeline.train.loop import lr_factor, run_training
-from tests.model.fakes import FakeCache, fake_anchors, micro_config
+from flowdrive_pipeline.train.loop import lr_factor, make_optimizer, optimizer_step, run_training
+from tests.model.fakes import FakeCache, fake_anchors, fake_batch, micro_config
 
 
 def micro_experiment(**train) -> ExperimentConfig:
@@ -49,6 +50,28 @@ def test_epoch_sampler_shards_and_restarts_mid_epoch() -> None:
 @pytest.fixture(scope="module")
 def data() -> tuple[FakeCache, FakeCache]:
     return FakeCache(8), FakeCache(2)
+
+
+def test_optimizer_gives_the_weights_of_the_per_tensor_adamw() -> None:
+    """make_optimizer's batched (foreach) AdamW against torch's per-tensor loop: same bits."""
+    cfg = micro_experiment().train
+    batch = fake_batch(2)
+    weights = []
+    for foreach in (True, False):
+        torch.manual_seed(0)
+        model = build_model(micro_config(), fake_anchors())
+        optimizer, scheduler = make_optimizer(model, cfg, total_steps=4)
+        assert optimizer.defaults["foreach"] is True
+        if not foreach:  # the same optimizer with torch's CPU default
+            for group in optimizer.param_groups:
+                group["foreach"] = False
+        torch.manual_seed(1)
+        for _ in range(2):
+            loss = model.compute_loss(model(batch), batch)["total"]
+            optimizer_step(model, loss, optimizer, scheduler, cfg.grad_clip)
+        weights.append(model.state_dict())
+    for key, value in weights[0].items():
+        assert torch.equal(value, weights[1][key]), key
 
 
 def test_resume_continues_exactly(tmp_path: Path, data) -> None:
