@@ -84,20 +84,24 @@ def detection_counts(boxes: Tensor, logits: Tensor, gt_states: Tensor, gt_labels
     return out
 
 
+def semantic_classes(logits: Tensor) -> Tensor:
+    """argmax over the classes of (B, C, H, W) logits -> (B, H, W). `max(dim=1).indices`, not
+    `argmax(dim=1)`: the same indices (both the first maximum), but torch's CPU argmax over a
+    non-last dimension is ~6x slower (74 against 13 ms for a batch of 16 semantic maps)."""
+    return logits.max(dim=1).indices
+
+
 def semantic_counts(logits: Tensor, target: Tensor) -> tuple[np.ndarray, np.ndarray]:
     """(B, C) intersection and union cell counts per class of argmax(logits) (B, C, H, W)
-    against the target classes (B, H, W)."""
+    against the target classes (B, H, W), from one per-scene confusion matrix."""
     B, C = logits.shape[:2]
-    pred = logits.detach().argmax(dim=1).flatten(1)  # (B, H*W)
+    pred = semantic_classes(logits.detach()).flatten(1)  # (B, H*W)
     truth = target.detach().long().flatten(1).to(pred.device)  # (B, H*W)
-    offset = torch.arange(B, device=pred.device)[:, None] * C  # one bincount for the batch
-
-    def per_class(values: Tensor) -> Tensor:
-        return torch.bincount((values + offset).flatten(), minlength=B * C).view(B, C)
-
-    same = pred == truth
-    inter = torch.bincount((pred + offset)[same], minlength=B * C).view(B, C)
-    union = per_class(pred) + per_class(truth) - inter
+    scene = torch.arange(B, device=pred.device)[:, None] * (C * C)  # one bincount for the batch
+    cells = torch.bincount((scene + pred * C + truth).flatten(), minlength=B * C * C)
+    confusion = cells.view(B, C, C)  # [b, predicted, true]
+    inter = confusion.diagonal(dim1=1, dim2=2)  # (B, C)
+    union = confusion.sum(dim=2) + confusion.sum(dim=1) - inter
     return inter.cpu().numpy().astype(np.int64), union.cpu().numpy().astype(np.int64)
 
 

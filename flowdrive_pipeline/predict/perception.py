@@ -28,7 +28,11 @@ from torch.utils.data import Dataset
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.model.perception_metrics import PerceptionTally, scene_counts
+from flowdrive_pipeline.model.perception_metrics import (
+    PerceptionTally,
+    scene_counts,
+    semantic_classes,
+)
 from flowdrive_pipeline.storage.rows import RowReader
 from flowdrive_pipeline.workspace import RunFolder, Workspace
 
@@ -66,7 +70,7 @@ class PerceptionRecorder:
             self._keep_sample(batch, out)
 
     def _keep_sample(self, batch: dict[str, Any], out: dict[str, Any]) -> None:
-        semantic = out["bev_semantic_logits"].argmax(dim=1)  # (B, 128, 256)
+        semantic = semantic_classes(out["bev_semantic_logits"])  # (B, 128, 256)
         for i in range(min(len(batch["token"]), self.sample_size - len(self.sample))):
             self.sample.append({
                 "token": batch["token"][i],

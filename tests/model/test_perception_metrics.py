@@ -16,6 +16,7 @@ from flowdrive_pipeline.model.perception_metrics import (
     matched_pairs,
     metrics_from_totals,
     scene_counts,
+    semantic_classes,
     semantic_counts,
 )
 
@@ -139,3 +140,21 @@ def test_scene_counts_take_what_the_model_outputs() -> None:
     assert columns["bev_inter_background"].tolist() == [16]
     ground_truth_perception = scene_counts({}, batch)  # no perception outputs at all
     assert ground_truth_perception == {}
+
+
+def test_semantic_classes_are_argmax_with_ties_to_the_first_class() -> None:
+    g = torch.Generator().manual_seed(0)
+    logits = torch.randint(0, 3, (2, 7, 6, 5), generator=g).float()  # many ties
+    assert torch.equal(semantic_classes(logits), logits.argmax(dim=1))
+
+
+def test_semantic_counts_equal_a_per_class_mask_count() -> None:
+    g = torch.Generator().manual_seed(1)
+    logits = torch.randn(3, 7, 8, 16, generator=g)
+    target = torch.randint(0, 7, (3, 8, 16), generator=g)
+    inter, union = semantic_counts(logits, target)
+    pred = logits.argmax(dim=1)
+    for b in range(3):
+        for c in range(7):
+            p, t = pred[b] == c, target[b] == c
+            assert inter[b, c] == int((p & t).sum()) and union[b, c] == int((p | t).sum())
