@@ -1,10 +1,10 @@
 """Training-step and validation time of the current code against an earlier revision, same batches.
 
     .venv/bin/python benchmarks/train_step.py [--against 1086b68] [--preset tiny]
-        [--steps 6] [--rounds 3] [--workspace data] [--split navtrain]
+        [--steps 6] [--repeats 3] [--workspace data] [--split navtrain]
 
 The earlier revision's package is exported with `git archive` into a temporary folder; both
-versions then run as subprocesses (one thread each, `OMP_NUM_THREADS=1`), alternately, `--rounds`
+versions then run as subprocesses (one thread each, `OMP_NUM_THREADS=1`), alternately, `--repeats`
 times, on the same batches: the preset's batch size, read from `<workspace>/cache/<split>`
 and downsampled as a preloaded training split is (random tensors of the same shapes when there is
 no cache). Each subprocess builds the model with seed 0, runs one warm-up step and `--steps`
@@ -13,7 +13,7 @@ validation pass over the batches (forward, losses and perception counts, no grad
 
 Times are CPU time of the compute thread (`time.thread_time`), which other processes on a
 loaded machine inflate far less than wall time; the wall time is printed beside. The summary
-takes each version's best round (median step of a round) and prints the ratio, and compares the
+takes each version's best repeat (its median step) and prints the ratio, and compares the
 first step's losses of both versions (the same seed and batch: equal up to float rounding when a
 change is numerically equivalent).
 """
@@ -156,16 +156,16 @@ def run_worker(package_root: Path, args: argparse.Namespace, data_path: Path) ->
     return json.loads(out.strip().splitlines()[-1])
 
 
-def summarise(name: str, rounds: list[dict]) -> dict:
-    medians = [statistics.median(r["cpu"]) for r in rounds]
-    best = min(range(len(rounds)), key=lambda i: medians[i])
+def summarise(name: str, repeats: list[dict]) -> dict:
+    medians = [statistics.median(r["cpu"]) for r in repeats]
+    best = min(range(len(repeats)), key=lambda i: medians[i])
     row = {
         "name": name,
         "step_cpu": medians[best],
-        "step_wall": statistics.median(rounds[best]["wall"]),
-        "rounds": medians,
-        "val_cpu": min(r["val_cpu_per_sample"] for r in rounds),
-        "first": rounds[0]["first"],
+        "step_wall": statistics.median(repeats[best]["wall"]),
+        "repeats": medians,
+        "val_cpu": min(r["val_cpu_per_sample"] for r in repeats),
+        "first": repeats[0]["first"],
     }
     return row
 
@@ -175,7 +175,7 @@ def main() -> None:
     parser.add_argument("--against", default=BASELINE_REV, help="git revision to compare with")
     parser.add_argument("--preset", default="tiny")
     parser.add_argument("--steps", type=int, default=6)
-    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--workspace", type=Path, default=Path("data"))
     parser.add_argument("--split", default="navtrain")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -189,18 +189,18 @@ def main() -> None:
         source = prepare(args, data_path)
         old_root = export_revision(args.against, Path(tmp) / "old")
         results: dict[str, list[dict]] = {args.against: [], "current": []}
-        for _ in range(args.rounds):  # alternate, so both see the same load
+        for _ in range(args.repeats):  # alternate, so both see the same load
             results[args.against].append(run_worker(old_root, args, data_path))
             results["current"].append(run_worker(ROOT, args, data_path))
     old, new = (summarise(k, v) for k, v in results.items())
-    print(f"preset {args.preset}, batches from {source}, {args.steps} steps x {args.rounds} "
-          "rounds, one thread; CPU time of the compute thread (wall beside)")  # fmt: skip
+    print(f"preset {args.preset}, batches from {source}, {args.steps} steps x {args.repeats} "
+          "repeats, one thread; CPU time of the compute thread (wall beside)")  # fmt: skip
     print(f"{'version':<10}{'step CPU s':>12}{'step wall s':>13}{'val CPU ms/sample':>19}"
-          "   rounds (median step CPU s)")
+          "   repeats (median step CPU s)")
     for r in (old, new):
-        rounds = ", ".join(f"{m:.3f}" for m in r["rounds"])
+        runs = ", ".join(f"{m:.3f}" for m in r["repeats"])
         print(f"{r['name']:<10}{r['step_cpu']:>12.3f}{r['step_wall']:>13.3f}"
-              f"{r['val_cpu'] * 1e3:>19.1f}   {rounds}")
+              f"{r['val_cpu'] * 1e3:>19.1f}   {runs}")
     step_ratio, val_ratio = old["step_cpu"] / new["step_cpu"], old["val_cpu"] / new["val_cpu"]
     print(f"ratio {args.against} / current: training step {step_ratio:.2f}x, "
           f"validation {val_ratio:.2f}x")
