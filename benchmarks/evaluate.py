@@ -170,7 +170,7 @@ def bench_scenes(caches: list[MetricCache], baseline_n: int) -> None:
     poses = [constant_velocity_poses(float(np.hypot(*c.ego_state[3:5])))[None] for c in caches]
 
     def ours_all() -> None:  # per-scene preparation (prepared polygons, KD-trees) included
-        score_scenes(caches, [ScenePrep.from_cache(c) for c in caches], poses)
+        score_scenes(caches, poses)
 
     ours, _ = timed(ours_all)
 
@@ -284,11 +284,7 @@ def main() -> None:
         bench_world(args.world, args.split, args.baseline_scenes)
         return
     caches = make_caches(args.scenes)
-    score_scenes(
-        caches[:2],
-        [ScenePrep.from_cache(c) for c in caches[:2]],
-        [constant_velocity_poses(5.0)[None]] * 2,
-    )  # warm caches (savgol operators)
+    score_scenes(caches[:2], [constant_velocity_poses(5.0)[None]] * 2)  # warm (savgol operators)
     bench_scenes(caches, args.baseline_scenes)
     bench_vocab(caches[0], 20, 20)
     bench_vocab(caches[0], args.vocab, 64)

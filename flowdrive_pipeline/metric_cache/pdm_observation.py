@@ -22,7 +22,7 @@ import numpy as np
 import shapely
 
 from flowdrive_pipeline.geometry import PACIFICA
-from flowdrive_pipeline.metric_cache.scorer import STOPPED_TRACK_SPEED, ScenePrep
+from flowdrive_pipeline.metric_cache.scene_prep import STOPPED_TRACK_SPEED, ScenePrep
 from flowdrive_pipeline.pdm import geometry_ops as G
 
 MAP_RADIUS = 100.0

@@ -6,116 +6,39 @@ navsim iterates per time step and per intersecting track with shapely queries; h
 per-proposal "ignore list" loops become "the first event per (proposal, track) decides": after
 a non-at-fault event navsim ignores the track, and after an at-fault event every later event
 gives the same penalty.
+
+Every function scores a batch of S scenes at once (`SceneBatch`; one scene is a batch of one):
+proposals are (S * B,) rows, scene-major, B per scene, and every (proposal, track) or (point,
+polygon) pair is formed within a scene only. Each pair's answer is the same arithmetic as when
+the scene is scored alone, so batching changes no bit of any result.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import shapely
 
 from flowdrive_pipeline.geometry import PACIFICA
-from flowdrive_pipeline.metric_cache.cache import INTERSECTION, NUM_AGENT_TYPES, MetricCache
+from flowdrive_pipeline.metric_cache.cache import INTERSECTION, MetricCache
+from flowdrive_pipeline.metric_cache.scene_prep import (
+    PolygonSet,
+    SceneBatch,
+    ScenePrep,
+)
 from flowdrive_pipeline.pdm import geometry_ops as G
-from flowdrive_pipeline.pdm.comfort import history_comfort
+from flowdrive_pipeline.pdm.comfort import history_comfort_scenes
 from flowdrive_pipeline.pdm.simulation import HEADING, VEL_X, VEL_Y
 from flowdrive_pipeline.pdm.submetrics import MULTIPLIERS
 
 STOPPED_EGO_SPEED = 5e-2  # get_collision_type stopped_speed_threshold
-STOPPED_TRACK_SPEED = 5e-2  # nuplan is_track_stopped
 TTC_STOPPED_SPEED = 5e-3  # PDMScorerConfig.stopped_speed_threshold
 TTC_OFFSETS = np.arange(0, 10, 3)  # future_time_idcs: 0, 0.3, 0.6, 0.9 s
 DDC_HORIZON = 10  # int(1.0 s / 0.1 s)
 DDC_COMPLY, DDC_VIOLATE = 2.0, 6.0
 LK_LIMIT, LK_STEPS = 0.5, 20  # 0.5 m for ceil(2.0 s / 0.1 s) steps
 AHEAD_ANGLE, BEHIND_ANGLE = np.deg2rad(30.0), np.deg2rad(150.0)
-
-
-@dataclass
-class ScenePrep:
-    """Proposal-independent arrays of one MetricCache, built once per scene."""
-
-    corners: np.ndarray  # (T, N, 4, 2) agent corners, NaN where absent
-    centers: np.ndarray  # (T, N, 2)
-    present: np.ndarray  # (T, N) bool (less the log-replay t = 0 overlaps, if log_replay)
-    radius: np.ndarray  # (N,) half diagonal
-    inner_radius: np.ndarray  # (N,) half of the shorter side
-    is_agent: np.ndarray  # (N,) bool: VEHICLE, PEDESTRIAN, BICYCLE, EGO
-    stopped: np.ndarray  # (N,) bool: nuplan is_track_stopped on the first frame
-    intersections: np.ndarray  # (I,) polygons
-    route_lanes: np.ndarray  # (R,) on-route lane / connector polygons
-    lane_polygons: np.ndarray  # (M,) lane and connector polygons
-    drivable: np.ndarray  # (D,) ROADBLOCK / INTERSECTION / CARPARK polygons
-    drivable_kinds: np.ndarray  # (D,)
-    lane_on_route: np.ndarray  # (M,) bool
-    centerline: G.Polyline | None = None
-    red_polygons: list[tuple[shapely.Geometry, np.ndarray]] = field(default_factory=list)
-
-    @classmethod
-    def from_cache(cls, cache: MetricCache, log_replay: bool = True) -> ScenePrep:
-        """The scene's arrays for scoring against `cache.agent_boxes` as they are.
-
-        log_replay=True: navsim's non-reactive policy, which removes every track whose box meets
-        the ego's at t = 0 from all frames (log_replay_traffic_agents.py,
-        LogReplayTrafficAgents.simulate_environment: `colliding_agents`). log_replay=False: a
-        reactive policy (the boxes of metrics/reactive_traffic.py::reactive_cache), whose step 0
-        is `metric_cache.current_tracked_objects` unfiltered and whose later steps are the
-        simulated and log-replayed tracks, nothing removed (abstract_traffic_agents_policy.py,
-        AbstractTrafficAgentsPolicy.simulate_environment: `return
-        metric_cache.current_tracked_objects + future_detections_tracks`): a track the ego
-        starts overlapping is scored as a collision there, for the agent and PDM-Closed alike.
-        """
-        boxes = cache.agent_boxes  # (T, N, 5)
-        present = ~np.isnan(boxes[..., 0])
-        corners = G.agent_corners(np.nan_to_num(boxes))
-        corners[~present] = np.nan
-        if log_replay:
-            removed = _overlapping_at_start(cache, corners[0], present[0])
-            present = present & ~removed[None]
-        for polys in (cache.lane_polygons, cache.drivable_polygons, cache.light_polygons):
-            G.prepare_all(polys)
-        red = [
-            (cache.light_polygons[i], cache.red_light_mask[:, i])
-            for i in range(len(cache.light_polygons))
-            if cache.red_light_mask[:, i].any()
-        ]
-        return cls(
-            corners=corners,
-            centers=boxes[..., :2],
-            present=present,
-            # sizes from any step: a track need not exist at t = 0
-            radius=G.bounding_radius(np.nanmax(boxes[:, :, 3], 0), np.nanmax(boxes[:, :, 4], 0))
-            if boxes.shape[1]
-            else np.zeros(0),
-            inner_radius=np.nanmin(boxes[:, :, 3:5], axis=(0, 2)) / 2.0
-            if boxes.shape[1]
-            else np.zeros(0),
-            is_agent=cache.agent_types < NUM_AGENT_TYPES,
-            stopped=(cache.agent_types >= NUM_AGENT_TYPES)
-            | (cache.agent_speed <= STOPPED_TRACK_SPEED),
-            intersections=cache.drivable_polygons[cache.drivable_kinds == INTERSECTION],
-            route_lanes=cache.on_route_lane_polygons,
-            lane_polygons=cache.lane_polygons,
-            drivable=cache.drivable_polygons,
-            drivable_kinds=cache.drivable_kinds,
-            lane_on_route=np.isin(cache.lane_ids, cache.route_lane_ids),
-            red_polygons=red,
-            centerline=G.shared_polyline(cache.centerline),
-        )
-
-
-def _overlapping_at_start(
-    cache: MetricCache, corners0: np.ndarray, present0: np.ndarray
-) -> np.ndarray:
-    """log_replay_traffic_agents.py: tracks intersecting the ego box at t = 0 are removed."""
-    state = np.zeros(11)
-    state[:3] = cache.ego_state[:3]
-    ego = G.ego_coords(state)[None, :4]  # (1, 4, 2)
-    hit = np.zeros(len(present0), bool)
-    idx = np.flatnonzero(present0)
-    hit[idx] = G.boxes_intersect(np.repeat(ego, len(idx), 0), corners0[idx])
-    return hit
 
 
 @dataclass
@@ -127,103 +50,130 @@ class EgoAreas:
     rear_axle_in_intersection: np.ndarray  # (B, T)
 
 
-def _overlapping(polygons: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Indices of polygons whose bounds meet the bounds of all points (the rest hold none)."""
-    if len(polygons) == 0:
-        return np.zeros(0, np.int64)
-    bounds = shapely.bounds(polygons)  # (G, 4)
-    lo, hi = points.min(0), points.max(0)
-    return np.flatnonzero(
-        (bounds[:, 0] <= hi[0])
-        & (bounds[:, 2] >= lo[0])
-        & (bounds[:, 1] <= hi[1])
-        & (bounds[:, 3] >= lo[1])
+def _near_polygons(polygons: PolygonSet, points: np.ndarray) -> np.ndarray:
+    """(S, G') indices of each scene's polygons whose bounds meet the bounds of all its points
+    (S, P, 2) (the rest hold none of them), -1 as padding."""
+    x0, y0, x1, y1 = np.moveaxis(polygons.bounds, -1, 0)  # (S, G) each
+    lo, hi = points.min(1), points.max(1)  # (S, 2)
+    meets = (
+        (x0 <= hi[:, None, 0])
+        & (x1 >= lo[:, None, 0])
+        & (y0 <= hi[:, None, 1])
+        & (y1 >= lo[:, None, 1])
     )
+    count = meets.sum(1)
+    width = int(count.max()) if count.size else 0
+    first = np.argsort(~meets, axis=1, kind="stable")[:, :width]  # the meeting ones, in order
+    return np.where(np.arange(width) < count[:, None], first, -1)
 
 
-def _inside(polygons: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(G, P) shapely `contains_xy` of every polygon and point (boundary outside), in one
-    vectorised call on the pairs whose bounds meet (the others hold nothing)."""
-    inside = np.zeros((len(polygons), len(points)), bool)
+def _take(values: np.ndarray, index: np.ndarray, fill: object) -> np.ndarray:
+    """values (S, G)[s, index (S, G')] per scene, `fill` where index is -1."""
+    if values.shape[1] == 0:
+        return np.full(index.shape, fill, dtype=values.dtype)
+    taken = np.take_along_axis(values, np.maximum(index, 0), axis=1)
+    return np.where(index >= 0, taken, fill)
+
+
+def _inside(polygons: PolygonSet, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(S, G', P) shapely `contains_xy` of each scene's points (S, P, 2) in its polygons near
+    them (boundary outside), in one vectorised call on the pairs whose bounds meet; and the
+    (S, G') polygon indices (-1 as padding, never inside)."""
+    near = _near_polygons(polygons, points)  # (S, G')
+    inside = np.zeros(near.shape + points.shape[1:2], bool)
     if not inside.size:
-        return inside
-    x0, y0, x1, y1 = shapely.bounds(polygons).T[..., None]  # (G, 1) each
-    x, y = points[:, 0], points[:, 1]
-    g, p = np.nonzero((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1))
-    inside[g, p] = shapely.contains_xy(polygons[g], x[p], y[p])
-    return inside
+        return inside, near
+    bounds = np.where(
+        (near >= 0)[..., None],
+        np.take_along_axis(polygons.bounds, np.maximum(near, 0)[..., None], axis=1),
+        np.nan,
+    )  # (S, G', 4)
+    x0, y0, x1, y1 = np.moveaxis(bounds, -1, 0)[..., None]  # (S, G', 1) each
+    x, y = points[:, None, :, 0], points[:, None, :, 1]  # (S, 1, P)
+    s, g, p = np.nonzero((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1))
+    inside[s, g, p] = shapely.contains_xy(
+        polygons.polygons[s, near[s, g]], points[s, p, 0], points[s, p, 1]
+    )
+    return inside, near
 
 
-def ego_areas(coords: np.ndarray, rear_axle: np.ndarray, prep: ScenePrep) -> EgoAreas:
-    """pdm_scorer.py::_calculate_ego_area on (B, T, 5, 2) coordinates (+ the rear axle, for
-    TTC's intersection test). Every (polygon, point) pair is one `contains_xy` call; per-corner
-    flags are combined column by column (reductions over a length-4 axis are slow)."""
-    shape = coords.shape[:2]
-    points = np.concatenate([coords, rear_axle[:, :, None]], 2).reshape(-1, 2)  # (B*T*6, 2)
-    near = _overlapping(prep.drivable, points)
-    inside = _inside(prep.drivable[near], points).reshape(len(near), -1, 6)  # (D', B*T, 6)
-    crossing = prep.drivable_kinds[near] == INTERSECTION  # corners, centre and rear axle
-    covered = inside[:, :, :4].any(0)  # (B*T, 4): corners count in every drivable kind
-    in_intersection = inside[crossing][:, :, 4:].any(0)  # (B*T, 2): centre, rear axle
-    lane_points = coords.reshape(-1, 2)  # corners + centre
-    near = _overlapping(prep.lane_polygons, lane_points)
-    inside = _inside(prep.lane_polygons[near], lane_points).reshape(len(near), -1, 5)
-    c0, c1, c2, c3 = inside[..., 0], inside[..., 1], inside[..., 2], inside[..., 3]  # (M', B*T)
-    lanes_touched = (c0 | c1 | c2 | c3).sum(0)
-    single_lane = (c0 & c1 & c2 & c3).any(0)
-    center_on_route = inside[prep.lane_on_route[near], :, 4].any(0)
-    all_covered = covered[:, 0] & covered[:, 1] & covered[:, 2] & covered[:, 3]
+def ego_areas(coords: np.ndarray, rear_axle: np.ndarray, batch: SceneBatch) -> EgoAreas:
+    """pdm_scorer.py::_calculate_ego_area on (S * B, T, 5, 2) coordinates (+ the rear axle, for
+    TTC's intersection test). Every (polygon, point) pair of a scene is one `contains_xy` call;
+    per-corner flags are combined column by column (reductions over a length-4 axis are slow)."""
+    shape, num_s = coords.shape[:2], batch.num_scenes
+    steps = shape[0] // num_s * shape[1]  # B * T per scene
+    points = np.concatenate([coords, rear_axle[:, :, None]], 2).reshape(num_s, -1, 2)
+    inside, near = _inside(batch.drivable, points)
+    inside = inside.reshape(num_s, near.shape[1], steps, 6)  # (S, D', B*T, 6)
+    crossing = _take(batch.drivable_kinds, near, -1) == INTERSECTION  # (S, D')
+    covered = inside[..., :4].any(1)  # (S, B*T, 4): corners count in every drivable kind
+    in_intersection = (inside[..., 4:] & crossing[..., None, None]).any(1)  # (S, B*T, 2)
+    lane_points = coords.reshape(num_s, -1, 2)  # corners + centre
+    inside, near = _inside(batch.lanes, lane_points)
+    inside = inside.reshape(num_s, near.shape[1], steps, 5)  # (S, M', B*T, 5)
+    c0, c1, c2, c3 = inside[..., 0], inside[..., 1], inside[..., 2], inside[..., 3]
+    lanes_touched = (c0 | c1 | c2 | c3).sum(1)  # (S, B*T)
+    single_lane = (c0 & c1 & c2 & c3).any(1)
+    on_route = _take(batch.lane_on_route, near, False)  # (S, M')
+    center_on_route = (inside[..., 4] & on_route[..., None]).any(1)
+    all_covered = covered[..., 0] & covered[..., 1] & covered[..., 2] & covered[..., 3]
     return EgoAreas(
         multiple_lanes=((lanes_touched > 1) & ~single_lane).reshape(shape),
         non_drivable=~all_covered.reshape(shape),
         oncoming=~center_on_route.reshape(shape),
-        center_in_intersection=in_intersection[:, 0].reshape(shape),
-        rear_axle_in_intersection=in_intersection[:, 1].reshape(shape),
+        center_in_intersection=in_intersection[..., 0].reshape(shape),
+        rear_axle_in_intersection=in_intersection[..., 1].reshape(shape),
     )
 
 
 def _candidate_pairs(
-    centers: np.ndarray, radius: float, prep: ScenePrep, time_idx: np.ndarray
+    centers: np.ndarray, radius: float, batch: SceneBatch, time_idx: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(B, S, 2) ego centres at observation steps time_idx (S,) -> (b, s, n) index triples of
-    ego/track pairs whose bounding circles overlap. Tracks outside the envelope of all
-    proposals at a step are dropped first."""
-    agent_c = prep.centers[time_idx]  # (S, N, 2)
-    reach = radius + prep.radius  # (N,)
-    lo, hi = centers.min(0), centers.max(0)  # (S, 2)
-    near = prep.present[time_idx] & (
-        (agent_c >= lo[:, None] - reach[None, :, None])
-        & (agent_c <= hi[:, None] + reach[None, :, None])
-    ).all(-1)  # (S, N)
-    s_idx, n_idx = np.nonzero(near)
-    if len(s_idx) == 0:
+    """(S * B, Q, 2) ego centres at observation steps time_idx (Q,) -> (b, q, n) index triples
+    of ego/track pairs of the same scene whose bounding circles overlap. Tracks outside the
+    envelope of all their scene's proposals at a step are dropped first."""
+    per_scene = centers.reshape(batch.num_scenes, -1, *centers.shape[1:])  # (S, B, Q, 2)
+    owner = batch.track_scene  # (N,)
+    agent_c = batch.centers[time_idx]  # (Q, N, 2)
+    reach = radius + batch.radius  # (N,)
+    lo = per_scene.min(1)[owner].transpose(1, 0, 2)  # (Q, N, 2): the track's scene's envelope
+    hi = per_scene.max(1)[owner].transpose(1, 0, 2)
+    near = batch.present[time_idx] & (
+        (agent_c >= lo - reach[None, :, None]) & (agent_c <= hi + reach[None, :, None])
+    ).all(-1)  # (Q, N)
+    q_idx, n_idx = np.nonzero(near)
+    if len(q_idx) == 0:
         empty = np.zeros(0, np.int64)
         return empty, empty, empty
-    d = centers[:, s_idx] - agent_c[s_idx, n_idx]  # (B, Q, 2)
-    b, q = np.nonzero(d[..., 0] ** 2 + d[..., 1] ** 2 <= reach[n_idx] ** 2)
-    return b, s_idx[q], n_idx[q]
+    scene = owner[n_idx]
+    d = per_scene[scene, :, q_idx] - agent_c[q_idx, n_idx][:, None]  # (K, B, 2)
+    k, j = np.nonzero(d[..., 0] ** 2 + d[..., 1] ** 2 <= (reach[n_idx] ** 2)[:, None])
+    return scene[k] * per_scene.shape[1] + j, q_idx[k], n_idx[k]
 
 
 def _overlapping_boxes(
-    ego: np.ndarray, b: np.ndarray, s: np.ndarray, n: np.ndarray, t: np.ndarray, prep: ScenePrep
+    ego: np.ndarray, n: np.ndarray, t: np.ndarray, batch: SceneBatch
 ) -> np.ndarray:
     """Exact overlap of ego boxes ego (K, 4, 2) with tracks n at steps t: axis-aligned bounds
     first (a cheap necessary condition), then separating axes on the survivors."""
-    track = prep.corners[t, n]  # (K, 4, 2)
+    track = batch.corners[t, n]  # (K, 4, 2)
     # inscribed circles overlapping is sufficient, bounding boxes overlapping is necessary
-    gap = (ego[:, 0] + ego[:, 2]) / 2.0 - prep.centers[t, n]
-    inner = gap[:, 0] ** 2 + gap[:, 1] ** 2 <= (PACIFICA.width / 2.0 + prep.inner_radius[n]) ** 2
+    gap = (ego[:, 0] + ego[:, 2]) / 2.0 - batch.centers[t, n]
+    inner = gap[:, 0] ** 2 + gap[:, 1] ** 2 <= (PACIFICA.width / 2.0 + batch.inner_radius[n]) ** 2
     hit = inner.copy()
     keep = np.flatnonzero(~inner & G.aabb_overlap(ego, track))
     hit[keep] = G.boxes_intersect(ego[keep], track[keep])
     return hit
 
 
-def collisions(coords: np.ndarray, prep: ScenePrep) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(b, t, n) of every ego-box / track-box overlap at the same step."""
+def collisions(
+    coords: np.ndarray, batch: SceneBatch
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(b, t, n) of every ego-box / track-box overlap at the same step (coords (S * B, T, 5, 2))."""
     radius = G.bounding_radius(PACIFICA.length, PACIFICA.width)
-    b, t, n = _candidate_pairs(coords[:, :, 4], radius, prep, np.arange(coords.shape[1]))
-    hit = _overlapping_boxes(coords[b, t, :4], b, t, n, t, prep)
+    b, t, n = _candidate_pairs(coords[:, :, 4], radius, batch, np.arange(coords.shape[1]))
+    hit = _overlapping_boxes(coords[b, t, :4], n, t, batch)
     return b[hit], t[hit], n[hit]
 
 
@@ -242,7 +192,7 @@ def no_at_fault_collision(
     states: np.ndarray,
     coords: np.ndarray,
     areas: EgoAreas,
-    prep: ScenePrep,
+    batch: SceneBatch,
     hits: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> np.ndarray:
     """_calculate_no_at_fault_collision + get_collision_type -> (B,) in {0, 0.5, 1}."""
@@ -251,19 +201,19 @@ def no_at_fault_collision(
     score = np.ones(num_b)
     if len(b) == 0:
         return score
-    first = _first_per_track(b, n, t, prep.corners.shape[1])
+    first = _first_per_track(b, n, t, batch.corners.shape[1])
     b, t, n = b[first], t[first], n[first]
     st = states[b, t]
     ego_stopped = np.hypot(st[:, VEL_X], st[:, VEL_Y]) <= STOPPED_EGO_SPEED
-    track_centroid = prep.centers[t, n]
+    track_centroid = batch.centers[t, n]
     behind = _relative_angle(st, track_centroid) > BEHIND_ANGLE
     bumper = coords[b, t][:, [FRONT_LEFT_IDX, FRONT_RIGHT_IDX]]
-    front = G.segments_intersect_boxes(bumper, prep.corners[t, n])
-    stopped_track = prep.stopped[n]
+    front = G.segments_intersect_boxes(bumper, batch.corners[t, n])
+    stopped_track = batch.stopped[n]
     lateral_fault = areas.multiple_lanes[b, t] | areas.non_drivable[b, t]
     # type order: STOPPED_EGO, STOPPED_TRACK, ACTIVE_REAR, ACTIVE_FRONT, ACTIVE_LATERAL
     at_fault = ~ego_stopped & (stopped_track | (~behind & (front | lateral_fault)))
-    penalty = np.where(prep.is_agent[n], 0.0, 0.5)
+    penalty = np.where(batch.is_agent[n], 0.0, 0.5)
     np.minimum.at(score, b[at_fault], penalty[at_fault])
     return score
 
@@ -292,11 +242,23 @@ def driving_direction_compliance(coords: np.ndarray, areas: EgoAreas) -> np.ndar
     return np.where(worst < DDC_COMPLY, 1.0, np.where(worst < DDC_VIOLATE, 0.5, 0.0))
 
 
-def traffic_light_compliance(coords: np.ndarray, prep: ScenePrep) -> np.ndarray:
+def traffic_light_compliance(coords: np.ndarray, batch: SceneBatch) -> np.ndarray:
     """_calculate_traffic_light_compliance: ego polygon meets a red on-route connector -> 0."""
-    num_b = coords.shape[0]
-    ok = np.ones(num_b)
-    for polygon, red in prep.red_polygons:
+    ok = np.ones(coords.shape[0])
+    per_scene = coords.shape[0] // batch.num_scenes
+    for s, reds in enumerate(batch.red_polygons):
+        if reds:  # few scenes have a red light: the others are not looked at
+            rows = slice(s * per_scene, (s + 1) * per_scene)
+            ok[rows] = _red_light_compliance(coords[rows], reds)
+    return ok
+
+
+def _red_light_compliance(
+    coords: np.ndarray, reds: list[tuple[shapely.Geometry, np.ndarray]]
+) -> np.ndarray:
+    """TLC of one scene's (B, T, 5, 2) coordinates against its (polygon, (T,) red) lights."""
+    ok = np.ones(coords.shape[0])
+    for polygon, red in reds:
         x0, y0, x1, y1 = shapely.bounds(polygon)
         c = coords[:, :, :4]
         near = (
@@ -315,19 +277,32 @@ def traffic_light_compliance(coords: np.ndarray, prep: ScenePrep) -> np.ndarray:
     return ok
 
 
-def raw_progress(coords: np.ndarray, centerline: G.Polyline) -> np.ndarray:
-    """_calculate_progress: centreline projection of the last minus the first centre, >= 0."""
-    start, end = np.split(
-        centerline.project(np.concatenate([coords[:, 0, 4], coords[:, -1, 4]])), 2
-    )
-    return np.maximum(end - start, 0.0)
+def _scene_rows(scenes: np.ndarray, per_scene: int) -> np.ndarray:
+    """(k * B,) proposal rows of scenes (k,), scene-major."""
+    return (scenes[:, None] * per_scene + np.arange(per_scene)).reshape(-1)
+
+
+def raw_progress(coords: np.ndarray, batch: SceneBatch) -> np.ndarray:
+    """_calculate_progress: centreline projection of the last minus the first centre, >= 0.
+    The scenes sharing a centreline are projected in one call, with the method a scene's
+    2 * B points alone would get (Polyline.project_batched)."""
+    per_scene = coords.shape[0] // batch.num_scenes
+    progress = np.zeros(coords.shape[0])
+    for line, scenes in batch.scenes_by_centerline():
+        rows = _scene_rows(scenes, per_scene)
+        ends = np.stack([coords[rows, 0, 4], coords[rows, -1, 4]])  # (2, k * B, 2)
+        ends = ends.reshape(2, len(scenes), per_scene, 2).transpose(1, 0, 2, 3)  # (k, 2, B, 2)
+        measure = line.project_batched(ends.reshape(-1, 2), 2 * per_scene)
+        start, end = measure.reshape(len(scenes), 2, per_scene).transpose(1, 0, 2)  # (k, B) each
+        progress[rows] = np.maximum(end - start, 0.0).reshape(-1)
+    return progress
 
 
 def time_to_collision(
     states: np.ndarray,
     coords: np.ndarray,
     areas: EgoAreas,
-    prep: ScenePrep,
+    batch: SceneBatch,
     hits: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> np.ndarray:
     """_calculate_ttc: the ego box shifted along its heading at its speed by 0/0.3/0.6/0.9 s,
@@ -349,20 +324,20 @@ def time_to_collision(
     shift = direction[:, steps][:, None] * (shifted[:, None, None] * 0.1)  # (B, O, S, 2)
     centers = (coords[:, steps, 4][:, None] + shift).reshape(num_b, -1, 2)  # (B, O*S, 2)
     time_idx = (steps[None] + shifted[:, None]).reshape(-1)  # (O*S,)
-    b, col, n = _candidate_pairs(centers, radius, prep, time_idx)
+    b, col, n = _candidate_pairs(centers, radius, batch, time_idx)
     k, s = col // len(steps) + 1, col % len(steps)
     keep = speed[b, s] >= TTC_STOPPED_SPEED
     b, s, n, k = b[keep], s[keep], n[keep], k[keep]
     boxes = coords[b, s, :4] + shift.reshape(num_b, -1, 2)[b, (k - 1) * len(steps) + s][:, None]
-    hit = _overlapping_boxes(boxes, b, s, n, s + TTC_OFFSETS[k], prep)
+    hit = _overlapping_boxes(boxes, n, s + TTC_OFFSETS[k], batch)
     events.append((b[hit], s[hit], n[hit], k[hit]))
     b, s, n, k = (np.concatenate(x) for x in zip(*events, strict=True))
     score = np.ones(num_b)
     if len(b) == 0:
         return score
-    first = _first_per_track(b, n, s * len(TTC_OFFSETS) + k, prep.corners.shape[1])
+    first = _first_per_track(b, n, s * len(TTC_OFFSETS) + k, batch.corners.shape[1])
     b, s, n, k = b[first], s[first], n[first], k[first]
-    angle = _relative_angle(states[b, s], prep.centers[s + TTC_OFFSETS[k], n])
+    angle = _relative_angle(states[b, s], batch.centers[s + TTC_OFFSETS[k], n])
     risky_area = (
         areas.multiple_lanes[b, s]
         | areas.non_drivable[b, s]
@@ -373,11 +348,18 @@ def time_to_collision(
     return score
 
 
-def lane_keeping(coords: np.ndarray, areas: EgoAreas, centerline: G.Polyline) -> np.ndarray:
+def lane_keeping(coords: np.ndarray, areas: EgoAreas, batch: SceneBatch) -> np.ndarray:
     """_calculate_lane_keeping: > 0.5 m from the centreline for 20 consecutive non-intersection
-    steps -> 0 (intersection steps neither count nor reset)."""
+    steps -> 0 (intersection steps neither count nor reset). The scenes sharing a centreline
+    are tested in one call, with the method a scene's B * T points alone would get."""
     shape = coords.shape[:2]
-    exceed = centerline.distance_exceeds(coords[:, :, 4].reshape(-1, 2), LK_LIMIT).reshape(shape)
+    per_scene = shape[0] // batch.num_scenes
+    exceed = np.zeros(shape, bool)
+    for line, scenes in batch.scenes_by_centerline():
+        rows = _scene_rows(scenes, per_scene)
+        centres = coords[rows, :, 4].reshape(-1, 2)  # (k * B * T, 2)
+        far = line.distance_exceeds(centres, LK_LIMIT, call_size=per_scene * shape[1])
+        exceed[rows] = far.reshape(len(rows), shape[1])
     counted = ~areas.center_in_intersection
     position = np.cumsum(counted, axis=1)  # index among counted steps
     # the run at a counted exceeding step = its position - that of the last counted reset
@@ -406,6 +388,32 @@ class SubScores:
         return np.prod([getattr(self, name) for name in MULTIPLIERS], axis=0)
 
 
+def score_batch(
+    states: np.ndarray,
+    batch: SceneBatch,
+    pasts: list[np.ndarray | None],
+    comfort_rows: slice | None = None,
+) -> SubScores:
+    """All sub-metrics (S * B,) of (S * B, 41, 11) simulated states: B proposals of each of the
+    batch's S scenes, scene-major; `pasts`: each scene's logged past (None: HC 1).
+
+    `comfort_rows`: the rows of each scene whose HC is needed (the others get 1 without the
+    Savitzky-Golay work; the evaluation needs the agents' only)."""
+    coords = G.ego_coords(states)  # (S * B, T, 5, 2)
+    areas = ego_areas(coords, states[..., :2], batch)
+    hits = collisions(coords, batch)
+    return SubScores(
+        nc=no_at_fault_collision(states, coords, areas, batch, hits),
+        dac=np.where(areas.non_drivable.any(-1), 0.0, 1.0),
+        ddc=driving_direction_compliance(coords, areas),
+        tlc=traffic_light_compliance(coords, batch),
+        progress=raw_progress(coords, batch),
+        ttc=time_to_collision(states, coords, areas, batch, hits),
+        lk=lane_keeping(coords, areas, batch),
+        hc=_history_comfort_rows(states, pasts, comfort_rows),
+    )
+
+
 def score_states(
     states: np.ndarray,
     cache: MetricCache,
@@ -413,31 +421,18 @@ def score_states(
     past: np.ndarray | None = None,
     comfort_rows: slice | None = None,
 ) -> SubScores:
-    """All sub-metrics of (B, 41, 11) simulated states (PDMScorer.score_proposals).
-
-    `comfort_rows`: the rows whose HC is needed (the others get 1 without the Savitzky-Golay
-    work; the evaluation needs the agents' only)."""
-    coords = G.ego_coords(states)  # (B, T, 5, 2)
-    areas = ego_areas(coords, states[..., :2], prep)
-    centerline = prep.centerline
-    hits = collisions(coords, prep)
-    return SubScores(
-        nc=no_at_fault_collision(states, coords, areas, prep, hits),
-        dac=np.where(areas.non_drivable.any(-1), 0.0, 1.0),
-        ddc=driving_direction_compliance(coords, areas),
-        tlc=traffic_light_compliance(coords, prep),
-        progress=raw_progress(coords, centerline),
-        ttc=time_to_collision(states, coords, areas, prep, hits),
-        lk=lane_keeping(coords, areas, centerline),
-        hc=_history_comfort_rows(states, past, comfort_rows),
-    )
+    """All sub-metrics of one scene's (B, 41, 11) simulated states (PDMScorer.score_proposals);
+    `comfort_rows` as in score_batch."""
+    return score_batch(states, SceneBatch.of([prep]), [past], comfort_rows)
 
 
 def _history_comfort_rows(
-    states: np.ndarray, past: np.ndarray | None, rows: slice | None
+    states: np.ndarray, pasts: list[np.ndarray | None], rows: slice | None
 ) -> np.ndarray:
-    if rows is None or past is None:
-        return history_comfort(states, past)
-    hc = np.ones(states.shape[0])
-    hc[rows] = history_comfort(states[rows], past)
-    return hc
+    """(S * B,) HC: rows `rows` of each scene scored against its own past, the others 1."""
+    per_scene = states.shape[0] // len(pasts)
+    hc = np.ones((len(pasts), per_scene))
+    scenes = states.reshape(len(pasts), per_scene, *states.shape[1:])  # (S, B, T, 11)
+    rows = slice(None) if rows is None else rows
+    hc[:, rows] = history_comfort_scenes(scenes[:, rows], pasts)
+    return hc.reshape(-1)

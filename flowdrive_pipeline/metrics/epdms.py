@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from flowdrive_pipeline.metric_cache.cache import MetricCache
-from flowdrive_pipeline.metric_cache.scorer import ScenePrep, SubScores, score_states
+from flowdrive_pipeline.metric_cache.scene_prep import SceneBatch, ScenePrep
+from flowdrive_pipeline.metric_cache.scorer import score_batch
 from flowdrive_pipeline.pdm.comfort import two_frame_extended_comfort
 from flowdrive_pipeline.pdm.simulation import (
     initial_state_array,
@@ -43,18 +44,24 @@ class TrajectoryScores:
     states: np.ndarray
 
 
-def _as_dict(sub: SubScores, sel: slice | np.ndarray) -> dict[str, np.ndarray]:
-    """The sub-metrics `score_states` computes (all but EP and EC) of the selected proposals."""
-    return {name: getattr(sub, name)[sel] for name in FROM_STATES}
-
-
 def scene_references(cache: MetricCache, local_poses: np.ndarray) -> np.ndarray:
     """(K, 8, 3) agent poses -> (K + 2, 41, 3) global references: PDM-Closed, the K agents, and
     the logged human future (for the false-positive filter)."""
-    local = np.concatenate([local_poses, cache.human_trajectory[None]])  # agents, then human
-    agents_and_human = interpolate_poses(local, cache.ego_state[:3], timestamp_us=cache.timestamp)
-    pdm = resample_reference(cache.pdm_trajectory, cache.timestamp)
-    return np.concatenate([pdm, agents_and_human])
+    return scene_references_many([cache], [local_poses])[0]
+
+
+def scene_references_many(caches: list[MetricCache], local_poses: list[np.ndarray]) -> np.ndarray:
+    """scene_references of S scenes with K agents each, interpolated at once (every scene at its
+    own pose and timestamp) -> (S, K + 2, 41, 3)."""
+    local = np.stack([
+        np.concatenate([p, c.human_trajectory[None]])  # agents, then human
+        for c, p in zip(caches, local_poses, strict=True)
+    ])  # (S, K + 1, 8, 3)
+    egos = np.stack([c.ego_state[:3] for c in caches])  # (S, 3)
+    timestamps = np.asarray([c.timestamp for c in caches], np.int64)
+    agents_and_human = interpolate_poses(local, egos, timestamp_us=timestamps)
+    pdm = resample_reference(np.stack([c.pdm_trajectory for c in caches]), timestamps)
+    return np.concatenate([pdm, agents_and_human], 1)
 
 
 def score_simulated(
@@ -67,23 +74,39 @@ def score_simulated(
     The human is scored as a lone proposal without history (HC 1, EP > 0; §1.2), so one
     batched `score_states` call serves all three roles; the human's HC is never used.
     """
-    agents = slice(1, len(states) - 1)
-    sub = score_states(states, cache, prep, past=cache.past_human_states, comfort_rows=agents)
-    metrics = _as_dict(sub, agents)
-    pdm_norm = sub.progress[0] * sub.multiplier[0]
-    raw = sub.progress[agents]
-    norm = np.maximum(pdm_norm, raw * sub.multiplier[agents])
+    return score_simulated_batch([cache], SceneBatch.of([prep]), states, human_filter)[0]
+
+
+def score_simulated_batch(
+    caches: list[MetricCache], batch: SceneBatch, states: np.ndarray, human_filter: bool = True
+) -> list[TrajectoryScores]:
+    """score_simulated of S scenes at once: `states` (S * (K + 2), 41, 11), scene-major, each
+    scene's PDM-Closed, K agents and human; one TrajectoryScores per scene."""
+    num_s = len(caches)
+    per_scene = states.shape[0] // num_s  # K + 2
+    agents = slice(1, per_scene - 1)
+    sub = score_batch(states, batch, [c.past_human_states for c in caches], comfort_rows=agents)
+    rows = {name: getattr(sub, name).reshape(num_s, per_scene) for name in FROM_STATES}
+    metrics = {name: rows[name][:, agents] for name in FROM_STATES}  # (S, K) each
+    progress = sub.progress.reshape(num_s, per_scene)
+    multiplier = sub.multiplier.reshape(num_s, per_scene)
+    pdm_norm = progress[:, :1] * multiplier[:, :1]  # (S, 1)
+    raw = progress[:, agents]
+    norm = np.maximum(pdm_norm, raw * multiplier[:, agents])
     with np.errstate(divide="ignore", invalid="ignore"):
         metrics["ep"] = np.where(
             norm > PROGRESS_DISTANCE_THRESHOLD, np.clip(raw / norm, 0.0, 1.0), 1.0
         )
     if human_filter:
-        human = _as_dict(sub, slice(-1, None))
-        human["hc"], human["ep"] = np.ones(1), np.ones(1)  # a lone proposal, no history
+        human = {name: rows[name][:, -1] for name in FROM_STATES}  # (S,) each
+        human["hc"], human["ep"] = np.ones(num_s), np.ones(num_s)  # a lone proposal, no history
         for name in FILTERED:
-            if human[name][0] == 0.0:
-                metrics[name] = np.ones_like(metrics[name])
-    return TrajectoryScores(metrics, states[agents])
+            metrics[name] = np.where((human[name] == 0.0)[:, None], 1.0, metrics[name])
+    scene_states = states.reshape(num_s, per_scene, *states.shape[1:])[:, agents]
+    return [
+        TrajectoryScores({name: m[s] for name, m in metrics.items()}, scene_states[s])
+        for s in range(num_s)
+    ]
 
 
 def score_trajectories(
@@ -97,17 +120,33 @@ def score_trajectories(
 
 def score_scenes(
     caches: list[MetricCache],
-    preps: list[ScenePrep],
     poses: list[np.ndarray],
     human_filter: bool = True,
+    preps: list[ScenePrep] | None = None,
 ) -> list[TrajectoryScores]:
-    """Several scenes with one batched simulation (amortises the per-step Python overhead)."""
-    refs = [scene_references(c, p) for c, p in zip(caches, poses, strict=True)]
-    states = simulate_many(refs, [c.ego_state for c in caches])
-    return [
-        score_simulated(c, pr, st, human_filter)
-        for c, pr, st in zip(caches, preps, states, strict=True)
-    ]
+    """Several scenes with one batched simulation and one batched scoring pass per proposal
+    count (amortises the per-call overhead over the scenes); `preps` default: each cache's
+    ScenePrep.from_cache (log replay)."""
+    by_count: dict[int, list[int]] = {}
+    for i, p in enumerate(poses):
+        by_count.setdefault(len(p), []).append(i)
+    refs: dict[int, np.ndarray] = {}
+    for idx in by_count.values():
+        scene_refs = scene_references_many([caches[i] for i in idx], [poses[i] for i in idx])
+        refs.update(zip(idx, scene_refs, strict=True))
+    states = simulate_many([refs[i] for i in range(len(caches))], [c.ego_state for c in caches])
+    scores: dict[int, TrajectoryScores] = {}
+    for idx in by_count.values():
+        batch = (
+            SceneBatch.from_caches([caches[i] for i in idx])
+            if preps is None
+            else SceneBatch.of([preps[i] for i in idx])
+        )
+        scored = score_simulated_batch(
+            [caches[i] for i in idx], batch, np.concatenate([states[i] for i in idx]), human_filter
+        )
+        scores.update(zip(idx, scored, strict=True))
+    return [scores[i] for i in range(len(caches))]
 
 
 def epdms(metrics: dict[str, np.ndarray]) -> np.ndarray:
@@ -135,3 +174,18 @@ def extended_comfort(current: np.ndarray, previous: np.ndarray | None) -> np.nda
         return np.full(current.shape[0], np.nan)
     prev = np.broadcast_to(previous, current.shape)
     return two_frame_extended_comfort(current, prev)
+
+
+def extended_comfort_scenes(
+    current: np.ndarray, previous: list[np.ndarray | None]
+) -> np.ndarray:
+    """EC (S, K) of S scenes' (S, K, 41, 11) states, each against its previous frame's selected
+    states (41, 11) or None (NaN); per scene the arithmetic of extended_comfort."""
+    ec = np.full(current.shape[:2], np.nan)
+    has = [s for s, prev in enumerate(previous) if prev is not None]
+    if has:
+        prev = np.stack([previous[s] for s in has])[:, None]  # (S', 1, 41, 11)
+        ec[has] = two_frame_extended_comfort(
+            current[has], np.broadcast_to(prev, (len(has), *current.shape[1:]))
+        )
+    return ec

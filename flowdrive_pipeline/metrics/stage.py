@@ -29,8 +29,12 @@ from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import Manifest, file_hash, read_manifest, stable_hash
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
-from flowdrive_pipeline.metric_cache.scorer import ScenePrep
-from flowdrive_pipeline.metrics.epdms import SCORER_VERSION, epdms, extended_comfort, score_scenes
+from flowdrive_pipeline.metrics.epdms import (
+    SCORER_VERSION,
+    epdms,
+    extended_comfort_scenes,
+    score_scenes,
+)
 from flowdrive_pipeline.pdm.submetrics import (
     METRICS,
     NAVSIM_COLUMNS,
@@ -65,21 +69,25 @@ class ScoreLog:
     def __call__(self, item: tuple[list[str], dict[str, np.ndarray]]) -> list[dict]:
         tokens, poses = item
         tokens = [t for t in tokens if t in poses]
-        caches = MetricCacheStore(self.cache_dir).load_many(tokens)
-        preps = [ScenePrep.from_cache(caches[t]) for t in tokens]
-        scores = score_scenes(
-            [caches[t] for t in tokens], preps, [poses[t][None] for t in tokens], self.human_filter
+        if not tokens:
+            return []
+        loaded = MetricCacheStore(self.cache_dir).load_many(tokens)
+        caches = [loaded[t] for t in tokens]
+        scores = score_scenes(caches, [poses[t][None] for t in tokens], self.human_filter)
+        # every metric as (S, 1): the log's scenes x their one trajectory, EC and EPDMS at once
+        metrics = {k: np.stack([s.metrics[k] for s in scores]).astype(np.float64)
+                   for k in scores[0].metrics}
+        selected = {t: s.states[0] for t, s in zip(tokens, scores, strict=True)}
+        metrics["ec"] = extended_comfort_scenes(
+            np.stack([s.states for s in scores]),
+            [selected.get(c.previous_token or "") for c in caches],
         )
-        states = {t: s.states[0] for t, s in zip(tokens, scores, strict=True)}
+        total = epdms(metrics)
         rows = []
-        for token, score in zip(tokens, scores, strict=True):
-            metrics = {k: v.astype(np.float64) for k, v in score.metrics.items()}
-            metrics["ec"] = extended_comfort(
-                score.states, states.get(caches[token].previous_token or "")
-            )
+        for i, token in enumerate(tokens):
             row = {"token": token, "valid": True, "reason": ""}
-            row.update({k: float(metrics[k][0]) for k in METRICS})
-            row[SCORE] = float(epdms(metrics)[0])
+            row.update({k: float(metrics[k][i, 0]) for k in METRICS})
+            row[SCORE] = float(total[i, 0])
             rows.append(row)
         return rows
 

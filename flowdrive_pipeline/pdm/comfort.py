@@ -84,7 +84,7 @@ def _within(values: np.ndarray, low: float, high: float) -> np.ndarray:
 
 
 def ego_is_comfortable(states: np.ndarray) -> np.ndarray:
-    """(B, T, 11) states on a uniform 0.1 s axis -> (B,) all six nuPlan comfort checks hold."""
+    """(..., T, 11) states on a uniform 0.1 s axis -> (...) all six nuPlan comfort checks hold."""
     ok = _within(_acceleration(states, "x"), MIN_LON_ACCEL, MAX_LON_ACCEL)
     ok &= _within(_acceleration(states, "y"), -MAX_ABS_LAT_ACCEL, MAX_ABS_LAT_ACCEL)
     ok &= _within(_jerk(states, "magnitude"), -MAX_ABS_MAG_JERK, MAX_ABS_MAG_JERK)
@@ -117,6 +117,21 @@ def history_comfort(states: np.ndarray, past: np.ndarray | None) -> np.ndarray:
     return ego_is_comfortable(padded).astype(np.float64)
 
 
+def history_comfort_scenes(states: np.ndarray, pasts: list[np.ndarray | None]) -> np.ndarray:
+    """HC (S, R) of S scenes' (S, R, 41, 11) states, each against its own past (None: HC 1).
+    The same arithmetic as history_comfort per scene: the Savitzky-Golay products are stacked
+    per scene, (R, n) @ M each, which is the product numpy computes for the scene alone."""
+    hc = np.ones(states.shape[:2])
+    with_past = [s for s, past in enumerate(pasts) if past is not None]
+    if not with_past:
+        return hc
+    hist = np.stack([history_states(pasts[s]) for s in with_past])  # (S', 14, 11)
+    hist = np.broadcast_to(hist[:, None], (len(with_past), states.shape[1], *hist.shape[1:]))
+    padded = np.concatenate([hist, states[with_past]], 2)  # (S', R, 55, 11)
+    hc[with_past] = ego_is_comfortable(padded)
+    return hc
+
+
 def _ec_features(states: np.ndarray) -> tuple[np.ndarray, ...]:
     return (
         _acceleration(states, "magnitude"),
@@ -127,16 +142,17 @@ def _ec_features(states: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 def two_frame_extended_comfort(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
-    """(B, 41, 11) current-frame and previous-frame (0.5 s earlier) simulated states -> (B,) EC.
+    """(..., 41, 11) current-frame and previous-frame (0.5 s earlier) simulated states -> (...)
+    EC (leading axes: proposals, or scenes x proposals, each row's arithmetic unchanged).
 
     scene_aggregator.py::_compute_two_frame_comfort compares current[:-5] with previous[5:]
     (36 states at the same absolute times); ego_is_two_frame_extended_comfort thresholds the RMS
     of each feature's per-time difference.
     """
-    cur = _ec_features(current[:, :-EC_OVERLAP])
-    prev = _ec_features(previous[:, EC_OVERLAP:])
+    cur = _ec_features(current[..., :-EC_OVERLAP, :])
+    prev = _ec_features(previous[..., EC_OVERLAP:, :])
     limits = (EC_ACCEL, EC_JERK, EC_YAW_RATE, EC_YAW_ACCEL)
-    ok = np.ones(current.shape[0], bool)
+    ok = np.ones(current.shape[:-2], bool)
     for a, b, limit in zip(cur, prev, limits, strict=True):
         ok &= np.sqrt(np.mean((a - b) ** 2, axis=-1)) <= limit
     return ok.astype(np.float64)

@@ -207,7 +207,8 @@ class LineLocator:
     def _candidate_vertices(self, xy: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, ...]:
         """(C,) point and (C,) vertex indices: every vertex within (nearest-vertex distance +
         reach) of each point, from the squared distances to all its line's vertices (K, P)."""
-        vertices = self.lines[line]  # (K, P, 2)
+        # one line (a Polyline's): broadcast its vertices instead of copying them per point
+        vertices = self.lines[:1] if len(self.lines) == 1 else self.lines[line]  # (K or 1, P, 2)
         dx = xy[:, 0, None] - vertices[..., 0]
         dy = xy[:, 1, None] - vertices[..., 1]
         d2 = dx * dx + dy * dy  # (K, P)
@@ -270,12 +271,16 @@ class Polyline:
         complete = (d[:, -1] > best_d + self.max_segment) | (k == len(self.points))
         return best_d, arc, complete
 
-    def distance_exceeds(self, xy: np.ndarray, limit: float) -> np.ndarray:
+    def distance_exceeds(
+        self, xy: np.ndarray, limit: float, call_size: int | None = None
+    ) -> np.ndarray:
         """(P, 2) -> (P,) shapely distance(point, line) > limit. Any point of a segment lies
         within max_segment / 2 of a vertex, so the nearest-vertex distance d bounds the line
         distance to [d - max_segment / 2, d] (here on the 0.1 m resampled points); only points
-        in between are computed exactly."""
-        tree, step = self._dense if len(xy) > DENSE_QUERY_POINTS else (self.tree, self.max_segment)
+        in between are computed exactly. `call_size`: answer as consecutive calls of that many
+        points would (the method depends on a call's size, a point's answer on nothing else)."""
+        dense = (len(xy) if call_size is None else call_size) > DENSE_QUERY_POINTS
+        tree, step = self._dense if dense else (self.tree, self.max_segment)
         d, _ = tree.query(xy)
         out = d - step / 2.0 > limit
         unsure = np.flatnonzero((d > limit) & ~out)
@@ -289,9 +294,15 @@ class Polyline:
 
     def project(self, xy: np.ndarray) -> np.ndarray:
         """(P, 2) -> (P,) arc length of the nearest line point (shapely line_locate_point)."""
+        return self.project_batched(xy, len(xy))
+
+    def project_batched(self, xy: np.ndarray, call_size: int) -> np.ndarray:
+        """project() of (P, 2) points as consecutive calls of `call_size` points each would
+        answer, in one pass (the method depends on a call's size, a point's answer on nothing
+        else)."""
         if len(self.points) < 2:
             return np.zeros(len(xy))
-        if len(xy) <= SMALL_QUERY_POINTS:  # a few points: GEOS's own answer, computed locally
+        if call_size <= SMALL_QUERY_POINTS:  # a few points: GEOS's own answer, computed locally
             return self.locator.locate(xy)
         _, out, complete = self._nearest(xy)
         redo = np.flatnonzero(~complete)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flowdrive_pipeline.geometry import PACIFICA, local_to_global, normalize_angle
+from flowdrive_pipeline.geometry import PACIFICA, normalize_angle, rotation
 
 X, Y, HEADING, VEL_X, VEL_Y, ACC_X, ACC_Y, STEER, STEER_RATE, ANG_VEL, ANG_ACC = range(11)
 STATE_SIZE = 11
@@ -43,75 +43,99 @@ def initial_state_array(ego_state: np.ndarray) -> np.ndarray:
     return state
 
 
-def query_times_us(timestamp_us: int, num_steps: int = NUM_STEPS) -> np.ndarray:
-    """(num_steps + 1,) int µs at which navsim samples a trajectory for scoring.
+def query_times_us(timestamp_us: int | np.ndarray, num_steps: int = NUM_STEPS) -> np.ndarray:
+    """(..., num_steps + 1) int µs at which navsim samples a trajectory for scoring, for a
+    timestamp or an array of them (one per scene).
 
     pdm_score.py::get_trajectory_as_array: `arange(0, 4.0 + 0.1, 0.1) + t0_s`, then
     `int(t * 1e6)`. With a real log timestamp (~1.6e15 µs) float seconds carry ~0.2 µs of
     rounding, so a query can land 1 µs off the 0.1 s grid; reproduced here.
     """
-    t0_s = timestamp_us * 1e-6  # nuplan TimePoint.time_s
+    t0_s = np.asarray(timestamp_us, np.int64)[..., None] * 1e-6  # nuplan TimePoint.time_s
     times_s = np.arange(0.0, num_steps * DT + DT, DT) + t0_s
     return (times_s * 1e6).astype(np.int64)  # truncates toward zero, as int()
 
 
-def pose_times_us(timestamp_us: int, num_poses: int, interval: float) -> np.ndarray:
-    """(num_poses + 1,) µs of the current state and the predicted poses (pdm_score.py
+def pose_times_us(timestamp_us: int | np.ndarray, num_poses: int, interval: float) -> np.ndarray:
+    """(..., num_poses + 1) µs of the current state and the predicted poses (pdm_score.py
     transform_trajectory: nuplan _get_fixed_timesteps, `arange(0, H, dt) + dt + t0_s`, then
     `int(t * 1e6)` in _se2_vel_acc_to_ego_state)."""
+    start = np.asarray(timestamp_us, np.int64)[..., None]
     steps = np.arange(0.0, num_poses * interval, interval) + interval
-    steps += timestamp_us * 1e-6
-    return np.concatenate([[timestamp_us], (steps * 1e6).astype(np.int64)])
+    steps = steps + start * 1e-6
+    return np.concatenate([start, (steps * 1e6).astype(np.int64)], -1)
 
 
 def interp1d_linear(knots: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarray:
-    """scipy interp1d(kind='linear', axis=1)._call_linear: (K,) knots, (B, K, C) values,
-    (Q,) query -> (B, Q, C), with its arithmetic (slope * (x - x_lo) + y_lo)."""
+    """scipy interp1d(kind='linear', axis=1)._call_linear: (..., K) knots, (..., B, K, C)
+    values, (..., Q) query -> (..., B, Q, C), with its arithmetic (slope * (x - x_lo) + y_lo);
+    leading axes: one set of knots per scene."""
     x = knots.astype(np.float64)
     q = query.astype(np.float64)
-    hi = np.clip(np.searchsorted(x, q), 1, len(x) - 1)
+    # np.searchsorted(x, q) per scene: the number of knots below each query
+    hi = np.clip((x[..., None, :] < q[..., :, None]).sum(-1), 1, x.shape[-1] - 1)  # (..., Q)
     lo = hi - 1
-    slope = (values[:, hi] - values[:, lo]) / (x[hi] - x[lo])[None, :, None]
-    return slope * (q - x[lo])[None, :, None] + values[:, lo]
+    x_hi, x_lo = np.take_along_axis(x, hi, -1), np.take_along_axis(x, lo, -1)  # (..., Q)
+    y_hi = np.take_along_axis(values, hi[..., None, :, None], -2)  # (..., B, Q, C)
+    y_lo = np.take_along_axis(values, lo[..., None, :, None], -2)
+    slope = (y_hi - y_lo) / (x_hi - x_lo)[..., None, :, None]
+    return slope * (q - x_lo)[..., None, :, None] + y_lo
 
 
-def resample_poses(poses: np.ndarray, knots_us: np.ndarray, timestamp_us: int) -> np.ndarray:
-    """(B, K, 3) global poses at knots_us (K,) -> (B, 41, 3) at navsim's scoring times.
+def resample_poses(
+    poses: np.ndarray, knots_us: np.ndarray, timestamp_us: int | np.ndarray
+) -> np.ndarray:
+    """(..., B, K, 3) global poses at knots_us (..., K) -> (..., B, 41, 3) at navsim's scoring
+    times (leading axes: scenes, each with its knots and timestamp).
 
     nuplan InterpolatedTrajectory: x, y linear in time; heading unwrapped, linear, then
     principal_value. Query times are clipped to the trajectory's span.
     """
-    query = np.clip(query_times_us(timestamp_us), knots_us[0], knots_us[-1])
+    query = np.clip(query_times_us(timestamp_us), knots_us[..., :1], knots_us[..., -1:])
     xy = interp1d_linear(knots_us, poses[..., :2], query)
-    heading = interp1d_linear(knots_us, np.unwrap(poses[..., 2:], axis=1), query)
+    heading = interp1d_linear(knots_us, np.unwrap(poses[..., 2:], axis=-2), query)
     # nuplan principal_value: (angle - min) % 2pi + min, min = -pi
     heading = (heading + np.pi) % (2.0 * np.pi) - np.pi
     return np.concatenate([xy, heading], -1)
 
 
-def resample_reference(poses_10hz: np.ndarray, timestamp_us: int) -> np.ndarray:
-    """(41, 3) global poses at t0 + k * 0.1 s (the cached PDM-Closed trajectory, whose time
-    points navsim steps by 100000 µs) -> (1, 41, 3) at navsim's scoring sample times."""
-    knots = timestamp_us + np.arange(len(poses_10hz), dtype=np.int64) * int(DT * 1e6)
-    return resample_poses(poses_10hz[None].astype(np.float64), knots, timestamp_us)
+def resample_reference(poses_10hz: np.ndarray, timestamp_us: int | np.ndarray) -> np.ndarray:
+    """(..., 41, 3) global poses at t0 + k * 0.1 s (the cached PDM-Closed trajectory, whose
+    time points navsim steps by 100000 µs) -> (..., 1, 41, 3) at navsim's scoring sample
+    times."""
+    start = np.asarray(timestamp_us, np.int64)[..., None]
+    knots = start + np.arange(poses_10hz.shape[-2], dtype=np.int64) * int(DT * 1e6)
+    return resample_poses(poses_10hz[..., None, :, :].astype(np.float64), knots, timestamp_us)
+
+
+def _ego_to_global(local: np.ndarray, ego_pose: np.ndarray) -> np.ndarray:
+    """geometry.local_to_global of (..., B, P, 3) poses, each scene in its own frame (..., 3):
+    per (B, P) block the same product with the rotation."""
+    rotation_t = np.swapaxes(rotation(ego_pose[..., 2]), -1, -2)  # (..., 2, 2)
+    xy = local[..., :2] @ rotation_t[..., None, :, :] + ego_pose[..., None, None, :2]
+    heading = normalize_angle(local[..., 2:3] + ego_pose[..., None, None, 2:3])
+    return np.concatenate([xy, heading], -1)
 
 
 def interpolate_poses(
     local_poses: np.ndarray,
     ego_pose: np.ndarray,
     interval: float = POSE_INTERVAL,
-    timestamp_us: int = 0,
+    timestamp_us: int | np.ndarray = 0,
 ) -> np.ndarray:
-    """(B, P, 3) ego-frame poses at interval..P*interval s -> (B, 41, 3) global poses at 10 Hz.
+    """(..., B, P, 3) ego-frame poses at interval..P*interval s -> (..., B, 41, 3) global poses
+    at 10 Hz (leading axes: scenes, each with its ego pose (..., 3) and timestamp).
 
     navsim pdm_score.py: transform_trajectory prepends the current pose (t = 0), then
     get_trajectory_as_array samples nuPlan's InterpolatedTrajectory at 0..4 s (clipped to the
     last pose). Pass the scene's `timestamp_us` to reproduce navsim's µs rounding of the
     sample times (a 1 µs shift moves a pose by up to ~1e-5 m).
     """
-    batch, num = local_poses.shape[:2]
-    poses = local_to_global(local_poses.astype(np.float64), ego_pose)  # (B, P, 3)
-    poses = np.concatenate([np.broadcast_to(ego_pose, (batch, 1, 3)), poses], axis=1)  # (B, P+1, 3)
+    ego_pose = np.asarray(ego_pose, np.float64)
+    num = local_poses.shape[-2]
+    poses = _ego_to_global(local_poses.astype(np.float64), ego_pose)  # (..., B, P, 3)
+    start = np.broadcast_to(ego_pose[..., None, None, :], (*poses.shape[:-2], 1, 3))
+    poses = np.concatenate([start, poses], axis=-2)  # (..., B, P+1, 3)
     return resample_poses(poses, pose_times_us(timestamp_us, num, interval), timestamp_us)
 
 

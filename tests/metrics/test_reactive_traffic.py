@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import shapely
 
-from flowdrive_pipeline.metric_cache.scorer import ScenePrep, collisions
+from flowdrive_pipeline.metric_cache.scene_prep import SceneBatch, ScenePrep
+from flowdrive_pipeline.metric_cache.scorer import collisions
 from flowdrive_pipeline.metrics.epdms import epdms, scene_references, score_trajectories
 from flowdrive_pipeline.metrics.reactive_traffic import (
     IDMAgent,
@@ -41,7 +42,7 @@ def _ego_states(cache, poses: np.ndarray) -> np.ndarray:
 
 
 def _hits_track(states: np.ndarray, prep: ScenePrep, track: int) -> bool:
-    _, _, n = collisions(G.ego_coords(states[None]), prep)
+    _, _, n = collisions(G.ego_coords(states[None]), SceneBatch.of([prep]))
     return bool((n == track).any())
 
 
