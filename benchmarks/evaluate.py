@@ -5,10 +5,12 @@
 
 With `--world`, the split's scenes are read from the raw layout and timed end to end: metric
 caching (navsim's PDM-Closed, the default, and ours) and scoring per token (loading the cache,
-preparation, simulation, sub-metrics, EC: the evaluate stage's work function), with ratios to
-navsim v2.2's own timings on 2 cores (77 ms per token, 0.44 s per scene of
-metric caching; external numbers, not re-measured here) and to the per-step loop below on the
-same scenes.
+preparation, simulation, sub-metrics, EC: the evaluate stage's work function, a log's scenes
+as one batch), with ratios to navsim v2.2 timed on this machine on a generated world's navtest
+scenes (CPU time of one process, scoring in memory: 54 ms per token, 238 ms per scene of
+metric caching; recorded figures, not re-measured by this script: pass --navsim-ms-per-token /
+--navsim-ms-per-scene for another navsim run) and to the per-step loop below on the same
+scenes.
 
 The baseline iterates like navsim's `pdm_scorer.py` (for each proposal and time step: build the
 ego polygon, test every track, map polygon and the centreline with shapely) on the same
@@ -207,11 +209,19 @@ def bench_vocab(cache: MetricCache, k: int, baseline_k: int) -> None:
     )
 
 
-NAVSIM_MS_PER_TOKEN = 77.0  # navsim v2.2 run_pdm_score on 2 cores (its own run)
-NAVSIM_MS_PER_CACHED_SCENE = 440.0  # navsim v2.2 run_metric_caching (its own run)
+# navsim v2.2 on this machine (CPU time of one process; pdm_score in memory, and
+# MetricCacheProcessor.compute_metric_cache), on a generated world's navtest scenes
+NAVSIM_MS_PER_TOKEN = 54.0
+NAVSIM_MS_PER_CACHED_SCENE = 238.0
 
 
-def bench_world(root: Path, split: str, baseline_n: int) -> None:
+def bench_world(
+    root: Path,
+    split: str,
+    baseline_n: int,
+    navsim_ms_per_token: float = NAVSIM_MS_PER_TOKEN,
+    navsim_ms_per_scene: float = NAVSIM_MS_PER_CACHED_SCENE,
+) -> None:
     """Metric caching and per-token scoring on a generated (or real) world's split."""
     import tempfile
 
@@ -235,8 +245,7 @@ def bench_world(root: Path, split: str, baseline_n: int) -> None:
         ms = seconds / len(scenes) * 1e3
         print(
             f"metric cache ({reference:6s} PDM-Closed): {ms:6.1f} ms/scene per core   "
-            f"navsim {NAVSIM_MS_PER_CACHED_SCENE:.0f} ms   "
-            f"ratio {NAVSIM_MS_PER_CACHED_SCENE / ms:5.1f}x"
+            f"navsim {navsim_ms_per_scene:.0f} ms   ratio {navsim_ms_per_scene / ms:5.1f}x"
         )
     with tempfile.TemporaryDirectory() as tmp:
         store = MetricCacheStore(Path(tmp))
@@ -266,8 +275,8 @@ def bench_world(root: Path, split: str, baseline_n: int) -> None:
     base_ms = base_s / len(few) * 1e3
     print(
         f"scoring {split} ({len(poses)} tokens, constant velocity): {ms:5.2f} ms/token per core "
-        f"(load + prepare + simulate + score + EC)   navsim {NAVSIM_MS_PER_TOKEN:.0f} ms   "
-        f"ratio {NAVSIM_MS_PER_TOKEN / ms:5.1f}x   per-step loop {base_ms:6.1f} ms   "
+        f"(load + prepare + simulate + score + EC)   navsim {navsim_ms_per_token:.0f} ms   "
+        f"ratio {navsim_ms_per_token / ms:5.1f}x   per-step loop {base_ms:6.1f} ms   "
         f"ratio {base_ms / ms:5.1f}x"
     )
 
@@ -279,9 +288,14 @@ def main() -> None:
     parser.add_argument("--vocab", type=int, default=8192)
     parser.add_argument("--world", type=Path, help="a workspace with raw/ (generated or real)")
     parser.add_argument("--split", default="navtest")
+    parser.add_argument("--navsim-ms-per-token", type=float, default=NAVSIM_MS_PER_TOKEN,
+                        help="navsim's scoring CPU ms per token on this machine (ratio base)")
+    parser.add_argument("--navsim-ms-per-scene", type=float, default=NAVSIM_MS_PER_CACHED_SCENE,
+                        help="navsim's metric-caching CPU ms per scene on this machine")
     args = parser.parse_args()
     if args.world is not None:
-        bench_world(args.world, args.split, args.baseline_scenes)
+        bench_world(args.world, args.split, args.baseline_scenes,
+                    args.navsim_ms_per_token, args.navsim_ms_per_scene)
         return
     caches = make_caches(args.scenes)
     score_scenes(caches[:2], [constant_velocity_poses(5.0)[None]] * 2)  # warm (savgol operators)
