@@ -107,6 +107,22 @@ def history_states(past: np.ndarray) -> np.ndarray:
     return out
 
 
+def history_states_many(pasts: np.ndarray) -> np.ndarray:
+    """history_states of S pasts (S, 4, 7) at once -> (S, 14, 11), with np.interp's arithmetic
+    on the shared time grid (numpy arr_interp: a knot's value where a time meets the knot, else
+    slope_j * (t - knot_j) + value_j, slope_j = (value_j+1 - value_j) / (knot_j+1 - knot_j))."""
+    knots = np.arange(pasts.shape[1]) * 0.5
+    times = np.arange(14) * DT  # 0.0 .. 1.3 s after the first state, all before the last knot
+    j = np.searchsorted(knots, times, side="right") - 1  # (14,) knot_j <= t < knot_j+1
+    values = pasts.copy()
+    values[:, :, 2] = np.unwrap(pasts[:, :, 2], axis=1)
+    slopes = (values[:, 1:] - values[:, :-1]) / (knots[1:] - knots[:-1])[:, None]  # (S, 3, 7)
+    between = slopes[:, j] * (times - knots[j])[:, None] + values[:, j]  # (S, 14, 7)
+    out = np.zeros((len(pasts), len(times), STATE_SIZE))
+    out[..., :7] = np.where((knots[j] == times)[:, None], values[:, j], between)
+    return out
+
+
 def history_comfort(states: np.ndarray, past: np.ndarray | None) -> np.ndarray:
     """(B, 41, 11) simulated states; HC = 1 without a past trajectory. The 14 history states are
     prepended on one uniform 0.1 s axis (navsim's -0.2 -> 0.0 s gap is treated as 0.1 s)."""
@@ -125,7 +141,7 @@ def history_comfort_scenes(states: np.ndarray, pasts: list[np.ndarray | None]) -
     with_past = [s for s, past in enumerate(pasts) if past is not None]
     if not with_past:
         return hc
-    hist = np.stack([history_states(pasts[s]) for s in with_past])  # (S', 14, 11)
+    hist = history_states_many(np.stack([pasts[s] for s in with_past]))  # (S', 14, 11)
     hist = np.broadcast_to(hist[:, None], (len(with_past), states.shape[1], *hist.shape[1:]))
     padded = np.concatenate([hist, states[with_past]], 2)  # (S', R, 55, 11)
     hc[with_past] = ego_is_comfortable(padded)

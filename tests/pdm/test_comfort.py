@@ -6,7 +6,12 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from flowdrive_pipeline.geometry import local_to_global
-from flowdrive_pipeline.pdm.comfort import _savgol, history_states, two_frame_extended_comfort
+from flowdrive_pipeline.pdm.comfort import (
+    _savgol,
+    history_states,
+    history_states_many,
+    two_frame_extended_comfort,
+)
 from flowdrive_pipeline.pdm.simulation import simulate_trajectories
 from tests.worlds.straight_road import constant_velocity_poses
 
@@ -24,6 +29,16 @@ def test_history_is_14_states_at_10hz() -> None:
     hist = history_states(past)
     assert hist.shape == (14, 11)
     np.testing.assert_allclose(hist[:, 0], -15.0 + np.arange(14), atol=1e-9)
+
+
+def test_history_states_many_has_np_interps_bits() -> None:
+    rng = np.random.default_rng(0)
+    pasts = rng.normal(size=(2000, 4, 7)) * rng.choice([1e-3, 1.0, 30.0, 1e4], (2000, 1, 7))
+    pasts[:, :, 2] = rng.uniform(-np.pi, np.pi, (2000, 4))  # headings that wrap
+    pasts[::7, 1] = pasts[::7, 0]  # repeated values: zero slopes
+    many = history_states_many(pasts)
+    one = np.stack([history_states(p) for p in pasts])
+    assert many.tobytes() == one.tobytes()
 
 
 def _next_frame_state(states: np.ndarray) -> np.ndarray:
