@@ -34,6 +34,11 @@ from flowdrive_pipeline.pdm.submetrics import (
 # (evaluations made by another version are never reused); then run scripts/regen_golden.py.
 SCORER_VERSION = "2"  # 2: the simulation reproduces navsim to 1e-13 m (7033d67)
 PROGRESS_DISTANCE_THRESHOLD = 5.0  # m
+# Scenes per scoring pass: bounds the memory of its (scenes x proposals x steps x tracks)
+# arrays on long logs; pairs never cross scenes, so any split gives the same bits. The
+# simulation stays one batch per call, as its least squares give other last bits for another
+# number of rows.
+SCORE_BATCH_SCENES = 64
 
 
 @dataclass
@@ -124,9 +129,9 @@ def score_scenes(
     human_filter: bool = True,
     preps: list[ScenePrep] | None = None,
 ) -> list[TrajectoryScores]:
-    """Several scenes with one batched simulation and one batched scoring pass per proposal
-    count (amortises the per-call overhead over the scenes); `preps` default: each cache's
-    ScenePrep.from_cache (log replay)."""
+    """Several scenes with one batched simulation and batched scoring passes (per proposal
+    count, SCORE_BATCH_SCENES scenes each), which amortise the per-call overhead over the
+    scenes; `preps` default: each cache's ScenePrep.from_cache (log replay)."""
     by_count: dict[int, list[int]] = {}
     for i, p in enumerate(poses):
         by_count.setdefault(len(p), []).append(i)
@@ -136,7 +141,12 @@ def score_scenes(
         refs.update(zip(idx, scene_refs, strict=True))
     states = simulate_many([refs[i] for i in range(len(caches))], [c.ego_state for c in caches])
     scores: dict[int, TrajectoryScores] = {}
-    for idx in by_count.values():
+    passes = [
+        group[start : start + SCORE_BATCH_SCENES]
+        for group in by_count.values()
+        for start in range(0, len(group), SCORE_BATCH_SCENES)
+    ]
+    for idx in passes:
         batch = (
             SceneBatch.from_caches([caches[i] for i in idx])
             if preps is None

@@ -9,6 +9,7 @@ import numpy as np
 from flowdrive_pipeline.metric_cache.cache import MetricCache
 from flowdrive_pipeline.metric_cache.scene_prep import SceneBatch, ScenePrep
 from flowdrive_pipeline.metric_cache.scorer import score_batch, score_states
+from flowdrive_pipeline.metrics import epdms
 from flowdrive_pipeline.metrics.epdms import score_scenes, score_trajectories
 from flowdrive_pipeline.pdm.simulation import simulate_trajectories
 from tests.worlds.straight_road import SceneSpec, Track, constant_velocity_poses
@@ -72,9 +73,10 @@ def test_batch_from_caches_equals_batch_of_preps(build) -> None:
     assert direct.centerlines == stacked.centerlines  # shared Polyline objects
 
 
-def test_score_scenes_equals_each_scene_alone(build) -> None:
+def test_score_scenes_equals_each_scene_alone(build, monkeypatch) -> None:
     caches = _scenes(build)
     poses = [constant_velocity_poses(float(np.hypot(*c.ego_state[3:5])))[None] for c in caches]
+    monkeypatch.setattr(epdms, "SCORE_BATCH_SCENES", 2)  # passes of 2, 2 and 1 scenes
     batched = score_scenes(caches, poses)
     for cache, pose, scores in zip(caches, poses, batched, strict=True):
         alone = score_trajectories(cache, ScenePrep.from_cache(cache), pose)
