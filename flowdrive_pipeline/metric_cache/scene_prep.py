@@ -9,7 +9,7 @@ is only ever paired with its own scene's tracks); map polygons are padded per sc
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import shapely
@@ -21,8 +21,8 @@ STOPPED_TRACK_SPEED = 5e-2  # nuplan is_track_stopped
 
 
 @dataclass
-class ScenePrep:
-    """Proposal-independent arrays of one MetricCache, built once per scene."""
+class TrackArrays:
+    """The tracks' arrays the scorer reads: time-major (T, N, ...) or per track (N,)."""
 
     corners: np.ndarray  # (T, N, 4, 2) agent corners, NaN where absent
     centers: np.ndarray  # (T, N, 2)
@@ -31,6 +31,16 @@ class ScenePrep:
     inner_radius: np.ndarray  # (N,) half of the shorter side
     is_agent: np.ndarray  # (N,) bool: VEHICLE, PEDESTRIAN, BICYCLE, EGO
     stopped: np.ndarray  # (N,) bool: nuplan is_track_stopped on the first frame
+
+    def track_arrays(self) -> dict[str, np.ndarray]:
+        """TrackArrays' fields by name (no copies), to build another track-holding class."""
+        return {f.name: getattr(self, f.name) for f in fields(TrackArrays)}
+
+
+@dataclass
+class ScenePrep(TrackArrays):
+    """Proposal-independent arrays of one MetricCache, built once per scene."""
+
     intersections: np.ndarray  # (I,) polygons
     route_lanes: np.ndarray  # (R,) on-route lane / connector polygons
     lane_polygons: np.ndarray  # (M,) lane and connector polygons
@@ -58,13 +68,7 @@ class ScenePrep:
         prepare_map([cache])
         on_route = np.isin(cache.lane_ids, cache.route_lane_ids)  # cache.on_route_lane_polygons
         return cls(
-            corners=tracks.corners,
-            centers=tracks.centers,
-            present=tracks.present,
-            radius=tracks.radius,
-            inner_radius=tracks.inner_radius,
-            is_agent=tracks.is_agent,
-            stopped=tracks.stopped,
+            **tracks.track_arrays(),
             intersections=cache.drivable_polygons[cache.drivable_kinds == INTERSECTION],
             route_lanes=cache.lane_polygons[on_route],
             lane_polygons=cache.lane_polygons,
@@ -77,16 +81,9 @@ class ScenePrep:
 
 
 @dataclass
-class Tracks:
-    """The tracks of S scenes (ScenePrep's track fields), concatenated along N."""
+class Tracks(TrackArrays):
+    """The tracks of S scenes, concatenated along N."""
 
-    corners: np.ndarray  # (T, N, 4, 2) agent corners, NaN where absent
-    centers: np.ndarray  # (T, N, 2)
-    present: np.ndarray  # (T, N) bool (less the log-replay t = 0 overlaps, if log_replay)
-    radius: np.ndarray  # (N,) half diagonal
-    inner_radius: np.ndarray  # (N,) half of the shorter side
-    is_agent: np.ndarray  # (N,) bool: VEHICLE, PEDESTRIAN, BICYCLE, EGO
-    stopped: np.ndarray  # (N,) bool: nuplan is_track_stopped on the first frame
     track_scene: np.ndarray  # (N,) the scene of each track
 
     @classmethod
@@ -181,19 +178,12 @@ def _padded(per_scene: list[np.ndarray], width: int, fill: object) -> np.ndarray
 
 
 @dataclass
-class SceneBatch:
-    """S scenes' ScenePreps stacked: tracks (T, N) concatenated over scenes with `track_scene`,
-    map polygons padded per scene. A batch's proposals are S blocks of B rows (scene-major)."""
+class SceneBatch(Tracks):
+    """S scenes' ScenePreps stacked: tracks (T, N) concatenated over scenes with `track_scene`
+    (N = all scenes' tracks), map polygons padded per scene. A batch's proposals are S blocks of
+    B rows (scene-major)."""
 
     num_scenes: int
-    corners: np.ndarray  # (T, N, 4, 2), N = all scenes' tracks
-    centers: np.ndarray  # (T, N, 2)
-    present: np.ndarray  # (T, N) bool
-    radius: np.ndarray  # (N,)
-    inner_radius: np.ndarray  # (N,)
-    is_agent: np.ndarray  # (N,) bool
-    stopped: np.ndarray  # (N,) bool
-    track_scene: np.ndarray  # (N,) int: the scene each track belongs to
     drivable: PolygonSet  # (S, D)
     drivable_kinds: np.ndarray  # (S, D) int, -1 as padding
     lanes: PolygonSet  # (S, M) lane and connector polygons
@@ -208,16 +198,11 @@ class SceneBatch:
         if len(steps) > 1:
             raise ValueError(f"scenes of one batch need the same number of steps, got {steps}")
         sizes = [p.present.shape[1] for p in preps]
-        tracks = Tracks(
-            corners=np.concatenate([p.corners for p in preps], 1),
-            centers=np.concatenate([p.centers for p in preps], 1),
-            present=np.concatenate([p.present for p in preps], 1),
-            radius=np.concatenate([p.radius for p in preps]),
-            inner_radius=np.concatenate([p.inner_radius for p in preps]),
-            is_agent=np.concatenate([p.is_agent for p in preps]),
-            stopped=np.concatenate([p.stopped for p in preps]),
-            track_scene=np.repeat(np.arange(len(preps)), sizes),
-        )
+        per_scene = [p.track_arrays() for p in preps]
+        # time-major arrays (T, N, ...) join along N = axis 1, per-track ones (N,) along axis 0
+        joined = {name: np.concatenate([a[name] for a in per_scene], 0 if first.ndim == 1 else 1)
+                  for name, first in per_scene[0].items()}  # fmt: skip
+        tracks = Tracks(**joined, track_scene=np.repeat(np.arange(len(preps)), sizes))
         return cls._assemble(
             tracks,
             drivable=[p.drivable for p in preps],
@@ -259,15 +244,9 @@ class SceneBatch:
         width_d = max((len(d) for d in drivable), default=0)
         width_m = max((len(m) for m in lanes), default=0)
         return cls(
-            num_scenes=len(drivable),
-            corners=tracks.corners,
-            centers=tracks.centers,
-            present=tracks.present,
-            radius=tracks.radius,
-            inner_radius=tracks.inner_radius,
-            is_agent=tracks.is_agent,
-            stopped=tracks.stopped,
+            **tracks.track_arrays(),
             track_scene=tracks.track_scene,
+            num_scenes=len(drivable),
             drivable=PolygonSet.of(drivable),
             drivable_kinds=_padded([np.asarray(k, np.int64) for k in drivable_kinds], width_d, -1),
             lanes=PolygonSet.of(lanes),
