@@ -63,7 +63,7 @@ class Interner:
     """Equal values of one log as one shared object. A log's camera calibrations, LiDAR mount,
     traffic-light states and track tokens repeat frame after frame, and the stages that list a
     split hold every scene's frames at once: sharing them, and copying arrays out of the
-    unpickled buffers, cuts the parsed frames' memory about 3x (benchmarks/scene_memory.py).
+    unpickled buffers, cuts the parsed frames' memory 3-5.5x (benchmarks/scene_memory.py).
     Shared arrays are read-only, so a caller that writes to one fails instead of changing
     every frame."""
 

@@ -28,6 +28,17 @@ def test_a_run_being_trained_refuses_a_second_training_into_it(tmp_path: Path) -
         run_train(load_experiment("tiny"), ws, "r", False)
 
 
+real_build = loop.build_trainer
+
+
+def spy_on_resume(monkeypatch: pytest.MonkeyPatch) -> list[bool]:
+    """The `resume` argument of every trainer built from now on (True: from a checkpoint)."""
+    started: list[bool] = []
+    monkeypatch.setattr(loop, "build_trainer",
+                        lambda *a, **k: started.append(a[-1]) or real_build(*a, **k))  # fmt: skip
+    return started
+
+
 @pytest.fixture
 def fake_stage(monkeypatch: pytest.MonkeyPatch) -> None:
     """The train stage on fake cache samples and anchors (no workspace artifacts to read)."""
@@ -58,9 +69,7 @@ def test_a_plan_step_continues_the_training_it_was_killed_in(
     with pytest.raises(KeyboardInterrupt):
         run_train(micro_experiment(), ws, "killed", False, continue_interrupted=True)
     monkeypatch.setattr(loop, "validation_loss", real)
-    started = []
-    monkeypatch.setattr(loop, "build_trainer",
-                        lambda *a, **k: started.append(a[-1]) or real_build(*a, **k))  # fmt: skip
+    started = spy_on_resume(monkeypatch)
     result = run_train(micro_experiment(), ws, "killed", False, continue_interrupted=True)
     assert started == [True] and result.summary["step"] == 8  # resumed, then finished
     a = load_checkpoint(ws.run_dir("straight") / "checkpoints" / "last.pt")["model"]
@@ -74,13 +83,9 @@ def test_a_checkpoint_of_another_request_is_not_continued(
     ws = Workspace.at(tmp_path / "data")
     run_train(micro_experiment(), ws, "r", False)
     (ws.run_dir("r") / "manifest.json").unlink()  # as if killed before its manifest
-    started = []
-    monkeypatch.setattr(loop, "build_trainer",
-                        lambda *a, **k: started.append(a[-1]) or real_build(*a, **k))  # fmt: skip
+    started = spy_on_resume(monkeypatch)
     run_train(micro_experiment(epochs=3), ws, "r", False, continue_interrupted=True)
     assert started == [False]  # another request (3 epochs): trained from scratch
     run_train(micro_experiment(epochs=3), ws, "r", False)  # `flowdrive train`: up to date
     assert started == [False]
 
-
-real_build = loop.build_trainer
