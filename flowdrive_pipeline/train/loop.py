@@ -8,6 +8,7 @@ and N/2 + resume N/2 give the same weights on CPU.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -283,6 +284,22 @@ def run_training(
         torch.set_num_threads(threads)
 
 
+def fit_batch_to_set(config: ExperimentConfig, samples: int, world: int) -> ExperimentConfig:
+    """`config` with its batch cut to the training set when the set is smaller than one batch
+    per rank (a small world's navtrain under a preset made for a large one): one step per epoch
+    over every sample instead of none. The cut batch is the one written to the run's config.toml
+    and printed; a set smaller than the ranks is refused."""
+    batch = config.train.batch_size
+    if samples >= batch * world:
+        return config
+    if samples < world:
+        raise ConfigError(f"{samples} training samples < {world} ranks")
+    fitted = samples // world
+    print(f"train {config.name}: {samples} training samples < batch_size {batch} x {world} "
+          f"rank(s); training with batch_size {fitted}", flush=True)
+    return dataclasses.replace(config, train=dataclasses.replace(config.train, batch_size=fitted))
+
+
 def _train(
     config: ExperimentConfig,
     run_dir: Path,
@@ -292,13 +309,12 @@ def _train(
     resume: bool,
     progress: bool,
 ) -> dict[str, Any]:
-    cfg = config.train
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
+    config = fit_batch_to_set(config, len(train_set), world)
+    cfg = config.train
     sampler = EpochSampler(len(train_set), cfg.batch_size, cfg.seed, rank, world)
     per_epoch = sampler.batches_per_epoch()
-    if per_epoch == 0:
-        raise ConfigError(f"{len(train_set)} training samples < batch_size x ranks")
     tr = build_trainer(config, run_dir, anchors, per_epoch, resume)
     if tr.dd.is_main:
         atomic.write_text(RunFolder(run_dir).config_toml, to_toml(tr.config.to_dict()))

@@ -179,3 +179,24 @@ def test_each_epoch_logs_the_perception_metrics_of_the_held_out_set(tmp_path: Pa
                  fake_anchors(), progress=False)  # fmt: skip
     epoch = epoch_row(tmp_path / "q")
     assert "val/det_recall_vehicle" in epoch and "val/det_recall_pedestrian" not in epoch
+
+
+def test_a_set_smaller_than_one_batch_trains_on_all_of_it_at_once(tmp_path: Path, data) -> None:
+    """A small world's navtrain under a preset's batch: one step per epoch over every sample,
+    the batch actually used written to the run's config.toml."""
+    train, val = data  # 8 training samples
+    summary = run_training(micro_experiment(batch_size=64), tmp_path, train, val, fake_anchors(),
+                           progress=False)  # fmt: skip
+    assert summary["step"] == 2  # 2 epochs x 1 step
+    assert "batch_size = 8" in (tmp_path / "config.toml").read_text()
+
+
+def test_a_set_smaller_than_the_ranks_is_refused() -> None:
+    from flowdrive_pipeline.errors import ConfigError
+    from flowdrive_pipeline.train.loop import fit_batch_to_set
+
+    config = micro_experiment(batch_size=4)
+    assert fit_batch_to_set(config, 8, world=2) is config
+    assert fit_batch_to_set(config, 6, world=2).train.batch_size == 3
+    with pytest.raises(ConfigError, match="1 training samples < 2 ranks"):
+        fit_batch_to_set(config, 1, world=2)
