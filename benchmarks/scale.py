@@ -112,6 +112,9 @@ class TreeSampler(threading.Thread):
             self.done.wait(self.period_s)
 
 
+NICE = 15  # the stages' niceness (--nice): 15 leaves a shared machine to its other work
+
+
 def measured(command: list[str], log: Path) -> Measure:
     """Run one command (niced, one BLAS thread per process), measuring its process tree."""
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1"}
@@ -120,7 +123,7 @@ def measured(command: list[str], log: Path) -> Measure:
     with log.open("a") as out:
         out.write(f"\n$ {' '.join(command)}\n")
         out.flush()
-        child = subprocess.Popen(["nice", "-n", "15", *command], stdout=out,
+        child = subprocess.Popen(["nice", "-n", str(NICE), *command], stdout=out,
                                  stderr=subprocess.STDOUT, env=env, cwd=REPO)  # fmt: skip
         sampler = TreeSampler(child.pid)
         sampler.start()
@@ -432,6 +435,7 @@ def print_projection(csv_path: Path, efficiency: float) -> None:
 
 
 def main() -> None:
+    global NICE
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 4000, 16000])
     parser.add_argument("--workdir", type=Path, default=REPO / "data" / "scale")
@@ -439,11 +443,15 @@ def main() -> None:
     parser.add_argument("--frames-per-log", type=int, default=60)
     parser.add_argument("--skip", nargs="*", default=[], choices=STAGES[1:],
                         help="Stages not run (the rest must not need them).")
+    parser.add_argument("--nice", type=int, default=NICE,
+                        help="Niceness of the measured commands (0: ahead of niced work, so "
+                             "wall time is the stages' own on a shared machine).")
     parser.add_argument("--project", action="store_true",
                         help="Only print the NAVSIM-size projection from the CSV.")
     parser.add_argument("--efficiency", type=float, default=0.9,
                         help="Parallel efficiency assumed by the projection.")
     args = parser.parse_args()
+    NICE = args.nice
     args.workdir.mkdir(parents=True, exist_ok=True)
     csv_path = args.workdir / "scale.csv"
     if args.project:
