@@ -99,6 +99,39 @@ def from_world(root: Path, split: str, n: int) -> list[Case]:
     return cases
 
 
+def from_groups(root: Path, split: str, n: int) -> list[Case]:
+    """The calls `flowdrive evaluate` makes on the split's first n two-stage groups for a
+    constant-velocity plan, in its order: per token the plan's reactive traffic, and for the
+    two stage-1 tokens the human's too (navsim's human filter)."""
+    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+    from flowdrive_pipeline.metrics.two_stage_evaluate import two_stage_split
+    from flowdrive_pipeline.navsim.maps import load_map_cached
+    from flowdrive_pipeline.workspace import Workspace
+
+    ws = Workspace.at(root)
+    spec = two_stage_split(ws, split)
+    if spec is None:
+        sys.exit(f"{root}: {split} is not a two-stage split (no reactive_all_mapping)")
+    store = MetricCacheStore(ws.metric_cache_dir(split))
+    cases: list[Case] = []
+    for now, prev, pairs in list(spec.reactive_all_mapping)[:n]:
+        tokens = [now, prev, *(t for pair in pairs for t in pair)]
+        caches = store.load_many(tokens)
+        for token in tokens:
+            cache = caches[token]
+            _, agent, human = ego_plans(cache, load_map_cached(ws, cache.map_name))
+            cases += [agent, human] if token in (now, prev) else [agent]
+    return cases
+
+
+def forget_geometries(module: ModuleType, cases: list[Case]) -> None:
+    """Empty the geometry memo of each map (the warm-up filled it), where the module has one."""
+    for _, map_api, _ in cases:
+        memo = getattr(module.map_rails(map_api), "memo", None)
+        if memo is not None:
+            memo.clear()
+
+
 def timed(module: ModuleType, cases: list[Case]) -> tuple[float, list[np.ndarray]]:
     start = time.process_time()
     boxes = [module.reactive_agent_boxes(c, m, s) for c, m, s in cases]
@@ -110,20 +143,26 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=40)
     parser.add_argument("--world", type=Path, help="a workspace with a metric cache")
     parser.add_argument("--split", default="navhard")
-    parser.add_argument("--baseline-rev", default="7f88a2f")
+    parser.add_argument("--groups", type=int, help="with --world: evaluate's calls, N groups")
+    parser.add_argument("--baseline-rev", default="82bb020")
     args = parser.parse_args()
-    if args.world is not None:
+    if args.world is not None and args.groups:
+        cases = from_groups(args.world, args.split, args.groups)
+    elif args.world is not None:
         cases = from_world(args.world, args.split, args.scenes)
     else:
         cases = hand_built(args.scenes)
     baseline = baseline_module(args.baseline_rev)
     timed(reactive_traffic, cases[:3])  # warm (map rails are built once per map)
     timed(baseline, cases[:3])
+    forget_geometries(reactive_traffic, cases)
     ours_s, ours = timed(reactive_traffic, cases)
     base_s, base = timed(baseline, cases)
     same = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(ours, base, strict=True))
     ms, base_ms = ours_s / len(cases) * 1e3, base_s / len(cases) * 1e3
     where = f"{args.world}/{args.split}" if args.world else "hand-built"
+    if args.world is not None and args.groups:
+        where += f", evaluate's calls on {args.groups} groups"
     print(
         f"reactive traffic ({where}, {len(cases)} ego plans): {ms:6.1f} ms per plan per core   "
         f"baseline {args.baseline_rev} {base_ms:6.1f} ms   ratio {base_ms / ms:4.2f}x   "

@@ -35,6 +35,8 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -72,7 +74,83 @@ class ReactiveParams:
     add_open_loop_parked_vehicles: bool = True
 
 
-@dataclass
+Bounds = tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
+# m: slack on top of every bounding-box test, far above the rounding of the coordinates that
+# build the boxes (ulps of ~10^3 m), so the tests only exclude what the exact one would too
+BOUNDS_SLACK = 1e-3
+
+
+def apart(a: Bounds, b: Bounds, reach: float) -> bool:
+    """Boxes a and b more than `reach` (+ slack) apart along x or y: then no point of a shape in
+    a is within `reach` of a shape in b, and dwithin / intersects between them is False."""
+    gap = reach + BOUNDS_SLACK
+    return a[0] - b[2] > gap or b[0] - a[2] > gap or a[1] - b[3] > gap or b[1] - a[3] > gap
+
+
+def widened(b: Bounds, by: float) -> Bounds:
+    return b[0] - by, b[1] - by, b[2] + by, b[3] + by
+
+
+def hull(a: Bounds, b: Bounds) -> Bounds:
+    return min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])
+
+
+class Occupant:
+    """A shape in the manager's occupancy map, with a box holding it. The geometry is built the
+    first time a test needs it: most projected footprints are never near anything's path, and
+    building them (a buffer and a union) is most of the manager's cost."""
+
+    __slots__ = ("bounds", "_build", "_geometry")
+
+    def __init__(self, bounds: Bounds, build: Callable[[], shapely.Geometry]) -> None:
+        self.bounds = bounds
+        self._build: Callable[[], shapely.Geometry] | None = build
+        self._geometry: shapely.Geometry | None = None
+
+    @classmethod
+    def of(cls, geometry: shapely.Geometry, bounds: Bounds | None = None) -> Occupant:
+        """An occupant built already (`bounds`: shapely.bounds(geometry) if known)."""
+        if bounds is None:
+            bounds = tuple(shapely.bounds(geometry).tolist())  # type: ignore[assignment]
+        occupant = cls(bounds, lambda: geometry)  # type: ignore[arg-type]
+        occupant._geometry, occupant._build = geometry, None
+        return occupant
+
+    def geometry(self) -> shapely.Geometry:
+        if self._geometry is None:
+            self._geometry = self._build()  # type: ignore[misc]
+            self._build = None  # drop what the closure holds
+        return self._geometry
+
+
+class GeometryMemo:
+    """A bounded least-recently-used map from what fully determines a geometry to the geometry.
+
+    The scenes of a navhard group share their vehicles' t = 0 states (the follow-ups of one
+    frame; a stage-1 scene scored for the agent and for the human), so a vehicle the ego does
+    not disturb goes through the same states in each and its footprints and corridors need
+    building once: the same GEOS operation on the same inputs gives the same geometry. A group
+    needs ~10^3 of them; the bound keeps a long evaluation's memory flat."""
+
+    def __init__(self, capacity: int = 8192) -> None:
+        self.capacity = capacity
+        self._items: OrderedDict[Hashable, shapely.Geometry] = OrderedDict()
+
+    def get(self, key: Hashable, build: Callable[[], shapely.Geometry]) -> shapely.Geometry:
+        geometry = self._items.get(key)
+        if geometry is None:
+            geometry = self._items[key] = build()
+            if len(self._items) > self.capacity:
+                self._items.popitem(last=False)
+        else:
+            self._items.move_to_end(key)
+        return geometry
+
+    def clear(self) -> None:
+        self._items.clear()
+
+
+@dataclass(eq=False)  # compared and hashed by identity: a key of GeometryMemo
 class Rail:
     """A baseline polyline with cumulative stations (nuPlan InterpolatedPath).
 
@@ -85,13 +163,22 @@ class Rail:
     _stations: list[float] = field(init=False, repr=False)
     _points: list[list[float]] = field(init=False, repr=False)
     _headings: list[float] = field(init=False, repr=False)  # (P - 1,) of each segment
+    _cos: list[float] = field(init=False, repr=False)  # (P - 1,) np.cos of _headings
+    _sin: list[float] = field(init=False, repr=False)  # (P - 1,) np.sin of _headings
+    _xs: list[float] = field(init=False, repr=False)  # (P,)
+    _ys: list[float] = field(init=False, repr=False)  # (P,)
+    _tails: list[Bounds] | None = field(default=None, init=False, repr=False)  # (P,) of [k:]
     _idm_path: Rail | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._stations = self.stations.tolist()
         self._points = self.points.tolist()
         seg = np.diff(self.points, axis=0)
-        self._headings = np.arctan2(seg[:, 1], seg[:, 0]).tolist()
+        headings = np.arctan2(seg[:, 1], seg[:, 0])  # (P - 1,)
+        self._headings = headings.tolist()
+        # box corners take np.cos / np.sin of a pose's heading, which is its segment's
+        self._cos, self._sin = np.cos(headings).tolist(), np.sin(headings).tolist()
+        self._xs, self._ys = self.points[:, 0].tolist(), self.points[:, 1].tolist()
 
     @classmethod
     def of(cls, points: np.ndarray, speed_limit: float | None) -> Rail:
@@ -127,11 +214,19 @@ class Rail:
         return np.array(self.pose_tuple(s))
 
     def pose_tuple(self, s: float) -> tuple[float, float, float]:
+        return self.pose_trig(s)[:3]
+
+    def _segment(self, s: float) -> int:
+        """Index k of the segment [k, k + 1] holding the clamped station s."""
+        return min(max(bisect.bisect_right(self._stations, s) - 1, 0), len(self._points) - 2)
+
+    def pose_trig(self, s: float) -> tuple[float, float, float, float, float]:
+        """x, y, heading, cos(heading), sin(heading) at station s (clamped to the path)."""
         s = self.clamp(s)
-        k = min(max(bisect.bisect_right(self._stations, s) - 1, 0), len(self._points) - 2)
+        k = self._segment(s)
         (x0, y0), (x1, y1) = self._points[k], self._points[k + 1]
         w = (s - self._stations[k]) / max(self._stations[k + 1] - self._stations[k], 1e-12)
-        return x0 + w * (x1 - x0), y0 + w * (y1 - y0), self._headings[k]
+        return x0 + w * (x1 - x0), y0 + w * (y1 - y0), self._headings[k], self._cos[k], self._sin[k]
 
     def nearest(self, xy: np.ndarray) -> tuple[float, float]:
         """(station, distance) of the path point nearest `xy`."""
@@ -155,6 +250,28 @@ class Rail:
         """The path between two stations buffered by half_width with flat caps."""
         return self.centreline(start, end).buffer(half_width, cap_style="flat")
 
+    def centreline_bounds(self, start: float, end: float) -> Bounds:
+        """A box holding `centreline(start, end)`: the vertices of the segments its ends lie on
+        and all between (its interpolated ends lie on those segments), the 1 mm stub's tip."""
+        start, end = self.clamp(start), self.clamp(end)
+        k0, k1 = self._segment(start), self._segment(end) + 2
+        if k1 == len(self._xs):  # to the end of the path: the leader search's path ahead
+            x0, y0, x1, y1 = self._tail_bounds()[k0]
+        else:  # a footprint's few metres of vertices
+            xs, ys = self._xs[k0:k1], self._ys[k0:k1]
+            x0, y0, x1, y1 = min(xs), min(ys), max(xs), max(ys)
+        if end - start < 1e-6:
+            x1 += 1e-3
+        return x0, y0, x1, y1
+
+    def _tail_bounds(self) -> list[Bounds]:
+        """(P,) bounds of the vertices k onwards, for every k (computed on first use)."""
+        if self._tails is None:
+            lo = np.minimum.accumulate(self.points[::-1], axis=0)[::-1]  # (P, 2)
+            hi = np.maximum.accumulate(self.points[::-1], axis=0)[::-1]  # (P, 2)
+            self._tails = [tuple(b) for b in np.concatenate([lo, hi], 1).tolist()]  # type: ignore[misc]
+        return self._tails  # type: ignore[return-value]
+
 
 @dataclass
 class MapRails:
@@ -166,6 +283,7 @@ class MapRails:
     connector_ids: np.ndarray  # (C,)
     intersections: np.ndarray  # (I,) polygons
     rails: dict[int, Rail]
+    memo: GeometryMemo = field(default_factory=GeometryMemo)  # the IDM agents' geometries
 
 
 def _speed_limits(map_api: MapAPI) -> dict[int, float]:
@@ -223,9 +341,38 @@ def starting_rail(rails: MapRails, pose: np.ndarray) -> tuple[Rail | None, float
     return best
 
 
+Corners = list[tuple[float, float]]
+
+
+def box_corners(pose: tuple[float, float, float, float, float], length: float,
+                width: float) -> Corners:  # fmt: skip
+    """Corners FL, RL, RR, FR of a box at `pose` (x, y, heading, cos, sin): G.agent_corners'
+    arithmetic, operation for operation, in Python floats (the same IEEE results, ~20x
+    faster for one box than numpy on a (1, 5) array)."""
+    x, y, _, cos, sin = pose
+    half_l, half_w = length / 2.0, width / 2.0
+    corners = []
+    for lon_sign, lat_sign in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
+        lon, lat = half_l * lon_sign, half_w * lat_sign
+        corners.append((x + lon * cos - lat * sin, y + lon * sin + lat * cos))
+    return corners
+
+
+def box_polygon(corners: Corners) -> shapely.Geometry:
+    """shapely.Polygon(corners), through the array function (3x faster than from a list)."""
+    return shapely.polygons(np.array(corners))  # (4, 2) -> a closed ring of 5
+
+
+def corner_bounds(corners: Corners) -> Bounds:
+    xs, ys = [c[0] for c in corners], [c[1] for c in corners]
+    return min(xs), min(ys), max(xs), max(ys)
+
+
 @dataclass
 class IDMAgent:
-    """nuplan idm_agent.py: longitudinal state along one rail."""
+    """nuplan idm_agent.py: longitudinal state along one rail. Pose and box are memoised per
+    progress; the path ahead, its corridor and the projected footprint go through `memo`,
+    shared by the agents of one map (build_agents), keyed by what determines them."""
 
     track: int  # column in the metric cache's agent arrays
     rail: Rail
@@ -234,31 +381,71 @@ class IDMAgent:
     length: float
     width: float
     target_velocity: float
+    memo: GeometryMemo = field(default_factory=GeometryMemo, repr=False)
 
-    _pose: tuple[float, float, float] | None = field(default=None, init=False, repr=False)
+    _at: float = field(default=math.nan, init=False, repr=False)  # progress of the memos below
+    _pose: tuple[float, float, float, float, float] = field(init=False, repr=False)
+    _corners: tuple[Corners, Bounds] | None = field(default=None, init=False, repr=False)
     _box: shapely.Geometry | None = field(default=None, init=False, repr=False)
-    _at: float = field(default=math.nan, init=False, repr=False)  # progress of _pose / _box
+
+    def _moved(self) -> None:
+        if self._at != self.progress:
+            self._pose = self.rail.pose_trig(self.progress)
+            self._corners = self._box = None
+            self._at = self.progress
 
     def pose_tuple(self) -> tuple[float, float, float]:
-        """x, y, heading at the current progress (memoised: read several times per step)."""
-        if self._at != self.progress:
-            self._pose, self._box = self.rail.pose_tuple(self.progress), None
-            self._at = self.progress
-        return self._pose  # type: ignore[return-value]
+        """x, y, heading at the current progress."""
+        self._moved()
+        return self._pose[:3]
+
+    def corners(self) -> Corners:
+        return self._corners_and_bounds()[0]
+
+    def box_bounds(self) -> Bounds:
+        return self._corners_and_bounds()[1]
+
+    def _corners_and_bounds(self) -> tuple[Corners, Bounds]:
+        self._moved()
+        if self._corners is None:
+            corners = box_corners(self._pose, self.length, self.width)
+            self._corners = corners, corner_bounds(corners)
+        return self._corners
 
     def box(self) -> shapely.Geometry:
-        pose = self.pose_tuple()
+        corners = self.corners()
         if self._box is None:
-            corners = G.agent_corners(np.array([[*pose, self.length, self.width]]))[0]  # (4, 2)
-            self._box = shapely.Polygon(corners)
+            self._box = box_polygon(corners)
         return self._box
 
-    def projected_footprint(self, headway: float) -> shapely.Geometry:
+    def path_ahead(self) -> shapely.Geometry:
+        """The path from the current progress to its end (the leader search's)."""
+        rail, progress = self.rail, self.progress
+        return self.memo.get(("ahead", rail, progress),
+                             lambda: rail.centreline(progress, rail.length))  # fmt: skip
+
+    def corridor_ahead(self) -> shapely.Geometry:
+        """path_ahead buffered by half the width with flat caps."""
+        half_width = self.width / 2
+        return self.memo.get(
+            ("corridor", self.rail, self.progress, half_width),
+            lambda: self.path_ahead().buffer(half_width, cap_style="flat"),
+        )
+
+    def projected_footprint(self, headway: float) -> Occupant:
         """idm_agent.py::projected_footprint: the path from the rear to the front plus v x
-        headway, buffered by half the width, united with the box."""
+        headway, buffered by half the width, united with the box; built when first needed."""
+        rear = self.progress - self.length / 2
         ahead = self.progress + self.length / 2 + self.velocity * headway
-        path = self.rail.corridor(self.progress - self.length / 2, ahead, self.width / 2)
-        return shapely.union(path, self.box())
+        rail, half_width, corners, memo = self.rail, self.width / 2, self.corners(), self.memo
+        bounds = hull(widened(rail.centreline_bounds(rear, ahead), half_width), self.box_bounds())
+        key = ("footprint", rail, self.progress, self.velocity, headway, self.length, self.width)
+
+        def build() -> shapely.Geometry:
+            path = rail.corridor(rear, ahead, half_width)
+            return shapely.union(path, box_polygon(corners))
+
+        return Occupant(bounds, lambda: memo.get(key, build))
 
 
 def idm_step(agent: IDMAgent, gap: float, lead_velocity: float, length_rear: float,
@@ -292,6 +479,10 @@ class Unsimulated:
     track: int
     box: shapely.Geometry
     eligible: bool  # parked off the lanes, or farther than the snap threshold from its lane
+    bounds: Bounds = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.bounds = tuple(shapely.bounds(self.box).tolist())  # type: ignore[assignment]
 
 
 def current_vehicles(cache: MetricCache) -> np.ndarray:
@@ -319,7 +510,7 @@ def build_agents(
             continue
         speed, limit = float(cache.agent_speed[j]), rail.speed_limit or p.target_velocity
         agent = IDMAgent(int(j), rail.idm_path(), progress, speed, float(length), float(width),
-                         limit)  # fmt: skip
+                         limit, rails.memo)  # fmt: skip
         snapped = agent.box()
         if any(snapped.intersects(g) for g in placed):
             left.append(Unsimulated(int(j), box, False))  # in lane, within snap: case 1/2 fail
@@ -344,26 +535,16 @@ def _open_loop_eligible(
 
 
 def _leader(
-    agent: IDMAgent, own: shapely.Geometry, occupancy: dict[object, shapely.Geometry],
-    ego_state: np.ndarray, by_track: dict[int, IDMAgent], p: ReactiveParams,
+    agent: IDMAgent, own: Occupant, occupancy: dict[object, Occupant], ego_state: np.ndarray,
+    by_track: dict[int, IDMAgent], p: ReactiveParams,
 ) -> tuple[float, float, float]:  # fmt: skip
     """(gap, lead speed along the agent's heading, length_rear) as idm_agent_manager.py."""
     keys = [k for k in occupancy if k != agent.track]
-    geoms = np.array([occupancy[k] for k in keys], dtype=object)
-    half_width = agent.width / 2
-    hit: np.ndarray = np.zeros(0, np.int64)
-    if len(geoms):
-        ahead = agent.rail.centreline(agent.progress, agent.rail.length)
-        # the flat-capped corridor lies within half_width of its centreline, so only what is
-        # that near can meet it; buffering (the costly part) is skipped when nothing is
-        near = np.flatnonzero(shapely.dwithin(geoms, ahead, half_width + 1e-6))
-        if len(near):
-            corridor = ahead.buffer(half_width, cap_style="flat")
-            hit = near[shapely.intersects(geoms[near], corridor)]
-    if len(hit) == 0:  # free road: the end of the path stops the agent
+    hit = _on_path(agent, [(k, occupancy[k]) for k in keys])
+    if not hit:  # free road: the end of the path stops the agent
         return agent.rail.length - agent.progress, 0.0, agent.length / 2
-    distances = shapely.distance(own, geoms[hit])
-    nearest = keys[int(hit[int(np.argmin(distances))])]
+    distances = shapely.distance(own.geometry(), np.array([g for _, g in hit], dtype=object))
+    nearest = hit[int(np.argmin(distances))][0]
     heading = agent.pose_tuple()[2]
     if nearest == "ego":
         speed = float(np.hypot(ego_state[VEL_X], ego_state[VEL_Y]))
@@ -374,18 +555,51 @@ def _leader(
     return float(np.min(distances)), speed * float(np.cos(normalize_angle(relative))), 0.0
 
 
-def _distance(pose: tuple[float, float, float], xy: np.ndarray) -> float:
-    dx, dy = pose[0] - float(xy[0]), pose[1] - float(xy[1])
+def _on_path(
+    agent: IDMAgent, occupants: list[tuple[object, Occupant]]
+) -> list[tuple[object, shapely.Geometry]]:
+    """The occupants meeting the agent's corridor ahead, in the given order, with geometries.
+
+    The flat-capped corridor lies within half the width of the path ahead, so only what is
+    that near can meet it (dwithin, cheaper than buffering the corridor); and only what has
+    its box that near the path's box can be that near (no geometry needed)."""
+    reach = agent.width / 2 + 1e-6
+    path_box = agent.rail.centreline_bounds(agent.progress, agent.rail.length)
+    near = [(k, o) for k, o in occupants if not apart(o.bounds, path_box, reach)]
+    if not near:
+        return []
+    geoms = np.array([o.geometry() for _, o in near], dtype=object)  # (n,)
+    close = np.flatnonzero(shapely.dwithin(geoms, agent.path_ahead(), reach))
+    if len(close) == 0:
+        return []
+    hit = close[shapely.intersects(geoms[close], agent.corridor_ahead())]
+    return [(near[i][0], geoms[i]) for i in hit]
+
+
+def _distance(pose: tuple[float, float, float], xy: tuple[float, float]) -> float:
+    dx, dy = pose[0] - xy[0], pose[1] - xy[1]
     return math.sqrt(dx * dx + dy * dy)  # as np.linalg.norm, in Python floats
 
 
+def ego_occupants(ego_states: np.ndarray) -> tuple[list[Occupant], list[tuple[float, float]]]:
+    """ego_polygon and ego_center of every state of (T, 11), computed at once (the same
+    elementwise arithmetic)."""
+    polygons = shapely.polygons(G.ego_coords(ego_states)[:, :4])  # (T,)
+    bounds = shapely.bounds(polygons).tolist()  # (T, 4)
+    heading = ego_states[:, HEADING, None]  # (T, 1)
+    offset = np.concatenate([np.cos(heading), np.sin(heading)], 1)  # (T, 2)
+    centers = ego_states[:, :2] + PACIFICA.rear_axle_to_center * offset  # (T, 2)
+    occupants = [Occupant.of(g, tuple(b)) for g, b in zip(polygons, bounds, strict=True)]  # type: ignore[arg-type]
+    return occupants, [(x, y) for x, y in centers.tolist()]
+
+
 def propagate(
-    agents: list[IDMAgent], occupancy: dict[object, shapely.Geometry], ego_state: np.ndarray,
-    p: ReactiveParams,
+    agents: list[IDMAgent], occupancy: dict[object, Occupant], ego_state: np.ndarray,
+    ego: Occupant, center: tuple[float, float], p: ReactiveParams,
 ) -> list[IDMAgent]:  # fmt: skip
-    """One 0.1 s step of idm_agent_manager.py::propagate_agents; returns the agents in range."""
-    occupancy["ego"] = ego_polygon(ego_state)
-    center = ego_center(ego_state)
+    """One 0.1 s step of idm_agent_manager.py::propagate_agents; returns the agents in range.
+    `ego` holds ego_polygon(ego_state), `center` ego_center(ego_state)."""
+    occupancy["ego"] = ego
     keep = [a for a in agents if _distance(a.pose_tuple(), center) <= p.radius]
     for gone in set(a.track for a in agents) - set(a.track for a in keep):
         occupancy.pop(gone, None)
@@ -413,17 +627,27 @@ def reactive_agent_boxes(
     # only t = 0 vehicles are the policy's tracks: the rest of the vehicles' steps are emptied
     # (the pose; sizes stay, ScenePrep takes them from any step)
     boxes[1:, cache.agent_types == VEHICLE, :3] = np.nan
-    occupancy: dict[object, shapely.Geometry] = {a.track: a.box() for a in agents}
+    occupancy: dict[object, Occupant] = {a.track: Occupant.of(a.box()) for a in agents}
+    egos, centers = ego_occupants(ego_states[: NUM_SIM_STEPS - 1])
     for step in range(1, NUM_SIM_STEPS):
-        agents = propagate(agents, occupancy, ego_states[step - 1], p)
-        active = [a.box() for a in agents]
+        prev = step - 1
+        agents = propagate(agents, occupancy, ego_states[prev], egos[prev], centers[prev], p)
         for a in agents:
             boxes[step, a.track] = [*a.pose_tuple(), a.length, a.width]
         if p.add_open_loop_parked_vehicles:
             for u in left:
-                if u.eligible and not any(u.box.intersects(g) for g in active):
+                if u.eligible and not _meets_any(u, agents):
                     boxes[step, u.track] = cache.agent_boxes[0, u.track]
     return boxes
+
+
+def _meets_any(u: Unsimulated, agents: list[IDMAgent]) -> bool:
+    """Does u's box intersect an agent's box? (only those whose corners come near are built)"""
+    return any(
+        u.box.intersects(a.box())
+        for a in agents
+        if not apart(u.bounds, a.box_bounds(), 0.0)
+    )
 
 
 def reactive_cache(cache: MetricCache, map_api: MapAPI, ego_states: np.ndarray) -> MetricCache:

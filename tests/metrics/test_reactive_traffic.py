@@ -10,11 +10,18 @@ from flowdrive_pipeline.metric_cache.scene_prep import SceneBatch, ScenePrep
 from flowdrive_pipeline.metric_cache.scorer import collisions
 from flowdrive_pipeline.metrics.epdms import epdms, scene_references, score_trajectories
 from flowdrive_pipeline.metrics.reactive_traffic import (
+    GeometryMemo,
     IDMAgent,
+    Occupant,
     Rail,
     ReactiveParams,
     _leader,
+    apart,
+    box_corners,
+    box_polygon,
     build_agents,
+    ego_center,
+    ego_occupants,
     ego_polygon,
     map_rails,
     reactive_agent_boxes,
@@ -114,9 +121,10 @@ def test_a_car_grazing_the_path_corridor_is_the_leader(edge: float, leads: bool)
     car = shapely.box(40.0, edge, 44.5, edge + 2.0)
     ego = np.zeros(11)
     ego[:2] = (-150.0, 0.0)  # far behind, off the agent's path
-    occupancy = {0: agent.box(), 1: car, "ego": ego_polygon(ego)}
+    own = Occupant.of(agent.box())
+    occupancy = {0: own, 1: Occupant.of(car), "ego": Occupant.of(ego_polygon(ego))}
     lead = IDMAgent(1, agent.rail, 42.0, 3.0, 4.5, 2.0, 10.0)
-    gap, speed, rear = _leader(agent, agent.box(), occupancy, ego, {1: lead}, ReactiveParams())
+    gap, speed, rear = _leader(agent, own, occupancy, ego, {1: lead}, ReactiveParams())
     if leads:
         assert gap == pytest.approx(40.0 - (10.0 + 2.4)) and speed == pytest.approx(3.0)
     else:  # free road: the end of the path
@@ -135,8 +143,8 @@ def test_an_idm_agent_path_ends_one_baseline_vertex_short_as_nuplans(build, road
     baseline, _, _ = starting_rail(rails, cache.agent_boxes[0, agent.track, :3])
     np.testing.assert_array_equal(agent.rail.points, baseline.points[:-1])
     assert agent.rail.length == pytest.approx(baseline.length - 0.5)
-    occupancy = {agent.track: agent.box()}
-    gap, _, _ = _leader(agent, agent.box(), occupancy, np.zeros(11), {}, ReactiveParams())
+    own = Occupant.of(agent.box())
+    gap, _, _ = _leader(agent, own, {agent.track: own}, np.zeros(11), {}, ReactiveParams())
     assert gap == pytest.approx(baseline.length - 0.5 - agent.progress)
 
 
@@ -186,3 +194,129 @@ def test_log_replay_scoring_removes_a_car_the_ego_starts_overlapping(build) -> N
     metrics = score_trajectories(cache, prep, constant_velocity_poses(5.0)[None], False).metrics
     assert metrics["nc"][0] == 1.0 and metrics["ttc"][0] == 1.0
     assert 0.0 < metrics["ep"][0] < 1.0  # PDM-Closed accelerates towards 15 m/s, the agent not
+
+
+# --------------------------------------------------------------------------- exact shortcuts
+# The module skips and reuses work (Python-float boxes, bounding-box prefilters, lazily built
+# footprints, a geometry memo); each shortcut must give what the plain computation gives, bit
+# for bit, or exclude only what the exact test excludes.
+WINDING = CURVE + np.array([300.0, 200.0])  # away from the origin, so rounding shows
+
+
+def _plain_footprint(agent: IDMAgent, headway: float) -> shapely.Geometry:
+    """idm_agent.py::projected_footprint the plain way: numpy corners, shapely.Polygon."""
+    ahead = agent.progress + agent.length / 2 + agent.velocity * headway
+    path = agent.rail.corridor(agent.progress - agent.length / 2, ahead, agent.width / 2)
+    x, y, heading = agent.rail.pose_tuple(agent.progress)
+    corners = G.agent_corners(np.array([[x, y, heading, agent.length, agent.width]]))[0]
+    return shapely.union(path, shapely.Polygon(corners))
+
+
+def test_box_corners_are_agent_corners_bit_for_bit() -> None:
+    rng = np.random.default_rng(0)
+    rail = Rail.of(WINDING, None)
+    for s in rng.uniform(-1.0, rail.length + 1.0, 200):
+        length, width = rng.uniform(0.5, 12.0), rng.uniform(0.5, 3.0)
+        x, y, heading = rail.pose_tuple(s)
+        expected = G.agent_corners(np.array([[x, y, heading, length, width]]))[0]  # (4, 2)
+        np.testing.assert_array_equal(box_corners(rail.pose_trig(s), length, width), expected)
+        assert shapely.to_wkb(box_polygon(expected.tolist())) == shapely.to_wkb(
+            shapely.Polygon(expected)
+        )
+
+
+def test_centreline_bounds_hold_the_centreline() -> None:
+    rng = np.random.default_rng(1)
+    rail = Rail.of(WINDING, None)
+    ends = rng.uniform(-2.0, rail.length + 2.0, (300, 2))
+    ends[:20, 1] = ends[:20, 0]  # the 1 mm stub
+    ends[20:40, 1] = rail.length  # the path ahead, to the end
+    for start, end in np.sort(ends, axis=1):
+        x0, y0, x1, y1 = shapely.bounds(rail.centreline(start, end))
+        b0, c0, b1, c1 = rail.centreline_bounds(start, end)
+        assert b0 <= x0 and c0 <= y0 and x1 <= b1 and y1 <= c1
+
+
+@pytest.mark.parametrize(("gap", "reach", "expected"), [(1.0, 0.99, True), (1.0, 0.9995, False)])
+def test_apart_keeps_a_slack_on_top_of_the_reach(gap: float, reach: float, expected: bool) -> None:
+    a, b = (0.0, 0.0, 2.0, 1.0), (2.0 + gap, 0.5, 4.0 + gap, 3.0)  # gap along x only
+    assert apart(a, b, reach) is expected and apart(b, a, reach) is expected
+
+
+def test_projected_footprint_is_the_plain_one_and_within_its_bounds() -> None:
+    rng = np.random.default_rng(2)
+    rail = Rail.of(WINDING, None)
+    memo = GeometryMemo()
+    velocities = [0.0, *rng.uniform(0.0, 15.0, 49)]
+    for progress, velocity in zip(rng.uniform(0.0, rail.length, 50), velocities, strict=True):
+        agent = IDMAgent(0, rail, float(progress), float(velocity), 4.6, 1.9, 10.0, memo)
+        occupant = agent.projected_footprint(1.5)
+        footprint = occupant.geometry()
+        assert shapely.to_wkb(footprint) == shapely.to_wkb(_plain_footprint(agent, 1.5))
+        x0, y0, x1, y1 = shapely.bounds(footprint)
+        b0, c0, b1, c1 = occupant.bounds
+        assert b0 <= x0 and c0 <= y0 and x1 <= b1 and y1 <= c1
+        # the same state again: the memo's geometry, not a new one
+        assert agent.projected_footprint(1.5).geometry() is footprint
+
+
+def test_geometry_memo_builds_once_and_forgets_the_least_recently_used() -> None:
+    memo, built = GeometryMemo(capacity=2), []
+
+    def build(name: str):  # noqa: ANN202
+        return lambda: built.append(name) or shapely.Point(len(built), 0.0)
+
+    a = memo.get("a", build("a"))
+    memo.get("b", build("b"))
+    assert memo.get("a", build("a")) is a  # a is now the most recent
+    memo.get("c", build("c"))  # evicts b
+    memo.get("a", build("a"))
+    memo.get("b", build("b"))
+    assert built == ["a", "b", "c", "b"]
+
+
+def _plain_leader(agent: IDMAgent, own: shapely.Geometry, geoms: dict) -> tuple[float, object]:
+    """The leader search without prefilters: every shape against the buffered path ahead."""
+    corridor = agent.rail.centreline(agent.progress, agent.rail.length).buffer(
+        agent.width / 2, cap_style="flat"
+    )
+    hits = [k for k, g in geoms.items() if g.intersects(corridor)]
+    if not hits:
+        return agent.rail.length - agent.progress, None
+    distances = [own.distance(geoms[k]) for k in hits]
+    return min(distances), hits[int(np.argmin(distances))]
+
+
+def test_leader_search_equals_the_search_without_prefilters() -> None:
+    rng = np.random.default_rng(3)
+    rail = Rail.of(WINDING, None)
+    leaders = set()
+    for _ in range(40):
+        agent = IDMAgent(0, rail, float(rng.uniform(0, 10)), 5.0, 4.6, 1.9, 10.0)
+        others = {}
+        for k in range(1, rng.integers(1, 6)):  # 0-4 cars up to 6 m off the rail, some overlapping
+            other = IDMAgent(k, rail, float(rng.uniform(0, rail.length)), 3.0, 4.6, 1.9, 10.0)
+            others[k] = (other, other.projected_footprint(1.5), rng.uniform(-6.0, 6.0, 2))
+        occupancy: dict[object, Occupant] = {0: agent.projected_footprint(1.5)}
+        plain: dict[object, shapely.Geometry] = {}
+        for k, (_, footprint, shift) in others.items():
+            moved = shapely.transform(footprint.geometry(), lambda xy, d=shift: xy + d)
+            occupancy[k], plain[k] = Occupant.of(moved), moved
+        by_track = {k: other for k, (other, _, _) in others.items()}
+        own = occupancy[0]
+        gap, _, _ = _leader(agent, own, occupancy, np.zeros(11), by_track, ReactiveParams())
+        expected_gap, leader = _plain_leader(agent, own.geometry(), plain)
+        assert gap == expected_gap
+        leaders.add(leader is None)
+    assert leaders == {True, False}  # both free roads and leaders were met
+
+
+def test_batched_ego_occupants_are_the_per_state_ones() -> None:
+    rng = np.random.default_rng(4)
+    states = np.zeros((41, 11))
+    states[:, :3] = rng.uniform([-500, -500, -np.pi], [500, 500, np.pi], (41, 3))
+    occupants, centers = ego_occupants(states)
+    for state, occupant, center in zip(states, occupants, centers, strict=True):
+        assert shapely.to_wkb(occupant.geometry()) == shapely.to_wkb(ego_polygon(state))
+        assert center == tuple(ego_center(state))
+        assert occupant.bounds == tuple(shapely.bounds(ego_polygon(state)))
