@@ -38,6 +38,7 @@ import math
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import shapely
@@ -98,12 +99,15 @@ def hull(a: Bounds, b: Bounds) -> Bounds:
 class Occupant:
     """A shape in the manager's occupancy map, with a box holding it. The geometry is built the
     first time a test needs it: most projected footprints are never near anything's path, and
-    building them (a buffer and a union) is most of the manager's cost."""
+    building them (a buffer and a union) is most of the manager's cost. `key`, when not None,
+    determines the geometry (GeometryMemo), so relations to it can be memoised too."""
 
-    __slots__ = ("bounds", "_build", "_geometry")
+    __slots__ = ("bounds", "key", "_build", "_geometry")
 
-    def __init__(self, bounds: Bounds, build: Callable[[], shapely.Geometry]) -> None:
-        self.bounds = bounds
+    def __init__(
+        self, bounds: Bounds, build: Callable[[], shapely.Geometry], key: Hashable | None = None
+    ) -> None:
+        self.bounds, self.key = bounds, key
         self._build: Callable[[], shapely.Geometry] | None = build
         self._geometry: shapely.Geometry | None = None
 
@@ -123,31 +127,66 @@ class Occupant:
         return self._geometry
 
 
-class GeometryMemo:
-    """A bounded least-recently-used map from what fully determines a geometry to the geometry.
+class _LeastRecentlyUsed:
+    """A dict of at most `capacity` entries that forgets the least recently used."""
 
-    The scenes of a navhard group share their vehicles' t = 0 states (the follow-ups of one
-    frame; a stage-1 scene scored for the agent and for the human), so a vehicle the ego does
-    not disturb goes through the same states in each and its footprints and corridors need
-    building once: the same GEOS operation on the same inputs gives the same geometry. A group
-    needs ~10^3 of them; the bound keeps a long evaluation's memory flat."""
-
-    def __init__(self, capacity: int = 8192) -> None:
+    def __init__(self, capacity: int) -> None:
         self.capacity = capacity
-        self._items: OrderedDict[Hashable, shapely.Geometry] = OrderedDict()
+        self._items: OrderedDict[Hashable, Any] = OrderedDict()
 
-    def get(self, key: Hashable, build: Callable[[], shapely.Geometry]) -> shapely.Geometry:
-        geometry = self._items.get(key)
-        if geometry is None:
-            geometry = self._items[key] = build()
-            if len(self._items) > self.capacity:
-                self._items.popitem(last=False)
-        else:
+    def get(self, key: Hashable) -> Any:
+        value = self._items.get(key)
+        if value is not None:
             self._items.move_to_end(key)
-        return geometry
+        return value
+
+    def put(self, key: Hashable, value: Any) -> None:
+        self._items[key] = value
+        if len(self._items) > self.capacity:
+            self._items.popitem(last=False)
 
     def clear(self) -> None:
         self._items.clear()
+
+
+class GeometryMemo:
+    """Geometries, and relations between them, keyed by what fully determines them.
+
+    The scenes of a navhard group share their vehicles' t = 0 states (the follow-ups of one
+    frame; a stage-1 scene scored for the agent and for the human), so a vehicle the ego does
+    not disturb goes through the same states in each: its footprints and corridors need
+    building once, and a predicate or distance between two of them computing once: the same
+    GEOS operation on the same inputs gives the same result. A group needs ~10^3 geometries;
+    the bounds keep a long evaluation's memory flat."""
+
+    def __init__(self, shapes: int = 8192, relations: int = 65536) -> None:
+        self._shapes = _LeastRecentlyUsed(shapes)
+        self._relations = _LeastRecentlyUsed(relations)
+
+    def shape(self, key: Hashable, build: Callable[[], shapely.Geometry]) -> shapely.Geometry:
+        geometry = self._shapes.get(key)
+        if geometry is None:
+            geometry = build()
+            self._shapes.put(key, geometry)
+        return geometry
+
+    def relations(
+        self, keys: list[Hashable | None], compute: Callable[[list[int]], np.ndarray]
+    ) -> list[Any]:
+        """The value of each key (None: not memoisable), those not known computed in one call
+        `compute(indices)` (a shapely array function: elementwise, the same value per pair)."""
+        values = [None if k is None else self._relations.get(k) for k in keys]
+        todo = [i for i, v in enumerate(values) if v is None]
+        if todo:
+            for i, value in zip(todo, compute(todo).tolist(), strict=True):
+                values[i] = value
+                if keys[i] is not None:
+                    self._relations.put(keys[i], value)
+        return values
+
+    def clear(self) -> None:
+        self._shapes.clear()
+        self._relations.clear()
 
 
 @dataclass(eq=False)  # compared and hashed by identity: a key of GeometryMemo
@@ -222,10 +261,11 @@ class Rail:
 
     def pose_trig(self, s: float) -> tuple[float, float, float, float, float]:
         """x, y, heading, cos(heading), sin(heading) at station s (clamped to the path)."""
-        s = self.clamp(s)
-        k = self._segment(s)
+        stations = self._stations
+        s = min(max(float(s), 0.0), stations[-1])  # clamp, inlined (hot)
+        k = min(max(bisect.bisect_right(stations, s) - 1, 0), len(stations) - 2)
         (x0, y0), (x1, y1) = self._points[k], self._points[k + 1]
-        w = (s - self._stations[k]) / max(self._stations[k + 1] - self._stations[k], 1e-12)
+        w = (s - stations[k]) / max(stations[k + 1] - stations[k], 1e-12)
         return x0 + w * (x1 - x0), y0 + w * (y1 - y0), self._headings[k], self._cos[k], self._sin[k]
 
     def nearest(self, xy: np.ndarray) -> tuple[float, float]:
@@ -418,18 +458,23 @@ class IDMAgent:
             self._box = box_polygon(corners)
         return self._box
 
+    def path_ahead_key(self) -> Hashable:
+        return "ahead", self.rail, self.progress
+
+    def corridor_ahead_key(self) -> Hashable:
+        return "corridor", self.rail, self.progress, self.width / 2
+
     def path_ahead(self) -> shapely.Geometry:
         """The path from the current progress to its end (the leader search's)."""
         rail, progress = self.rail, self.progress
-        return self.memo.get(("ahead", rail, progress),
-                             lambda: rail.centreline(progress, rail.length))  # fmt: skip
+        return self.memo.shape(self.path_ahead_key(),
+                               lambda: rail.centreline(progress, rail.length))  # fmt: skip
 
     def corridor_ahead(self) -> shapely.Geometry:
         """path_ahead buffered by half the width with flat caps."""
-        half_width = self.width / 2
-        return self.memo.get(
-            ("corridor", self.rail, self.progress, half_width),
-            lambda: self.path_ahead().buffer(half_width, cap_style="flat"),
+        return self.memo.shape(
+            self.corridor_ahead_key(),
+            lambda: self.path_ahead().buffer(self.width / 2, cap_style="flat"),
         )
 
     def projected_footprint(self, headway: float) -> Occupant:
@@ -445,7 +490,7 @@ class IDMAgent:
             path = rail.corridor(rear, ahead, half_width)
             return shapely.union(path, box_polygon(corners))
 
-        return Occupant(bounds, lambda: memo.get(key, build))
+        return Occupant(bounds, lambda: memo.shape(key, build), key)
 
 
 def idm_step(agent: IDMAgent, gap: float, lead_velocity: float, length_rear: float,
@@ -460,7 +505,8 @@ def idm_step(agent: IDMAgent, gap: float, lead_velocity: float, length_rear: flo
     s_alpha = max(gap - length_rear, p.min_gap_to_lead_agent)
     accel = p.accel_max * (1.0 - (v / agent.target_velocity) ** 4 - (s_star / s_alpha) ** 2)
     agent.progress += DT * v
-    agent.velocity = max(v + DT * float(np.clip(accel, -p.decel_max, p.accel_max)), 0.0)
+    clipped = min(max(float(accel), -p.decel_max), p.accel_max)  # np.clip's value, NaN too
+    agent.velocity = max(v + DT * clipped, 0.0)
 
 
 def ego_polygon(state: np.ndarray) -> shapely.Geometry:
@@ -539,11 +585,14 @@ def _leader(
     by_track: dict[int, IDMAgent], p: ReactiveParams,
 ) -> tuple[float, float, float]:  # fmt: skip
     """(gap, lead speed along the agent's heading, length_rear) as idm_agent_manager.py."""
-    keys = [k for k in occupancy if k != agent.track]
-    hit = _on_path(agent, [(k, occupancy[k]) for k in keys])
+    hit = _on_path(agent, [(k, o) for k, o in occupancy.items() if k != agent.track])
     if not hit:  # free road: the end of the path stops the agent
         return agent.rail.length - agent.progress, 0.0, agent.length / 2
-    distances = shapely.distance(own.geometry(), np.array([g for _, g in hit], dtype=object))
+    keyed = own.key is not None
+    distances = agent.memo.relations(
+        [("distance", own.key, o.key) if keyed and o.key is not None else None for _, o in hit],
+        lambda todo: shapely.distance(own.geometry(), _geometries([hit[i][1] for i in todo])),
+    )
     nearest = hit[int(np.argmin(distances))][0]
     heading = agent.pose_tuple()[2]
     if nearest == "ego":
@@ -555,10 +604,14 @@ def _leader(
     return float(np.min(distances)), speed * float(np.cos(normalize_angle(relative))), 0.0
 
 
+def _geometries(occupants: list[Occupant]) -> np.ndarray:
+    return np.array([o.geometry() for o in occupants], dtype=object)  # (n,)
+
+
 def _on_path(
     agent: IDMAgent, occupants: list[tuple[object, Occupant]]
-) -> list[tuple[object, shapely.Geometry]]:
-    """The occupants meeting the agent's corridor ahead, in the given order, with geometries.
+) -> list[tuple[object, Occupant]]:
+    """The occupants meeting the agent's corridor ahead, in the given order.
 
     The flat-capped corridor lies within half the width of the path ahead, so only what is
     that near can meet it (dwithin, cheaper than buffering the corridor); and only what has
@@ -568,12 +621,22 @@ def _on_path(
     near = [(k, o) for k, o in occupants if not apart(o.bounds, path_box, reach)]
     if not near:
         return []
-    geoms = np.array([o.geometry() for _, o in near], dtype=object)  # (n,)
-    close = np.flatnonzero(shapely.dwithin(geoms, agent.path_ahead(), reach))
-    if len(close) == 0:
+    ahead = agent.path_ahead_key()
+    within = agent.memo.relations(
+        [None if o.key is None else ("dwithin", o.key, ahead, reach) for _, o in near],
+        lambda todo: shapely.dwithin(_geometries([near[i][1] for i in todo]),
+                                     agent.path_ahead(), reach),  # fmt: skip
+    )
+    close = [near[i] for i, w in enumerate(within) if w]
+    if not close:
         return []
-    hit = close[shapely.intersects(geoms[close], agent.corridor_ahead())]
-    return [(near[i][0], geoms[i]) for i in hit]
+    corridor = agent.corridor_ahead_key()
+    meets = agent.memo.relations(
+        [None if o.key is None else ("meets", o.key, corridor) for _, o in close],
+        lambda todo: shapely.intersects(_geometries([close[i][1] for i in todo]),
+                                        agent.corridor_ahead()),  # fmt: skip
+    )
+    return [c for c, m in zip(close, meets, strict=True) if m]
 
 
 def _distance(pose: tuple[float, float, float], xy: tuple[float, float]) -> float:

@@ -261,18 +261,37 @@ def test_projected_footprint_is_the_plain_one_and_within_its_bounds() -> None:
 
 
 def test_geometry_memo_builds_once_and_forgets_the_least_recently_used() -> None:
-    memo, built = GeometryMemo(capacity=2), []
+    memo, built = GeometryMemo(shapes=2), []
 
     def build(name: str):  # noqa: ANN202
         return lambda: built.append(name) or shapely.Point(len(built), 0.0)
 
-    a = memo.get("a", build("a"))
-    memo.get("b", build("b"))
-    assert memo.get("a", build("a")) is a  # a is now the most recent
-    memo.get("c", build("c"))  # evicts b
-    memo.get("a", build("a"))
-    memo.get("b", build("b"))
+    a = memo.shape("a", build("a"))
+    memo.shape("b", build("b"))
+    assert memo.shape("a", build("a")) is a  # a is now the most recent
+    memo.shape("c", build("c"))  # evicts b
+    memo.shape("a", build("a"))
+    memo.shape("b", build("b"))
     assert built == ["a", "b", "c", "b"]
+
+
+def test_geometry_memo_computes_only_the_unknown_relations_in_one_call() -> None:
+    memo, calls = GeometryMemo(), []
+    lines = {f"l{y}": shapely.LineString([(0, y), (1, y)]) for y in (0, 1, 3)}
+    point = shapely.Point(0.5, 0.0)
+
+    def relate(keys: list) -> list:
+        def distances(todo: list[int]) -> np.ndarray:  # todo: positions in keys
+            calls.append([keys[i] for i in todo])
+            return shapely.distance(np.array([lines[keys[i] or "l0"] for i in todo]), point)
+
+        return memo.relations(keys, distances)
+
+    assert relate(["l0", "l1"]) == [0.0, 1.0]
+    # l1 known, l3 new; None is not memoisable (computed, here as l0)
+    assert relate(["l1", "l3", None]) == [1.0, 3.0, 0.0]
+    assert relate([None, "l3"]) == [0.0, 3.0]
+    assert calls == [["l0", "l1"], ["l3", None], [None]]
 
 
 def _plain_leader(agent: IDMAgent, own: shapely.Geometry, geoms: dict) -> tuple[float, object]:
