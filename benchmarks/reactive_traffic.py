@@ -3,15 +3,19 @@ module at a baseline git revision, run in the same process on the same scenes an
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/reactive_traffic.py [--scenes 40]
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/reactive_traffic.py --world data --split navhard
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/reactive_traffic.py --world data --groups 5
 
-The baseline (`--baseline-rev`, default 7f88a2f: before pose_at on Python floats, centrelines
-built from arrays and the leader search's distance prefilter) is read with `git show` and
-loaded as its own module, so the two are timed on identical inputs; the benchmark also checks
-that both give the same agent boxes, bit for bit. Scenes: hand-built (benchmarks/evaluate.py's:
-a straight road with a junction, 12 vehicles on three lanes, a cone) or, with `--world`, a
-workspace's metric cache of that split (a generated navhard has curves and junctions). Ego plans
-per scene: the PDM-Closed reference, the logged human and a constant-velocity plan. Times are
-CPU seconds of one process with numpy/BLAS threads pinned to 1 ("per core").
+The baseline (`--baseline-rev`, default 82bb020: footprints built for every agent and step,
+boxes through numpy, no geometry memo) is read with `git show` and loaded as its own module, so
+the two are timed on identical inputs; the benchmark also checks that both give the same agent
+boxes, bit for bit. Scenes: hand-built (benchmarks/evaluate.py's: a straight road with a
+junction, 12 vehicles on three lanes, a cone) or, with `--world`, a workspace's metric cache of
+that split (a generated navhard has curves and junctions). Ego plans per scene: the PDM-Closed
+reference, the logged human and a constant-velocity plan; with `--groups N`, instead, the calls
+`flowdrive evaluate` makes on the split's first N two-stage groups for a constant-velocity
+plan, in its order (the scenes of a group share their vehicles, which the module's geometry
+memo exploits; it is emptied after the warm-up). Times are CPU seconds of one process with
+numpy/BLAS threads pinned to 1 ("per core").
 """
 
 from __future__ import annotations

@@ -28,6 +28,12 @@ idm_agent_manager.py, idm_policy.py) with navsim's builder and manager. What is 
 
 The propagation from step t-1 to t uses the ego state at t-1 (navsim builds the ego states from
 the simulated array and hands state t-1 to the update of step t).
+
+Speed, without changing a bit (benchmarks/reactive_traffic.py checks the boxes against the plain
+revision): a projected footprint is built only when a leader search's bounding-box test cannot
+rule it out (`Occupant`); footprints, corridors and the predicates between them go through a
+per-map `GeometryMemo`, since the scenes of a navhard group share their vehicles' states; box
+corners are computed in Python floats with numpy's own cos / sin of each rail segment.
 """
 
 from __future__ import annotations
