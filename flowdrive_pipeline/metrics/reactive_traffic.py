@@ -162,10 +162,11 @@ class GeometryMemo:
     frame; a stage-1 scene scored for the agent and for the human), so a vehicle the ego does
     not disturb goes through the same states in each: its footprints and corridors need
     building once, and a predicate or distance between two of them computing once: the same
-    GEOS operation on the same inputs gives the same result. A group needs ~10^3 geometries;
-    the bounds keep a long evaluation's memory flat."""
+    GEOS operation on the same inputs gives the same result. A group needs 400-5000 geometries
+    and fewer relations (navhard of the paper workspace); the bounds keep a long evaluation's
+    memory flat."""
 
-    def __init__(self, shapes: int = 8192, relations: int = 65536) -> None:
+    def __init__(self, shapes: int = 8192, relations: int = 16384) -> None:
         self._shapes = _LeastRecentlyUsed(shapes)
         self._relations = _LeastRecentlyUsed(relations)
 
@@ -193,6 +194,10 @@ class GeometryMemo:
     def clear(self) -> None:
         self._shapes.clear()
         self._relations.clear()
+
+
+# one for all maps (keys hold their rail, so maps never share an entry): its bounds hold per process
+GEOMETRY_MEMO = GeometryMemo()
 
 
 @dataclass(eq=False)  # compared and hashed by identity: a key of GeometryMemo
@@ -329,7 +334,7 @@ class MapRails:
     connector_ids: np.ndarray  # (C,)
     intersections: np.ndarray  # (I,) polygons
     rails: dict[int, Rail]
-    memo: GeometryMemo = field(default_factory=GeometryMemo)  # the IDM agents' geometries
+    memo: GeometryMemo  # the IDM agents' geometries (GEOMETRY_MEMO)
 
 
 def _speed_limits(map_api: MapAPI) -> dict[int, float]:
@@ -356,6 +361,7 @@ def map_rails(map_api: MapAPI) -> MapRails:
             connector_ids=conn_ids,
             intersections=api.layer(INTERSECTIONS).geometry,
             rails={i: Rail.of(p, limits.get(i)) for i, p in _baselines(api).items() if len(p) >= 2},
+            memo=GEOMETRY_MEMO,
         )
 
     return map_api.derived("reactive_traffic.map_rails", build)
