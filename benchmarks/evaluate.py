@@ -2,15 +2,23 @@
 
     .venv/bin/python benchmarks/evaluate.py [--scenes 40] [--baseline-scenes 6] [--vocab 8192]
     .venv/bin/python benchmarks/evaluate.py --world data --split navtest   # a generated world
+    .venv/bin/python benchmarks/evaluate.py --world data --split navtest \
+        --navsim-python /path/to/navsim-venv/bin/python [--passes 2]       # navsim, same run
 
 With `--world`, the split's scenes are read from the raw layout and timed end to end: metric
 caching (navsim's PDM-Closed, the default, and ours) and scoring per token (loading the cache,
 preparation, simulation, sub-metrics, EC: the evaluate stage's work function, a log's scenes
-as one batch), with ratios to navsim v2.2 timed on this machine on a generated world's navtest
-scenes (CPU time of one process, scoring in memory: 54 ms per token, 238 ms per scene of
-metric caching; recorded figures, not re-measured by this script: pass --navsim-ms-per-token /
---navsim-ms-per-scene for another navsim run) and to the per-step loop below on the same
-scenes.
+as one batch), with ratios to the per-step loop below on the same scenes and to navsim v2.2's
+figures recorded on this machine on a generated world's navtest scenes (CPU time of one
+process, scoring in memory: 54 ms per token, 238 ms per scene of metric caching;
+--navsim-ms-per-token / --navsim-ms-per-scene for other figures).
+
+With `--navsim-python` (an interpreter with navsim v2.2 and nuplan-devkit installed, which this
+project does not depend on), navsim itself is timed on the same scenes: benchmarks/
+navsim_timing.py runs in that interpreter with navsim's variables pointing at the world, in
+passes alternating with ours (ours, navsim, ours, navsim, ...) so both see the same load, and
+each pass prints the same-run ratios (navsim's CPU ms over ours, per token and per scene) beside
+the recorded-figure ones, then a summary over the passes. Our timing code is the same either way.
 
 The baseline iterates like navsim's `pdm_scorer.py` (for each proposal and time step: build the
 ego polygon, test every track, map polygon and the centreline with shapely) on the same
@@ -29,9 +37,15 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import TypeVar  # noqa: E402
 
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
@@ -215,38 +229,45 @@ NAVSIM_MS_PER_TOKEN = 54.0
 NAVSIM_MS_PER_CACHED_SCENE = 238.0
 
 
-def bench_world(
-    root: Path,
-    split: str,
-    baseline_n: int,
-    navsim_ms_per_token: float = NAVSIM_MS_PER_TOKEN,
-    navsim_ms_per_scene: float = NAVSIM_MS_PER_CACHED_SCENE,
-) -> None:
-    """Metric caching and per-token scoring on a generated (or real) world's split."""
-    import tempfile
+@dataclass(frozen=True)
+class WorldTiming:
+    """Our CPU ms on a world's split: metric caching per scene (by PDM-Closed reference),
+    scoring per token end to end, and the per-step loop per token on the first scenes."""
 
-    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
-    from flowdrive_pipeline.metrics.agents import agent_poses
-    from flowdrive_pipeline.metrics.stage import ScoreLog, _work_items
+    cache_ms: dict[str, float]
+    token_ms: float
+    tokens: int
+    loop_ms: float
+
+
+def load_world(root: Path, split: str, max_scenes: int | None = None) -> tuple:
+    """(split spec, scenes, maps by name, workspace) of a generated (or real) world; with
+    `max_scenes`, the split's first scenes only."""
     from flowdrive_pipeline.navsim.maps import load_map
-    from flowdrive_pipeline.navsim.splits import load_scenes
+    from flowdrive_pipeline.navsim.splits import load_scenes, load_split
     from flowdrive_pipeline.workspace import Workspace
 
     ws = Workspace.at(root)
-    scenes = list(load_scenes(ws, split, progress=False))
+    spec = load_split(split, ws)
+    scenes = list(load_scenes(ws, spec, progress=False))[:max_scenes]
     maps = {s.map_name: load_map(ws, s.map_name) for s in scenes}
-    caches = {}
+    return spec, scenes, maps, ws
+
+
+def time_world(scenes: list, maps: dict, baseline_n: int) -> WorldTiming:
+    """Metric caching (navsim's PDM-Closed, the default, and ours) and per-token scoring."""
+    from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
+    from flowdrive_pipeline.metrics.agents import agent_poses
+    from flowdrive_pipeline.metrics.stage import ScoreLog, _work_items
+
+    caches, cache_ms = {}, {}
     for reference in ("navsim", "ours"):
         build_metric_cache(scenes[0], maps[scenes[0].map_name], reference)  # warm
         seconds, built = timed(
             lambda r=reference: [build_metric_cache(s, maps[s.map_name], r) for s in scenes]
         )
         caches[reference] = built
-        ms = seconds / len(scenes) * 1e3
-        print(
-            f"metric cache ({reference:6s} PDM-Closed): {ms:6.1f} ms/scene per core   "
-            f"navsim {navsim_ms_per_scene:.0f} ms   ratio {navsim_ms_per_scene / ms:5.1f}x"
-        )
+        cache_ms[reference] = seconds / len(scenes) * 1e3
     with tempfile.TemporaryDirectory() as tmp:
         store = MetricCacheStore(Path(tmp))
         store.write_shard(caches["navsim"])
@@ -257,7 +278,6 @@ def bench_world(
         for item in items:  # warm (savgol operators)
             work(item)
         seconds, _ = timed(lambda: [work(item) for item in items])
-    ms = seconds / len(poses) * 1e3
     few = caches["navsim"][:baseline_n]
     base_s, _ = timed(
         lambda: [
@@ -272,13 +292,183 @@ def bench_world(
             for c in few
         ]
     )
-    base_ms = base_s / len(few) * 1e3
+    return WorldTiming(cache_ms, seconds / len(poses) * 1e3, len(poses), base_s / len(few) * 1e3)
+
+
+def print_world(t: WorldTiming, split: str, navsim_ms_per_token: float,
+                navsim_ms_per_scene: float) -> None:
+    """Our figures with ratios to the recorded navsim figures and to the per-step loop."""
+    for reference, ms in t.cache_ms.items():
+        print(
+            f"metric cache ({reference:6s} PDM-Closed): {ms:6.1f} ms/scene per core   "
+            f"navsim {navsim_ms_per_scene:.0f} ms   ratio {navsim_ms_per_scene / ms:5.1f}x"
+        )
     print(
-        f"scoring {split} ({len(poses)} tokens, constant velocity): {ms:5.2f} ms/token per core "
-        f"(load + prepare + simulate + score + EC)   navsim {navsim_ms_per_token:.0f} ms   "
-        f"ratio {navsim_ms_per_token / ms:5.1f}x   per-step loop {base_ms:6.1f} ms   "
-        f"ratio {base_ms / ms:5.1f}x"
+        f"scoring {split} ({t.tokens} tokens, constant velocity): {t.token_ms:5.2f} ms/token "
+        f"per core (load + prepare + simulate + score + EC)   navsim {navsim_ms_per_token:.0f} "
+        f"ms   ratio {navsim_ms_per_token / t.token_ms:5.1f}x   per-step loop "
+        f"{t.loop_ms:6.1f} ms   ratio {t.loop_ms / t.token_ms:5.1f}x"
     )
+
+
+# --- navsim in the same run (--navsim-python) -----------------------------------------------
+
+NAVSIM_TIMING = Path(__file__).resolve().parent / "navsim_timing.py"
+NAVSIM_MAP_VERSION = "nuplan-maps-v1.0"  # navsim's run_*.sh and cache_scenarios use this one
+T = TypeVar("T")
+U = TypeVar("U")
+
+
+@dataclass(frozen=True)
+class NavsimTiming:
+    """navsim's CPU ms per scene (metric caching) and per token (pdm_score), by token."""
+
+    cache_ms: dict[str, float]
+    score_ms: dict[str, float]
+    failures: dict[str, str]
+
+    @property
+    def ms_per_scene(self) -> float:
+        return sum(self.cache_ms.values()) / len(self.cache_ms)
+
+    @property
+    def ms_per_token(self) -> float:
+        return sum(self.score_ms.values()) / len(self.score_ms)
+
+
+def read_navsim_json(stdout: str, source: str = "navsim_timing.py") -> NavsimTiming:
+    """The JSON object on navsim_timing.py's last stdout line (navsim and tqdm may print
+    before it); a missing or empty result is a one-line error naming `source`."""
+    lines = [line for line in stdout.splitlines() if line.strip()]
+    try:
+        data = json.loads(lines[-1])
+        timing = NavsimTiming(dict(data["cache_ms"]), dict(data["score_ms"]),
+                              dict(data["failures"]))  # fmt: skip
+    except (IndexError, ValueError, KeyError, TypeError) as exc:
+        sys.exit(f"{source}: no timing JSON on its last output line ({type(exc).__name__})")
+    if not timing.cache_ms or not timing.score_ms:
+        sys.exit(f"{source}: timed no scene (failures: {timing.failures})")
+    return timing
+
+
+def navsim_filter(spec, scenes: list) -> dict:
+    """navsim's SceneFilter fields for exactly the scenes our side loaded."""
+    return {
+        "data_split": spec.data_split,
+        "log_names": sorted({s.log_name for s in scenes}),
+        "tokens": [s.token for s in scenes],
+        "num_history_frames": spec.num_history_frames,
+        "num_future_frames": spec.num_future_frames,
+        "frame_interval": spec.frame_interval,
+        "has_route": spec.has_route,
+    }
+
+
+def navsim_env(data_root: Path, maps_root: Path, exp_root: Path) -> dict[str, str]:
+    """navsim's variables for the world, threads pinned to 1; our PYTHONPATH is dropped so the
+    navsim interpreter sees only its own packages."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(
+        OPENSCENE_DATA_ROOT=str(data_root),
+        NUPLAN_MAPS_ROOT=str(maps_root),
+        NUPLAN_MAP_VERSION=NAVSIM_MAP_VERSION,
+        NAVSIM_EXP_ROOT=str(exp_root),
+        OMP_NUM_THREADS="1",
+        OPENBLAS_NUM_THREADS="1",
+        MKL_NUM_THREADS="1",
+    )
+    return env
+
+
+def run_navsim(python: Path, script: Path, filter_path: Path, env: dict[str, str]) -> NavsimTiming:
+    """One navsim timing pass in its own interpreter (start-up is not part of its figures)."""
+    proc = subprocess.run([str(python), str(script), "--filter", str(filter_path)],
+                          env=env, capture_output=True, text=True)  # fmt: skip
+    if proc.returncode != 0:
+        tail = (proc.stderr.strip().splitlines() or ["(no stderr)"])[-1]
+        sys.exit(f"{python} {script.name}: exit {proc.returncode}: {tail}")
+    return read_navsim_json(proc.stdout, f"{python} {script.name}")
+
+
+def alternate(passes: int, ours: Callable[[], T], navsim: Callable[[], U],
+              on_pass: Callable[[int, T, U], None] | None = None) -> list[tuple[T, U]]:
+    """ours, navsim, ours, navsim, ...: both sides see the same machine load, pass by pass."""
+    results = []
+    for i in range(passes):
+        mine = ours()
+        theirs = navsim()
+        results.append((mine, theirs))
+        if on_pass is not None:
+            on_pass(i + 1, mine, theirs)
+    return results
+
+
+def same_run_ratios(ours: WorldTiming, theirs: NavsimTiming) -> dict[str, float]:
+    """navsim's ms over ours: scoring per token, metric caching per scene by reference."""
+    ratios = {"scoring": theirs.ms_per_token / ours.token_ms}
+    for reference, ms in ours.cache_ms.items():
+        ratios[f"cache ({reference} PDM-Closed)"] = theirs.ms_per_scene / ms
+    return ratios
+
+
+def print_pass(i: int, ours: WorldTiming, theirs: NavsimTiming, tokens: list[str], split: str,
+               navsim_ms_per_token: float, navsim_ms_per_scene: float) -> None:
+    load = " ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"--- pass {i} (load average {load}) ---")
+    print_world(ours, split, navsim_ms_per_token, navsim_ms_per_scene)
+    same = len(set(tokens) & set(theirs.cache_ms))
+    print(
+        f"navsim v2.2 same run: {theirs.ms_per_scene:6.1f} ms/scene metric caching, "
+        f"{theirs.ms_per_token:6.1f} ms/token scoring per core   (same scenes timed: "
+        f"{same}/{len(tokens)}, navsim failures {len(theirs.failures)})"
+    )
+    for name, ratio in same_run_ratios(ours, theirs).items():
+        print(f"  same-run ratio, {name}: {ratio:5.1f}x")
+
+
+def print_summary(results: list[tuple[WorldTiming, NavsimTiming]]) -> None:
+    """Each same-run ratio over the passes (min - max), the figures to quote."""
+    per_pass = [same_run_ratios(ours, theirs) for ours, theirs in results]
+    print(f"--- same-run ratios over {len(results)} passes (navsim / ours, CPU ms) ---")
+    for name in per_pass[0]:
+        values = [r[name] for r in per_pass]
+        print(f"  {name}: {min(values):5.1f}x - {max(values):5.1f}x  "
+              f"({', '.join(f'{v:.1f}x' for v in values)})")  # fmt: skip
+
+
+def bench_world(
+    root: Path,
+    split: str,
+    baseline_n: int,
+    navsim_ms_per_token: float = NAVSIM_MS_PER_TOKEN,
+    navsim_ms_per_scene: float = NAVSIM_MS_PER_CACHED_SCENE,
+    navsim_python: Path | None = None,
+    passes: int = 2,
+    max_scenes: int | None = None,
+) -> None:
+    """Metric caching and per-token scoring on a generated (or real) world's split; with
+    `navsim_python`, alternated with navsim's own timings on the same scenes."""
+    spec, scenes, maps, ws = load_world(root, split, max_scenes)
+    if navsim_python is None:
+        print_world(time_world(scenes, maps, baseline_n), split, navsim_ms_per_token,
+                    navsim_ms_per_scene)  # fmt: skip
+        return
+    if spec.loads_synthetic:
+        sys.exit(f"{split}: --navsim-python times one-stage splits (no synthetic scenes)")
+    with tempfile.TemporaryDirectory() as tmp:
+        filter_path = Path(tmp) / "filter.json"
+        filter_path.write_text(json.dumps(navsim_filter(spec, scenes)))
+        env = navsim_env(ws.raw, ws.raw_maps, Path(tmp))
+        results = alternate(
+            passes,
+            lambda: time_world(scenes, maps, baseline_n),
+            lambda: run_navsim(navsim_python, NAVSIM_TIMING, filter_path, env),
+            on_pass=lambda i, ours, theirs: print_pass(
+                i, ours, theirs, [s.token for s in scenes], split,
+                navsim_ms_per_token, navsim_ms_per_scene,
+            ),
+        )  # fmt: skip
+    print_summary(results)
 
 
 def main() -> None:
@@ -288,14 +478,23 @@ def main() -> None:
     parser.add_argument("--vocab", type=int, default=8192)
     parser.add_argument("--world", type=Path, help="a workspace with raw/ (generated or real)")
     parser.add_argument("--split", default="navtest")
+    parser.add_argument("--max-scenes", type=int, help="with --world: the split's first N scenes")
     parser.add_argument("--navsim-ms-per-token", type=float, default=NAVSIM_MS_PER_TOKEN,
                         help="navsim's scoring CPU ms per token on this machine (ratio base)")
     parser.add_argument("--navsim-ms-per-scene", type=float, default=NAVSIM_MS_PER_CACHED_SCENE,
                         help="navsim's metric-caching CPU ms per scene on this machine")
+    parser.add_argument("--navsim-python", type=Path,
+                        help="navsim's interpreter: time navsim on the same scenes, alternating "
+                             "with ours (benchmarks/navsim_timing.py); needs --world")
+    parser.add_argument("--passes", type=int, default=2,
+                        help="with --navsim-python: ours-then-navsim passes (at least 2)")
     args = parser.parse_args()
+    if args.navsim_python is not None and (args.world is None or args.passes < 2):
+        parser.error("--navsim-python needs --world and --passes of at least 2")
     if args.world is not None:
-        bench_world(args.world, args.split, args.baseline_scenes,
-                    args.navsim_ms_per_token, args.navsim_ms_per_scene)
+        bench_world(args.world, args.split, args.baseline_scenes, args.navsim_ms_per_token,
+                    args.navsim_ms_per_scene, args.navsim_python, args.passes,
+                    args.max_scenes)  # fmt: skip
         return
     caches = make_caches(args.scenes)
     score_scenes(caches[:2], [constant_velocity_poses(5.0)[None]] * 2)  # warm (savgol operators)
