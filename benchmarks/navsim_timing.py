@@ -13,9 +13,13 @@ For every scene, in the order `run_metric_caching.py` with `worker=sequential` c
 times with `time.process_time` (CPU of this process; OMP/BLAS threads pinned to 1):
 - metric caching: `MetricCacheProcessor.compute_metric_cache(scenario)`, in memory (no pickle);
 - scoring: `evaluate/pdm_score.py::pdm_score` of the constant-velocity agent's trajectory on that
-  cache, with the simulator, scorer and proposal sampling `run_pdm_score.py` instantiates from
-  its hydra config, and log-replay background traffic (the config's `non_reactive` policy: the
-  one-stage scoring our scorer computes), human filter on.
+  cache, human filter on, with the simulator, scorer, agent and proposal sampling of the hydra
+  config `default_run_pdm_score` and the background traffic `run_pdm_score_one_stage.py` builds
+  from it by default (`traffic_agents: non_reactive`, log replay: the one-stage scoring our
+  scorer computes; the two-stage `run_pdm_score.py` takes the reactive IDM policy). EC (its
+  `SceneAggregator`, run after all tokens) and the per-token result bookkeeping are left out,
+  while our per-token figure includes EC and reading the cache: the ratio errs in navsim's
+  favour.
 Not timed: interpreter start-up and imports, log discovery and loading (`SceneLoader`), building
 `Scene` / `NavSimScenario` / the agent input, and one warm-up scene (map layers are read lazily
 on first use) through a separate processor, so the timed processor starts as navsim's does.
@@ -38,15 +42,17 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
-from hydra import compose, initialize_config_module  # noqa: E402
-from hydra.utils import instantiate  # noqa: E402
-from navsim.common.dataclasses import AgentInput, Scene, SceneFilter, SensorConfig  # noqa: E402
-from navsim.common.dataloader import SceneLoader  # noqa: E402
-from navsim.evaluate.pdm_score import pdm_score  # noqa: E402
-from navsim.planning.metric_caching.metric_cache_processor import (  # noqa: E402
-    MetricCacheProcessor,
-)
-from navsim.planning.scenario_builder.navsim_scenario import NavSimScenario  # noqa: E402
+try:  # navsim's interpreter only; anywhere else, say which one to use
+    from hydra import compose, initialize_config_module
+    from hydra.utils import instantiate
+    from navsim.common.dataclasses import AgentInput, Scene, SceneFilter, SensorConfig
+    from navsim.common.dataloader import SceneLoader
+    from navsim.evaluate.pdm_score import pdm_score
+    from navsim.planning.metric_caching.metric_cache_processor import MetricCacheProcessor
+    from navsim.planning.scenario_builder.navsim_scenario import NavSimScenario
+except ImportError as exc:
+    sys.exit(f"navsim_timing.py: run it with navsim's interpreter (navsim v2.2 + nuplan-devkit), "
+             f"e.g. via benchmarks/evaluate.py --navsim-python: {exc}")
 
 CONFIG_MODULE = "navsim.planning.script.config"
 
