@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
 import sys
 from pathlib import Path
 from types import SimpleNamespace
@@ -119,3 +120,11 @@ def test_same_run_ratios_are_navsims_ms_over_ours(capsys) -> None:
     assert "same scenes timed: 2/3, navsim failures 1" in out
     assert "same-run ratio, scoring:  40.0x" in out
     assert "scoring:  40.0x -  40.0x  (40.0x, 40.0x)" in out
+
+
+@pytest.mark.skipif(importlib.util.find_spec("navsim") is not None, reason="navsim installed")
+def test_navsim_timing_outside_navsims_interpreter_says_which_to_use(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, str(evaluate.NAVSIM_TIMING), "--filter", "f.json"],
+                          capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert proc.returncode == 1
+    assert "run it with navsim's interpreter" in proc.stderr
