@@ -29,8 +29,10 @@ demo: $(STAMP)
 paper: $(STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/flowdrive run -w $(WORKSPACE) manifests/experiments/paper-cpu.toml --workers 2
 
+# the benchmarks that need no workspace (the others take one: docs/benchmarks.md)
+SELF_CONTAINED_BENCHMARKS = synth synth_scenarios synth_followups render fields evaluate reactive_traffic
 bench: $(STAMP)
-	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
+	for b in $(SELF_CONTAINED_BENCHMARKS); do OMP_NUM_THREADS=1 $(BIN)/python benchmarks/$$b.py || exit 1; done
 
 clean-data:
 	rm -rf $(WORKSPACE)/raw $(WORKSPACE)/cache $(WORKSPACE)/maps $(WORKSPACE)/anchors \
