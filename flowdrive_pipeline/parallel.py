@@ -28,6 +28,9 @@ BACKENDS: tuple[str, ...] = ("process", "serial", "ray")
 # Items submitted ahead per worker: enough to keep workers busy while results are written,
 # few enough that a split's items and results are never all held at once.
 IN_FLIGHT_PER_WORKER = 4
+# ... and of items that are batches of scenes (navsim.scene_refs): one running and one waiting,
+# as each result holds a batch of samples.
+BATCHES_IN_FLIGHT = 2
 
 # Failures of a single item caused by its data: a `FlowdriveError` (readers raise `DataError`
 # naming the file) or an OSError reading it. Anything else (ValueError, TypeError, IndexError:
@@ -46,11 +49,16 @@ class Outcome:
         return self.error is None
 
 
+def item_error(exc: BaseException) -> str:
+    """The reason recorded for an item that raised one of `ITEM_ERRORS`."""
+    return f"{type(exc).__name__}: {exc}"
+
+
 def _call(fn: Callable[[Any], Any], item: Any) -> Outcome:
     try:
         return Outcome(item, fn(item))
     except ITEM_ERRORS as exc:
-        return Outcome(item, error=f"{type(exc).__name__}: {exc}")
+        return Outcome(item, error=item_error(exc))
 
 
 def default_workers() -> int:
@@ -66,25 +74,39 @@ def run_items(
     desc: str = "",
     ray_address: str | None = None,
     progress: bool = True,
+    size: Callable[[Any], int] | None = None,
+    in_flight_per_worker: int = IN_FLIGHT_PER_WORKER,
 ) -> Iterator[Outcome]:
-    """Yield one `Outcome` per item (in completion order for pools). `fn` must be picklable."""
+    """Yield one `Outcome` per item (in completion order for pools). `fn` must be picklable.
+    With `size` (the scenes of an item, when an item is a batch of them) the bar counts
+    scenes; items holding many results may lower `in_flight_per_worker`."""
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     workers = workers or default_workers()
-    bar = tqdm(total=len(items), desc=desc, disable=not progress, unit="item")
+    count = size or _one
+    total = sum(map(size, items)) if size else len(items)
+    bar = tqdm(total=total, desc=desc, disable=not progress, unit="scene" if size else "item")
     try:
         if backend == "serial" or workers == 1 or len(items) <= 1:
             stream: Iterable[Outcome] = (_call(fn, item) for item in items)
-            yield from _tick(stream, bar)
         elif backend == "process":
-            yield from _tick(_pool_stream(fn, items, workers), bar)
+            stream = _pool_stream(fn, items, workers, in_flight_per_worker)
         else:
-            yield from _tick(_ray_stream(fn, items, ray_address), bar)
+            stream = _ray_stream(fn, items, ray_address, in_flight_per_worker)
+        for outcome in stream:
+            bar.update(count(outcome.item))
+            yield outcome
     finally:
         bar.close()
 
 
-def _pool_stream(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> Iterator[Outcome]:
+def _one(item: Any) -> int:
+    del item
+    return 1
+
+
+def _pool_stream(fn: Callable[[Any], Any], items: Sequence[Any], workers: int,
+                 in_flight_per_worker: int) -> Iterator[Outcome]:
     # forkserver, not fork: forking a process that holds torch/OpenMP threads can deadlock.
     # ProcessPoolExecutor (not mp.Pool) so a dead worker raises BrokenProcessPool, never hangs.
     # Workers (and the forkserver) exit when this process dies: parent_death.py.
@@ -96,10 +118,10 @@ def _pool_stream(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -
         todo = iter(items)
         pending: set[Future] = set()
         while True:
-            # at most IN_FLIGHT_PER_WORKER items per worker submitted: a finished future is
+            # at most in_flight_per_worker items per worker submitted: a finished future is
             # dropped once yielded, so memory holds a window of results, not the split's
             pending.update(pool.submit(_call, fn, item) for item in
-                           itertools.islice(todo, workers * IN_FLIGHT_PER_WORKER - len(pending)))
+                           itertools.islice(todo, workers * in_flight_per_worker - len(pending)))
             if not pending:
                 return
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -107,14 +129,8 @@ def _pool_stream(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -
                 yield future.result()
 
 
-def _tick(stream: Iterable[Outcome], bar: tqdm) -> Iterator[Outcome]:
-    for outcome in stream:
-        bar.update(1)
-        yield outcome
-
-
 def _ray_stream(
-    fn: Callable[[Any], Any], items: Sequence[Any], address: str | None
+    fn: Callable[[Any], Any], items: Sequence[Any], address: str | None, in_flight_per_worker: int
 ) -> Iterator[Outcome]:
     try:
         import ray
@@ -125,7 +141,7 @@ def _ray_stream(
     remote = ray.remote(_call)
     fn_ref = ray.put(fn)
     # a bounded window of tasks (their items and results live in the object store until taken)
-    window = max(1, int(ray.cluster_resources().get("CPU", 1))) * IN_FLIGHT_PER_WORKER
+    window = max(1, int(ray.cluster_resources().get("CPU", 1))) * in_flight_per_worker
     todo = iter(items)
     pending = [remote.remote(fn_ref, item) for item in itertools.islice(todo, window)]
     while pending:

@@ -14,7 +14,7 @@ retried on every run; `force=True` starts afresh. One run at a time per split (`
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +33,16 @@ from flowdrive_pipeline.metric_cache.pdm_closed import REFERENCES
 from flowdrive_pipeline.navsim.fingerprint import file_stat, inputs_fingerprint
 from flowdrive_pipeline.navsim.maps import require_maps
 from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.navsim.scene_refs import (
+    SCENES_PER_BATCH,
+    SceneBatch,
+    SceneCut,
+    SceneRef,
+    index_split,
+    inline_batches,
+    scene_batches,
+)
+from flowdrive_pipeline.navsim.splits import load_split
 from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.image_codec import CAMERA_CODECS, camera_codec, check_format
 from flowdrive_pipeline.storage.rows import PROGRESS, fill_rows, resume_or_reset
@@ -86,6 +96,16 @@ def sensor_stamp(workspace: Workspace, scene: Scene) -> str:
     return stable_hash([file_stat(blobs / p) for p in paths], 16)
 
 
+@dataclass(frozen=True)
+class SensorStamp:
+    """Picklable `sensor_stamp` of one workspace, taken where a log is read (`index_split`)."""
+
+    workspace: Workspace
+
+    def __call__(self, scene: Scene) -> str:
+        return sensor_stamp(self.workspace, scene)
+
+
 def invalidate_changed(store: CacheStore, folder: Path, stamps: list[str]) -> int:
     """Mark rows whose sensor stamp differs from the recorded one as not valid (they are
     computed again), then record the current stamps. Returns the number of rows invalidated."""
@@ -101,12 +121,41 @@ def invalidate_changed(store: CacheStore, folder: Path, stamps: list[str]) -> in
     return int(changed.sum())
 
 
-def expected_manifest(config: CacheConfig, workspace: Workspace, scenes: list[Scene]) -> Manifest:
+def expected_manifest(config: CacheConfig, workspace: Workspace,
+                      scenes: Sequence[SceneRef]) -> Manifest:
     params = {k: v for k, v in as_params(config).items() if k not in RUNTIME_PARAMS}
     # the features' version, and the metric cache's when this stage builds it
     version = BUILDER_VERSION + (f"+{METRIC_CACHE_VERSION}" if config.metric_cache else "")
     return Manifest(stage="cache", params=params, inputs=inputs_fingerprint(workspace, scenes),
                     builder_version=version)
+
+
+@dataclass(frozen=True)
+class CachePlan:
+    """The split's scenes as refs (row i = `refs[i]`) and how workers get a run of rows."""
+
+    refs: list[SceneRef]
+    batches: Callable[[list[int]], Sequence[SceneBatch]]
+    load_failures: dict[str, str]  # scenes of unreadable logs (they have no row)
+
+
+def plan_cache(config: CacheConfig, workspace: Workspace, scenes: list[Scene] | None,
+               progress: bool) -> CachePlan:
+    """The split read log by log into refs (each log on a worker, its sensor files stamped
+    there): the parent never holds the split's parsed scenes. Given `scenes` (made in memory),
+    those, handed to the workers as they are."""
+    stamp = SensorStamp(workspace)
+    if scenes is not None:
+        refs = [SceneRef.of(scene, "", stamp=stamp) for scene in scenes]
+        return CachePlan(refs, lambda rows: inline_batches([scenes[r] for r in rows], rows), {})
+    spec = load_split(config.split, workspace)
+    load_failures: dict[str, str] = {}
+    refs = index_split(workspace, spec, failures=load_failures, stamp=stamp,
+                       run_kwargs=config.run_kwargs(f"cache {config.split}", progress))
+    require_maps(workspace, {ref.map_name for ref in refs})  # before any write
+    cut = SceneCut.of(spec)
+    return CachePlan(refs, lambda rows: scene_batches([refs[r] for r in rows], cut, rows,
+                                                      SCENES_PER_BATCH), load_failures)
 
 
 def run_cache(
@@ -121,41 +170,35 @@ def run_cache(
     """Build (or resume, or skip) the cache of `config.split`. `on_flush(n)` runs after each
     durable flush with the number of samples written so far by this run (tests use it).
     Skipped only when complete, unchanged and without failures; `force` rebuilds everything."""
-    load_failures: dict[str, str] = {}  # scenes of unreadable logs
-    if scenes is None:
-        from flowdrive_pipeline.navsim.splits import load_scenes
-
-        scenes = load_scenes(workspace, config.split, failures=load_failures)
-        require_maps(workspace, {scene.map_name for scene in scenes})  # before any write
+    plan = plan_cache(config, workspace, scenes, progress)
     folder = workspace.cache_dir(config.split)
-    if not scenes:
+    if not plan.refs:
         raise StageFailed(f"cache {config.split}: no readable scenes; "
-                          + "; ".join(f"{k}: {v}" for k, v in list(load_failures.items())[:3]))
-    work = expected_manifest(config, workspace, scenes)  # what resuming must match
-    stamps = [sensor_stamp(workspace, s) for s in scenes]
-    expected = expected_manifest(config, workspace, scenes)
+                          + "; ".join(f"{k}: {v}" for k, v in list(plan.load_failures.items())[:3]))
+    work = expected_manifest(config, workspace, plan.refs)  # what resuming must match
+    stamps = [ref.stamp for ref in plan.refs]
+    expected = expected_manifest(config, workspace, plan.refs)
     expected.inputs["sensors"] = stable_hash(stamps)
     existing = read_manifest(folder)
-    if (not force and not load_failures and existing is not None and not existing.failures
+    if (not force and not plan.load_failures and existing is not None and not existing.failures
             and existing.fingerprint == expected.fingerprint):
         return CacheResult(expected, skipped=True)
     with store_lock(folder, f"cache {config.split}"):
-        return _build(config, workspace, folder, scenes, stamps, work.fingerprint, expected,
-                      load_failures, on_flush, progress, force)
+        return _build(config, workspace, folder, plan, work.fingerprint, expected, on_flush,
+                      progress, force)
 
 
-def _build(config: CacheConfig, workspace: Workspace, folder: Path, scenes: list[Scene],
-           stamps: list[str], work_fingerprint: str, expected: Manifest,
-           load_failures: dict[str, str], on_flush: Callable[[int], None] | None,
+def _build(config: CacheConfig, workspace: Workspace, folder: Path, plan: CachePlan,
+           work_fingerprint: str, expected: Manifest, on_flush: Callable[[int], None] | None,
            progress: bool, force: bool) -> CacheResult:
     store = CacheStore(folder)
     if force:
         (folder / PROGRESS).unlink(missing_ok=True)  # resume_or_reset then starts afresh
     resume_or_reset(folder, work_fingerprint, OWNED,
                     lambda: store.create_for(
-                        scenes, config.shard_size,
+                        plan.refs, config.shard_size,
                         camera_codec(config.camera_codec, config.camera_level)))
-    invalidate_changed(store, folder, stamps)
+    invalidate_changed(store, folder, [ref.stamp for ref in plan.refs])
     from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 
     metric_store = MetricCacheStore(workspace.metric_cache_dir(config.split))
@@ -175,12 +218,12 @@ def _build(config: CacheConfig, workspace: Workspace, folder: Path, scenes: list
         store,
         SampleBuilder(workspace, metric_cache=config.metric_cache, reference=config.reference,
                       reuse_metric_from=reuse),
-        list(enumerate(scenes)), parts=sample_parts, flush_every=config.flush_every,
+        plan.batches, parts=sample_parts, flush_every=config.flush_every,
         run_kwargs=run_kwargs, before_valid=write_metric, on_flush=on_flush)
-    failures = {scenes[row].token: reason for row, reason in sorted(row_failures.items())}
-    failures.update(load_failures)
+    failures = {plan.refs[row].token: reason for row, reason in sorted(row_failures.items())}
+    failures.update(plan.load_failures)
     return _finish(config, folder, expected, work_fingerprint, store.valid(), failures, written,
-                   unread=len(load_failures))
+                   unread=len(plan.load_failures))
 
 
 def _finish(config: CacheConfig, folder: Path, expected: Manifest, work_fingerprint: str,

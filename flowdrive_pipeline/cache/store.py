@@ -17,6 +17,7 @@ small ones), so a navtrain-sized split is a few hundred files.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import pyarrow as pa
@@ -27,6 +28,7 @@ from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import MANIFEST_NAME, read_manifest
 from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.navsim.scene_refs import SceneRef
 from flowdrive_pipeline.storage.image_codec import ImageCodec
 from flowdrive_pipeline.storage.rows import VALID, RowStore, Schema
 from flowdrive_pipeline.workspace import Workspace
@@ -58,16 +60,17 @@ SCHEMA: Schema = {
 }
 
 
-def scene_index(scenes: list[Scene]) -> pa.Table:
+def scene_index(scenes: Sequence[SceneRef] | Sequence[Scene]) -> pa.Table:
     """The rows of `scenes.parquet`, in cache row order."""
+    refs = [s if isinstance(s, SceneRef) else SceneRef.of(s, "") for s in scenes]
     return pa.table({
-        "token": [s.token for s in scenes],
-        "log_name": [s.log_name for s in scenes],
-        "map_name": [s.map_name for s in scenes],
-        "data_split": [s.data_split for s in scenes],
-        "timestamp": pa.array([s.current.timestamp for s in scenes], pa.int64()),
-        "previous_token": [s.previous_token for s in scenes],
-        "scene_token": [s.current.scene_token for s in scenes],
+        "token": [s.token for s in refs],
+        "log_name": [s.log_name for s in refs],
+        "map_name": [s.map_name for s in refs],
+        "data_split": [s.data_split for s in refs],
+        "timestamp": pa.array([s.timestamp for s in refs], pa.int64()),
+        "previous_token": [s.previous_token for s in refs],
+        "scene_token": [s.scene_token for s in refs],
     })
 
 
@@ -77,7 +80,7 @@ class CacheStore(RowStore):
     def __init__(self, folder: Path) -> None:
         super().__init__(folder, SCHEMA)
 
-    def create_for(self, scenes: list[Scene], shard_size: int,
+    def create_for(self, scenes: Sequence[SceneRef] | Sequence[Scene], shard_size: int,
                    camera: ArrayBytesCodec | BytesBytesCodec | None = None) -> None:
         """Fresh empty arrays for `scenes` and their scene index; the camera's codec is
         `camera` (default: one lossless WebP per chunk)."""

@@ -57,7 +57,7 @@ def fields(
     if preview is not None:
         from flowdrive_pipeline.fields.preview import preview_figure
 
-        scene = next((s for s in cached_scenes(ws, config.split) if s.token == preview), None)
+        scene = next(iter(cached_scenes(ws, config.split, only={preview})), None)
         if scene is None:
             raise DataError(ws.cache_dir(config.split), f"token {preview} is not cached")
         out = ws.fields_dir(param_id) / "preview" / f"{preview}.png"

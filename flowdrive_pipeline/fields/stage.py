@@ -12,6 +12,7 @@ layer (no sensors). Resumable like `cache`; failed scenes are retried on every r
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.cache.store import require_cache
@@ -28,6 +29,16 @@ from flowdrive_pipeline.locking import store_lock
 from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, read_manifest, stable_hash
 from flowdrive_pipeline.navsim.maps import load_map_cached
 from flowdrive_pipeline.navsim.scene import Scene
+from flowdrive_pipeline.navsim.scene_refs import (
+    SCENES_PER_BATCH,
+    SceneBatch,
+    SceneCut,
+    SceneRef,
+    index_split,
+    inline_batches,
+    scene_batches,
+)
+from flowdrive_pipeline.navsim.splits import load_split
 from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
 from flowdrive_pipeline.storage.rows import (
     PROGRESS,
@@ -116,27 +127,43 @@ class FieldsResult:
     computed: int = 0
 
 
-def cached_scenes(workspace: Workspace, split: str,
-                  failures: dict[str, str] | None = None) -> list[Scene]:
-    """The raw scenes of the cached split, in cache row order. With `failures`, the cached
-    tokens of a log that is now unreadable are recorded there and left out."""
+def cached_refs(workspace: Workspace, split: str, failures: dict[str, str] | None = None,
+                run_kwargs: dict[str, Any] | None = None) -> dict[int, SceneRef]:
+    """cache row -> ref of its raw scene (read log by log, `index_split`). With `failures`,
+    the cached tokens of a log that is now unreadable are recorded there and left out."""
     from flowdrive_pipeline.cache.store import CacheStore
-    from flowdrive_pipeline.navsim.splits import load_scenes
 
     tokens = CacheStore(workspace.cache_dir(split)).tokens()
     load_failures: dict[str, str] = {}
-    scenes = load_scenes(workspace, split, failures=None if failures is None else load_failures)
-    by_token = {s.token: s for s in scenes}
+    refs = index_split(workspace, split, failures=None if failures is None else load_failures,
+                       run_kwargs=run_kwargs)
+    by_token = {ref.token: ref for ref in refs}
     missing = [t for t in tokens if t not in by_token]
     if missing and load_failures and failures is not None:
         reason = "log unreadable: " + "; ".join(sorted(set(load_failures.values())))[:300]
         failures.update({t: load_failures.get(t, reason) for t in missing})
-        return [by_token[t] for t in tokens if t in by_token]
-    if missing:
+    elif missing:
         raise DataError(workspace.cache_dir(split),
                         f"{len(missing)} cached tokens are no longer in split {split} "
                         f"(first {missing[0]}): rerun `flowdrive cache`")
-    return [by_token[t] for t in tokens]
+    return {row: by_token[t] for row, t in enumerate(tokens) if t in by_token}
+
+
+def cached_scenes(workspace: Workspace, split: str, failures: dict[str, str] | None = None,
+                  only: set[str] | None = None) -> list[Scene]:
+    """The raw scenes of the cached split (those of `only`, when given), in cache row order:
+    all at once, for looking at a few; the stage reads them log by log. `failures` as
+    `cached_refs`."""
+    refs = cached_refs(workspace, split, failures)
+    rows = [row for row in sorted(refs) if only is None or refs[row].token in only]
+    cut = SceneCut.of(load_split(split, workspace))
+    scenes = []
+    for batch in scene_batches([refs[r] for r in rows], cut, rows):
+        for ref, scene, error in batch.load():
+            if scene is None:
+                raise DataError(ref.source, error or "scene not loaded")
+            scenes.append(scene)
+    return scenes
 
 
 def run_fields(config: FieldsConfig, workspace: Workspace, *, scenes: list[Scene] | None = None,
@@ -160,23 +187,31 @@ def _compute(config: FieldsConfig, workspace: Workspace, param_id: str, expected
              scenes: list[Scene] | None, progress: bool, force: bool) -> FieldsResult:
     folder = workspace.fields_dir(param_id)
     failures: dict[str, str] = {}  # token -> reason; first the scenes of unreadable logs
+    run_kwargs = config.run_kwargs(f"fields {param_id}", progress)
     if scenes is None:
         from flowdrive_pipeline.cache.store import CacheStore
 
         tokens = CacheStore(workspace.cache_dir(config.split)).tokens()
-        found = {s.token: s for s in cached_scenes(workspace, config.split, failures)}
-        items = [(row, found[t]) for row, t in enumerate(tokens) if t in found]
+        found = cached_refs(workspace, config.split, failures, run_kwargs)
+        cut = SceneCut.of(load_split(config.split, workspace))
+
+        def batches(rows: list[int]) -> list[SceneBatch]:
+            # rows of unreadable logs stay not valid (and failed): they are retried next run
+            rows = [row for row in rows if row in found]
+            return scene_batches([found[r] for r in rows], cut, rows, SCENES_PER_BATCH)
     else:
         tokens = [s.token for s in scenes]
-        items = list(enumerate(scenes))
+        held = scenes
+
+        def batches(rows: list[int]) -> list[SceneBatch]:
+            return inline_batches([held[r] for r in rows], rows)
     store = RowStore(folder, fields_schema(config))
     if force:
         (folder / PROGRESS).unlink(missing_ok=True)  # resume_or_reset then starts afresh
     resume_or_reset(folder, expected.fingerprint, (FIELDS_STORE, MANIFEST_NAME),
                     lambda: store.create(len(tokens), config.shard_size))
-    run_kwargs = config.run_kwargs(f"fields {param_id}", progress)
     row_failures, written = fill_rows(store, FieldBuilder(workspace, config.field_params()),
-                                      items, parts=arrays_only,
+                                      batches, parts=arrays_only,
                                       flush_every=config.flush_every, run_kwargs=run_kwargs)
     failures.update({tokens[row]: reason for row, reason in sorted(row_failures.items())})
     atomic.write_json(folder / PROGRESS,

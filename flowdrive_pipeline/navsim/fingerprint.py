@@ -5,11 +5,16 @@ and `curate`): a rebuilt world or map changes it, so nothing made from the old o
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from flowdrive_pipeline.manifest import stable_hash
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.workspace import TWO_STAGE_SUFFIX, Workspace
+
+if TYPE_CHECKING:
+    from flowdrive_pipeline.navsim.scene_refs import SceneRef
 
 
 def file_stat(path: Path) -> list[int | str]:
@@ -20,7 +25,8 @@ def file_stat(path: Path) -> list[int | str]:
     return [str(path.name), st.st_size, st.st_mtime_ns]
 
 
-def inputs_fingerprint(workspace: Workspace, scenes: list[Scene]) -> dict[str, str]:
+def inputs_fingerprint(workspace: Workspace,
+                       scenes: Sequence[Scene] | Sequence[SceneRef]) -> dict[str, str]:
     """Tokens in row order plus size/mtime of the log pickles and map files they come from.
 
     Sensor blobs are not hashed (hundreds of GB on real data); they are immutable in NAVSIM.

@@ -162,6 +162,12 @@ def parse_frame(raw: Mapping[str, Any], path: Path, interner: Interner | None = 
 @lru_cache(maxsize=_LOG_CACHE_SIZE)
 def _read_log_cached(path: str, mtime_ns: int, size: int) -> tuple[Frame, ...]:
     del mtime_ns, size  # cache key only: a rewritten log is parsed again
+    return parse_log(Path(path))
+
+
+def parse_log(path: Path) -> tuple[Frame, ...]:
+    """All frames of one log pickle, parsed afresh (`read_log` keeps the last 64 logs): for
+    the stages that read a split log by log and need each log once."""
     raw_frames = load_pickle(path)
     if not isinstance(raw_frames, list):
         raise DataError(path, f"log pickle holds {type(raw_frames).__name__}, expected a list")

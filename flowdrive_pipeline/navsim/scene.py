@@ -122,6 +122,11 @@ class Scene:
         return self.frames[self.num_history - 1]
 
     @property
+    def final_token(self) -> str:
+        """The last frame's token (navsim pairs a synthetic scene with it)."""
+        return self.frames[-1].token
+
+    @property
     def num_future(self) -> int:
         return len(self.frames) - self.num_history
 

@@ -39,6 +39,7 @@ import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol, TypeVar
 
 from tqdm import tqdm
 
@@ -58,6 +59,20 @@ from flowdrive_pipeline.workspace import DEVKIT_ROOT_ENV, SPLITS_DIR, Workspace
 _KEYS = frozenset({"data_split", "logs", "tokens", "num_history_frames", "num_future_frames",
                    "frame_interval", "has_route", "description", "synthetic_scenes",
                    "reactive_all_mapping", "max_scenes", "synthetic_scene_tokens"})
+
+
+class _SceneKeys(Protocol):
+    """What split filtering reads of a scene: a `Scene` or a `scene_refs.SceneRef`."""
+
+    @property
+    def token(self) -> str: ...
+
+    @property
+    def final_token(self) -> str: ...
+
+
+_Keyed = TypeVar("_Keyed", bound=_SceneKeys)
+
 # navsim's own split definitions inside a devkit checkout ($NAVSIM_DEVKIT_ROOT)
 NAVSIM_SPLITS_SUBDIR = Path("navsim/planning/script/config/common/train_test_split")
 YAML_SUFFIXES = (".yaml", ".yml")
@@ -334,15 +349,16 @@ def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = T
             if failures is None:
                 raise
             bad_logs[str(path)] = str(exc)
-    stage_one = _listed_scenes(spec, scenes, bad_logs, failures)
+    stage_one = listed_scenes(spec, scenes, bad_logs, failures)
     if spec.max_scenes is not None:  # navsim filter_scenes stops loading there
         stage_one = stage_one[: spec.max_scenes]
     return stage_one + synthetic_scenes(workspace, spec, stage_one)
 
 
-def _listed_scenes(spec: SplitSpec, scenes: list[Scene], bad_logs: dict[str, str],
-                   failures: dict[str, str] | None) -> list[Scene]:
-    """The split's stage-1 scenes among those cut from its logs (see load_scenes)."""
+def listed_scenes(spec: SplitSpec, scenes: list[_Keyed], bad_logs: dict[str, str],
+                  failures: dict[str, str] | None) -> list[_Keyed]:
+    """The split's stage-1 scenes among those cut from its logs (see load_scenes); `scenes`
+    may be `Scene`s or `scene_refs.SceneRef`s. `bad_logs`: log path -> why it did not parse."""
     if spec.tokens is None:
         if failures is not None:
             failures.update({f"log {Path(p).stem}": reason for p, reason in bad_logs.items()})
@@ -362,7 +378,7 @@ def _listed_scenes(spec: SplitSpec, scenes: list[Scene], bad_logs: dict[str, str
 
 
 def synthetic_token_list(workspace: Workspace, spec: SplitSpec,
-                         stage_one: Sequence[Scene] = ()) -> list[str]:
+                         stage_one: Sequence[_Keyed] = ()) -> list[str]:
     """The synthetic scenes a split loads, as navsim's SceneLoader picks them: the listed
     `synthetic_scene_tokens`, else the two-stage mapping's (whose pairs
     are kept to those navsim scores reactively, split_yaml.py), else every synthetic scene of
@@ -376,7 +392,7 @@ def synthetic_token_list(workspace: Workspace, spec: SplitSpec,
     from flowdrive_pipeline.navsim.synthetic import original_scene_token
 
     folder = workspace.synthetic_scenes_dir(spec.synthetic_scenes or "")
-    ends = {s.frames[-1].token for s in stage_one}  # navsim: the stage-1 scenes' final frames
+    ends = {s.final_token for s in stage_one}  # navsim: the stage-1 scenes' final frames
     return sorted(p.stem for p in folder.glob("*.pkl") if original_scene_token(p) in ends)
 
 
@@ -398,6 +414,6 @@ def synthetic_scenes(workspace: Workspace, spec: SplitSpec,
             for token in tokens]  # fmt: skip
 
 
-def scene_index(scenes: Sequence[Scene]) -> dict[str, Scene]:
+def scene_index(scenes: Sequence[_Keyed]) -> dict[str, _Keyed]:
     """token -> scene (tokens are unique within a split, as navsim keys scenes by token)."""
     return {scene.token: scene for scene in scenes}

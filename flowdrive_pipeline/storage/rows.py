@@ -15,9 +15,9 @@ from __future__ import annotations
 import asyncio
 import json
 import shutil
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import zarr
@@ -28,7 +28,7 @@ from zarr.core.sync import sync
 
 from flowdrive_pipeline import atomic
 from flowdrive_pipeline.errors import DataError
-from flowdrive_pipeline.parallel import run_items
+from flowdrive_pipeline.parallel import BATCHES_IN_FLIGHT, ITEM_ERRORS, item_error, run_items
 from flowdrive_pipeline.storage.shards import ChunkCodec, ShardedRows, open_rows
 
 VALID = "valid.npy"
@@ -188,10 +188,21 @@ def encode_sample(codecs: dict[str, ChunkCodec], arrays: dict[str, np.ndarray]) 
     return {name: codec.encode(np.asarray(arrays[name])) for name, codec in codecs.items()}
 
 
+class RowBatch(Protocol):
+    """Items a worker loads itself (`navsim.scene_refs.SceneBatch`): `load()` yields, for each
+    of `rows` in order, (key, item, None), or (key, None, reason) for one it cannot load."""
+
+    rows: tuple[int, ...]
+
+    def __len__(self) -> int: ...
+
+    def load(self) -> Iterator[tuple[Any, Any, str | None]]: ...
+
+
 def fill_rows(
     store: RowStore,
     fn: Callable[[Any], Any],
-    items: Sequence[tuple[int, Any]],
+    batches: Callable[[list[int]], Sequence[RowBatch]],
     *,
     parts: Parts,
     flush_every: int,
@@ -199,12 +210,12 @@ def fill_rows(
     before_valid: Callable[[list[Any]], None] | None = None,
     on_flush: Callable[[int], None] | None = None,
 ) -> tuple[dict[int, str], int]:
-    """Run `fn` on every (row, item) not yet valid; the worker splits its result with `parts`
-    (picklable) and encodes the arrays. Every `flush_every` results: chunks, then
-    `before_valid(extras)` (e.g. the metric cache), then the valid mask.
-    Returns (row -> failure reason, rows written)."""
+    """Run `fn` on the item of every row not yet valid, in the `batches(rows)` the worker loads
+    itself; the worker splits its result with `parts` (picklable) and encodes the arrays.
+    Every `flush_every` results: chunks, then `before_valid(extras)` (e.g. the metric
+    cache), then the valid mask. Returns (row -> failure reason, rows written)."""
     valid = store.valid()
-    todo = [(row, item) for row, item in items if not valid[row]]
+    todo = batches([int(row) for row in np.flatnonzero(~valid)])
     failures: dict[int, str] = {}
     buffer: list[tuple[int, tuple[Chunks, Any]]] = []
     written = 0
@@ -222,17 +233,20 @@ def fill_rows(
         buffer.clear()
         return count
 
-    call = _EncodedRowCall(fn, parts, store.chunk_codecs())
-    for outcome in run_items(call, todo, **run_kwargs):
-        row = outcome.item[0]
-        if not outcome.ok:
-            failures[row] = outcome.error or "unknown error"
-            continue
-        buffer.append((row, outcome.value))
-        if len(buffer) >= flush_every:
-            written += flush()
-            if on_flush is not None:
-                on_flush(written)
+    call = _EncodedBatchCall(fn, parts, store.chunk_codecs())
+    for outcome in run_items(call, todo, size=len, in_flight_per_worker=BATCHES_IN_FLIGHT,
+                             **run_kwargs):
+        results = outcome.value if outcome.ok else [(row, None, outcome.error)
+                                                    for row in outcome.item.rows]
+        for row, value, error in results:
+            if value is None:
+                failures[row] = error or "unknown error"
+                continue
+            buffer.append((row, value))
+            if len(buffer) >= flush_every:  # flushes of exactly flush_every rows, in order
+                written += flush()
+                if on_flush is not None:
+                    on_flush(written)
     written += flush()
     return failures, written
 
@@ -242,13 +256,23 @@ def arrays_only(arrays: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], N
     return arrays, None
 
 
-class _EncodedRowCall:
-    """Picklable `(row, item) -> (encoded chunks, extra)` run in the worker."""
+class _EncodedBatchCall:
+    """Picklable `batch -> [(row, (encoded chunks, extra) or None, reason or None)]`, run in the
+    worker: a row that fails (to load, or in `fn`) is recorded, the batch's others go on."""
 
     def __init__(self, fn: Callable[[Any], Any], parts: Parts,
                  codecs: dict[str, ChunkCodec]) -> None:
         self.fn, self.parts, self.codecs = fn, parts, codecs
 
-    def __call__(self, row_item: tuple[int, Any]) -> tuple[Chunks, Any]:
-        arrays, extra = self.parts(self.fn(row_item[1]))
-        return encode_sample(self.codecs, arrays), extra
+    def __call__(self, batch: RowBatch) -> list[tuple[int, tuple[Chunks, Any] | None, str | None]]:
+        out: list[tuple[int, tuple[Chunks, Any] | None, str | None]] = []
+        for row, (_, item, error) in zip(batch.rows, batch.load(), strict=True):
+            if error is None:
+                try:
+                    arrays, extra = self.parts(self.fn(item))
+                    out.append((row, (encode_sample(self.codecs, arrays), extra), None))
+                    continue
+                except ITEM_ERRORS as exc:
+                    error = item_error(exc)
+            out.append((row, None, error))
+        return out
