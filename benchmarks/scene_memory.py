@@ -1,14 +1,14 @@
 """Memory of a split's parsed scenes: frames sharing a log's equal values (`logs.Interner`)
-against every frame owning its own objects (how they were parsed before), same logs, one run.
-
-The stages that list a split (cache, fields, the metric cache, curate) hold every scene, and so
-every frame of its logs, in their main process: this is what grows with the split.
+against every frame owning its own objects (how they were parsed before), same logs, one run;
+and of the split as refs (`navsim.scene_refs.index_split`), what the stages that read a split
+(cache, fields, the metric cache, curate) keep in their main process instead of its scenes.
 
     .venv/bin/python benchmarks/scene_memory.py [--world data --split navtrain]
 
 Without `--world` it generates a small world (4 logs x 60 frames, 8 small cameras + LiDAR) in a
 temporary folder. Measured on the demo world's navtrain (68 logs, 1,271 scenes): 152 MB (120 KB
-per scene) unshared, 27.5 MB (21.6 KB) shared: 5.5x.
+per scene) unshared, 27.5 MB (21.6 KB) shared: 5.5x. On the 1,034-scene world of
+`benchmarks/scale.py` (navtrain_all, 846 scenes): see docs/benchmarks.md, "Streaming".
 """
 
 from __future__ import annotations
@@ -51,6 +51,22 @@ def traced_megabytes(ws: Workspace, split: str, interner: type[logs.Interner]) -
     return held, len(scenes)
 
 
+def traced_refs(ws: Workspace, split: str) -> tuple[float, float]:
+    """(MB of the split's refs with cache sensor stamps, peak MB while reading them). The refs'
+    size is summed over their distinct objects (strings a log's refs share count once): the
+    traced total would also count what the first read of a log allocates once per process."""
+    from flowdrive_pipeline.cache.stage import SensorStamp
+    from flowdrive_pipeline.navsim.scene_refs import index_split
+
+    tracemalloc.start()
+    refs = index_split(ws, split, stamp=SensorStamp(ws))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    distinct = {id(o): sys.getsizeof(o) for ref in refs
+                for o in (ref, *(getattr(ref, name) for name in ref.__slots__))}
+    return (sys.getsizeof(refs) + sum(distinct.values())) / 1e6, peak / 1e6
+
+
 def small_world(root: Path) -> None:
     subprocess.run([sys.executable, "-m", "flowdrive_pipeline.cli", "synth", "-w", str(root),
                     "--logs", "4", "--frames-per-log", "60", "--width", "160", "--height", "90"],
@@ -70,10 +86,13 @@ def main() -> None:
         ws = Workspace.at(root)
         unshared, n = traced_megabytes(ws, args.split, NoSharing)
         shared, _ = traced_megabytes(ws, args.split, shared_cls)
-    logs.Interner = shared_cls  # type: ignore[misc]
+        logs.Interner = shared_cls  # type: ignore[misc]
+        refs, refs_peak = traced_refs(ws, args.split)
     print(f"{n} {args.split} scenes: unshared {unshared:.1f} MB ({unshared * 1e3 / n:.1f} KB "
           f"per scene), shared {shared:.1f} MB ({shared * 1e3 / n:.1f} KB): "
           f"{unshared / shared:.1f}x less")  # fmt: skip
+    print(f"as refs: {refs:.2f} MB ({refs * 1e3 / n:.2f} KB per scene, {shared / refs:.0f}x less "
+          f"than the shared scenes), {refs_peak:.1f} MB at the peak of reading them (one log)")
 
 
 if __name__ == "__main__":

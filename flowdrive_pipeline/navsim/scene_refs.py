@@ -26,6 +26,7 @@ from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.navsim.logs import cut_scenes, log_paths, parse_log
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.navsim.splits import (
+    LOG_BAR_MIN_LOGS,
     SplitSpec,
     check_data_root,
     listed_scenes,
@@ -35,9 +36,10 @@ from flowdrive_pipeline.navsim.splits import (
 from flowdrive_pipeline.parallel import ITEM_ERRORS, item_error, run_items
 from flowdrive_pipeline.workspace import Workspace
 
-# Scenes per batch: a worker parses the log once for them, and the results of this many
-# (a cache sample is ~0.1-1 MB) wait in the parent per batch in flight.
-SCENES_PER_BATCH = 16
+# Scenes per batch: a worker parses the batch's log once for them (a 60-frame log: 30 ms CPU,
+# against ~40 ms per cached sample, so ~2 % at 32), and holds their results (a cache sample is
+# ~0.1-1 MB encoded) until it hands the batch back.
+SCENES_PER_BATCH = 32
 # Parsed logs a worker keeps: the batches of one log mostly follow each other, and keeping
 # more would grow every worker by whole logs.
 _CUT_CACHE_SIZE = 2
@@ -101,7 +103,8 @@ class IndexLog:
             scenes = self.cut.log_scenes(path)
         except DataError as exc:
             return [], (exc.path, exc.problem)
-        return [SceneRef.of(s, str(path), stamp=self.stamp) for s in scenes], None
+        source = str(path)  # one string shared by the log's refs
+        return [SceneRef.of(s, source, stamp=self.stamp) for s in scenes], None
 
 
 def index_split(workspace: Workspace, split: str | SplitSpec, *,
@@ -117,7 +120,8 @@ def index_split(workspace: Workspace, split: str | SplitSpec, *,
     per_log: dict[int, list[SceneRef]] = {}
     bad_logs: dict[int, tuple[str, str]] = {}
     kwargs = {"backend": "serial", "progress": False, **(run_kwargs or {})}
-    kwargs["desc"] = f"reading {spec.name} logs"
+    kwargs.update(desc=f"reading {spec.name} logs",
+                  progress=kwargs["progress"] and len(paths) >= LOG_BAR_MIN_LOGS)
     for outcome in run_items(IndexLog(SceneCut.of(spec), stamp), list(enumerate(paths)),
                              **kwargs):
         index = outcome.item[0]

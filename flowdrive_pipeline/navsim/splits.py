@@ -76,6 +76,9 @@ _Keyed = TypeVar("_Keyed", bound=_SceneKeys)
 # navsim's own split definitions inside a devkit checkout ($NAVSIM_DEVKIT_ROOT)
 NAVSIM_SPLITS_SUBDIR = Path("navsim/planning/script/config/common/train_test_split")
 YAML_SUFFIXES = (".yaml", ".yml")
+# Reading fewer logs than this shows no bar: it would flash by, and a one-line error after it
+# would no longer be one line.
+LOG_BAR_MIN_LOGS = 20
 
 
 @dataclass(frozen=True)
@@ -338,7 +341,7 @@ def load_scenes(workspace: Workspace, split: str | SplitSpec, progress: bool = T
     paths = log_paths(check_data_root(workspace, spec.data_split), spec.logs)
     scenes: list[Scene] = []
     bad_logs: dict[str, str] = {}
-    quiet = not progress or len(paths) < 20
+    quiet = not progress or len(paths) < LOG_BAR_MIN_LOGS
     for path in tqdm(paths, desc=f"reading {spec.name} logs", disable=quiet):
         try:
             scenes.extend(log_scenes(
