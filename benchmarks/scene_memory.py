@@ -4,6 +4,10 @@ and of the split as refs (`navsim.scene_refs.index_split`), what the stages that
 (cache, fields, the metric cache, curate) keep in their main process instead of its scenes.
 
     .venv/bin/python benchmarks/scene_memory.py [--world data --split navtrain]
+    .venv/bin/python benchmarks/scene_memory.py --world data --rss scenes   # then: --rss refs
+
+`--rss scenes|refs` instead prints how much this process's peak RSS grows while it lists the
+split as scenes (`load_scenes`) or as refs (run once each: a peak only grows).
 
 Without `--world` it generates a small world (4 logs x 60 frames, 8 small cameras + LiDAR) in a
 temporary folder. Measured on the demo world's navtrain (68 logs, 1,271 scenes): 152 MB (120 KB
@@ -67,6 +71,21 @@ def traced_refs(ws: Workspace, split: str) -> tuple[float, float]:
     return (sys.getsizeof(refs) + sum(distinct.values())) / 1e6, peak / 1e6
 
 
+def peak_rss_growth(ws: Workspace, split: str, kind: str) -> None:
+    """Print the growth of this process's peak RSS while it lists `split` as `kind`."""
+    import resource
+
+    from flowdrive_pipeline.cache.stage import SensorStamp
+    from flowdrive_pipeline.navsim.scene_refs import index_split
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    held = (load_scenes(ws, split, progress=False) if kind == "scenes"
+            else index_split(ws, split, stamp=SensorStamp(ws)))
+    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"{len(held)} {split} scenes as {kind}: peak RSS {before:.1f} -> {after:.1f} MB "
+          f"(+{after - before:.1f})")
+
+
 def small_world(root: Path) -> None:
     subprocess.run([sys.executable, "-m", "flowdrive_pipeline.cli", "synth", "-w", str(root),
                     "--logs", "4", "--frames-per-log", "60", "--width", "160", "--height", "90"],
@@ -77,7 +96,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--world", type=Path, help="a workspace (default: a small new world)")
     parser.add_argument("--split", default="navtrain")
+    parser.add_argument("--rss", choices=("scenes", "refs"), help="peak RSS growth instead")
     args = parser.parse_args()
+    if args.rss is not None:
+        if args.world is None:
+            parser.error("--rss needs --world")
+        peak_rss_growth(Workspace.at(args.world), args.split, args.rss)
+        return
     shared_cls = logs.Interner
     with tempfile.TemporaryDirectory() as tmp:
         root = args.world or Path(tmp)
