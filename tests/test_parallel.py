@@ -75,3 +75,34 @@ def test_the_pool_takes_a_bounded_window_of_items() -> None:
         run_items(square, items, backend="process", workers=2, progress=False), start=1)]
     assert items.taken == 40
     assert max(ahead) <= 2 * IN_FLIGHT_PER_WORKER
+
+
+class RecordingBar:
+    """Stands in for tqdm: the total it was given and the updates it got."""
+
+    def __init__(self, total: int, **kwargs: object) -> None:
+        self.total, self.unit, self.updates = total, kwargs.get("unit"), []
+        BARS.append(self)
+
+    def update(self, n: int) -> None:
+        self.updates.append(n)
+
+    def close(self) -> None:
+        pass
+
+
+BARS: list[RecordingBar] = []
+
+
+def test_the_bar_counts_scenes_of_batch_items(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Items that are batches of scenes (`size`) move the bar by their scenes, not by one."""
+    from flowdrive_pipeline import parallel
+
+    monkeypatch.setattr(parallel, "tqdm", RecordingBar)
+    BARS.clear()
+    batches = [(1, 2, 3), (4,), (5, 6)]
+    outcomes = list(run_items(sum, batches, backend="process", workers=2, size=len,
+                              in_flight_per_worker=1))
+    assert sorted(o.value for o in outcomes) == [4, 6, 11]
+    (bar,) = BARS
+    assert (bar.total, bar.unit, sorted(bar.updates)) == (6, "scene", [1, 2, 3])
