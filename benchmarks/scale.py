@@ -117,7 +117,10 @@ NICE = 15  # the stages' niceness (--nice): 15 leaves a shared machine to its ot
 
 def measured(command: list[str], log: Path) -> Measure:
     """Run one command (niced, one BLAS thread per process), measuring its process tree."""
-    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1"}
+    # Ray starts its workers at niceness 15 (RayConfig worker_niceness), which on a shared
+    # machine ranks them below the process pool's workers; 0 measures Ray, not the priority
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1",
+           "RAY_worker_niceness": "0"}  # fmt: skip
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     with log.open("a") as out:
