@@ -10,7 +10,7 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -37,6 +37,13 @@ def atomic_path(target: str | Path) -> Iterator[Path]:
 def write_bytes(target: str | Path, data: bytes) -> None:
     with atomic_path(target) as tmp:
         tmp.write_bytes(data)
+
+
+def write_pieces(target: str | Path, pieces: Iterable[bytes | memoryview]) -> None:
+    """Write the concatenation of `pieces` atomically, without joining them in memory."""
+    with atomic_path(target) as tmp, open(tmp, "wb") as f:
+        for piece in pieces:
+            f.write(piece)
 
 
 def write_text(target: str | Path, text: str) -> None:

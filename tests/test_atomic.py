@@ -31,3 +31,11 @@ def test_directory_target_is_replaced_whole(tmp_path: Path) -> None:
 def test_json_handles_numpy(tmp_path: Path) -> None:
     atomic.write_json(tmp_path / "a.json", {"x": np.float32(1.5), "v": np.arange(3)})
     assert '"x": 1.5' in (tmp_path / "a.json").read_text()
+
+
+def test_pieces_are_written_as_their_concatenation(tmp_path: Path) -> None:
+    target = tmp_path / "out.bin"
+    data = memoryview(b"0123456789")
+    atomic.write_pieces(target, [data[2:5], b"", b"ab", data[:1]])
+    assert target.read_bytes() == b"234ab0"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.bin"]

@@ -119,11 +119,13 @@ class ShardedRows:
 
     def _rewrite_shard(self, shard: int, updates: dict[int, bytes]) -> None:
         file = self._shard_file(shard)
-        blobs: list[bytes | None] = [None] * self.shard_rows
+        # the kept chunks are views of the shard as read, written out piece by piece: a full
+        # shard (1,024 rows) is held once, not three times (read, sliced, joined)
+        blobs: list[bytes | memoryview | None] = [None] * self.shard_rows
         if file.exists():
             with open(file, "rb") as f:
                 index = self._shard_index(shard, f)
-                data = f.read()
+                data = memoryview(f.read())
             for k, (offset, nbytes) in enumerate(index):
                 if offset != EMPTY:
                     blobs[k] = data[int(offset) : int(offset + nbytes)]
@@ -135,8 +137,8 @@ class ShardedRows:
             if blob is not None:
                 new_index[k] = (offset, len(blob))
                 offset += len(blob)
-        body = b"".join(blob for blob in blobs if blob is not None)
-        atomic.write_bytes(file, body + bytes(_CRC.encode(new_index.tobytes())))
+        body = [blob for blob in blobs if blob is not None]
+        atomic.write_pieces(file, [*body, bytes(_CRC.encode(new_index.tobytes()))])
         self._index.pop(shard, None)
 
 

@@ -78,3 +78,16 @@ def test_image_chunks_round_trip(tmp_path: Path) -> None:
     rows.write_chunks({i: rows.codec.encode(images[i]) for i in range(3)})
     np.testing.assert_array_equal(zarr.open_array(str(tmp_path / "cam"), mode="r")[:], images)
     np.testing.assert_array_equal(rows.row(2), images[2])
+
+
+def test_a_shard_rewritten_in_flushes_has_the_bytes_of_one_written_at_once(tmp_path: Path) -> None:
+    """Rewriting keeps the other chunks as views of the shard read: the file is the same."""
+    data = (np.random.default_rng(2).normal(size=(8, 3, 5)) * 50).astype("float32")
+    files = []
+    for name, flushes in (("once", [range(8)]), ("flushed", [range(3), range(3, 6), range(6, 8)])):
+        make_array(tmp_path / name, (8, 3, 5), "float32", shard_rows=8)
+        rows = open_rows(tmp_path / name)
+        for flush in flushes:
+            rows.write_chunks({i: rows.codec.encode(data[i]) for i in flush})
+        files.append((tmp_path / name / "c" / "0" / "0" / "0").read_bytes())
+    assert files[0] == files[1]
