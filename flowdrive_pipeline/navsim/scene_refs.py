@@ -31,7 +31,7 @@ from flowdrive_pipeline.navsim.splits import (
     check_data_root,
     listed_scenes,
     load_split,
-    synthetic_token_list,
+    synthetic_scene_paths,
 )
 from flowdrive_pipeline.parallel import ITEM_ERRORS, item_error, run_items
 from flowdrive_pipeline.workspace import Workspace
@@ -144,19 +144,11 @@ def index_split(workspace: Workspace, split: str | SplitSpec, *,
 def synthetic_refs(workspace: Workspace, spec: SplitSpec, stage_one: Sequence[SceneRef],
                    stamp: Callable[[Scene], str] | None) -> list[SceneRef]:
     """Refs of the split's synthetic scenes (`splits.synthetic_scenes`), read one at a time."""
-    tokens = synthetic_token_list(workspace, spec, stage_one)
-    if not tokens:
-        return []
     from flowdrive_pipeline.navsim.synthetic import read_synthetic_scene
 
-    if spec.synthetic_scenes is None:
-        raise DataError(spec.source or spec.name, "reactive_all_mapping needs synthetic_scenes")
-    folder = workspace.synthetic_scenes_dir(spec.synthetic_scenes)
-    if not folder.is_dir():
-        raise DataError(folder, f"synthetic scenes of split {spec.name!r} not found")
-    paths = [folder / f"{token}.pkl" for token in tokens]
-    return [SceneRef.of(read_synthetic_scene(path, spec.synthetic_scenes), str(path),
-                        synthetic=True, stamp=stamp) for path in paths]  # fmt: skip
+    return [SceneRef.of(read_synthetic_scene(path, spec.synthetic_scenes or ""), str(path),
+                        synthetic=True, stamp=stamp)
+            for path in synthetic_scene_paths(workspace, spec, stage_one)]  # fmt: skip
 
 
 @dataclass(frozen=True)

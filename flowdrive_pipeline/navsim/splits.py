@@ -399,22 +399,29 @@ def synthetic_token_list(workspace: Workspace, spec: SplitSpec,
     return sorted(p.stem for p in folder.glob("*.pkl") if original_scene_token(p) in ends)
 
 
-def synthetic_scenes(workspace: Workspace, spec: SplitSpec,
-                     stage_one: Sequence[Scene] = ()) -> list[Scene]:
-    """The synthetic (stage-2) scenes of a split, from navsim's synthetic scene pickles; a
-    token without its pickle is a DataError naming the file."""
+def synthetic_scene_paths(workspace: Workspace, spec: SplitSpec,
+                          stage_one: Sequence[_Keyed] = ()) -> list[Path]:
+    """The pickles of the synthetic scenes a split loads (`synthetic_token_list`), in order;
+    a split without its synthetic folder is a DataError naming it."""
     tokens = synthetic_token_list(workspace, spec, stage_one)
     if not tokens:
         return []
-    from flowdrive_pipeline.navsim.synthetic import read_synthetic_scene
-
     if spec.synthetic_scenes is None:
         raise DataError(spec.source or spec.name, "reactive_all_mapping needs synthetic_scenes")
     folder = workspace.synthetic_scenes_dir(spec.synthetic_scenes)
     if not folder.is_dir():
         raise DataError(folder, f"synthetic scenes of split {spec.name!r} not found")
-    return [read_synthetic_scene(folder / f"{token}.pkl", spec.synthetic_scenes)
-            for token in tokens]  # fmt: skip
+    return [folder / f"{token}.pkl" for token in tokens]
+
+
+def synthetic_scenes(workspace: Workspace, spec: SplitSpec,
+                     stage_one: Sequence[Scene] = ()) -> list[Scene]:
+    """The synthetic (stage-2) scenes of a split, from navsim's synthetic scene pickles; a
+    token without its pickle is a DataError naming the file."""
+    from flowdrive_pipeline.navsim.synthetic import read_synthetic_scene
+
+    return [read_synthetic_scene(path, spec.synthetic_scenes or "")
+            for path in synthetic_scene_paths(workspace, spec, stage_one)]  # fmt: skip
 
 
 def scene_index(scenes: Sequence[_Keyed]) -> dict[str, _Keyed]:
