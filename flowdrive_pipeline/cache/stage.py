@@ -34,13 +34,11 @@ from flowdrive_pipeline.navsim.fingerprint import file_stat, inputs_fingerprint
 from flowdrive_pipeline.navsim.maps import require_maps
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.navsim.scene_refs import (
-    SCENES_PER_BATCH,
-    SceneBatch,
-    SceneCut,
+    RowBatcher,
     SceneRef,
+    held_batcher,
     index_split,
-    inline_batches,
-    scene_batches,
+    row_batcher,
 )
 from flowdrive_pipeline.navsim.splits import load_split
 from flowdrive_pipeline.runner import RUNNER_PARAMS, RunnerConfig
@@ -135,7 +133,7 @@ class CachePlan:
     """The split's scenes as refs (row i = `refs[i]`) and how workers get a run of rows."""
 
     refs: list[SceneRef]
-    batches: Callable[[list[int]], Sequence[SceneBatch]]
+    batches: RowBatcher
     load_failures: dict[str, str]  # scenes of unreadable logs (they have no row)
 
 
@@ -147,15 +145,13 @@ def plan_cache(config: CacheConfig, workspace: Workspace, scenes: list[Scene] | 
     stamp = SensorStamp(workspace)
     if scenes is not None:
         refs = [SceneRef.of(scene, "", stamp=stamp) for scene in scenes]
-        return CachePlan(refs, lambda rows: inline_batches([scenes[r] for r in rows], rows), {})
+        return CachePlan(refs, held_batcher(scenes), {})
     spec = load_split(config.split, workspace)
     load_failures: dict[str, str] = {}
     refs = index_split(workspace, spec, failures=load_failures, stamp=stamp,
                        run_kwargs=config.run_kwargs(f"cache {config.split}", progress))
     require_maps(workspace, {ref.map_name for ref in refs})  # before any write
-    cut = SceneCut.of(spec)
-    return CachePlan(refs, lambda rows: scene_batches([refs[r] for r in rows], cut, rows,
-                                                      SCENES_PER_BATCH), load_failures)
+    return CachePlan(refs, row_batcher(dict(enumerate(refs)), spec), load_failures)
 
 
 def run_cache(

@@ -30,12 +30,11 @@ from flowdrive_pipeline.manifest import MANIFEST_NAME, Manifest, read_manifest, 
 from flowdrive_pipeline.navsim.maps import load_map_cached
 from flowdrive_pipeline.navsim.scene import Scene
 from flowdrive_pipeline.navsim.scene_refs import (
-    SCENES_PER_BATCH,
-    SceneBatch,
     SceneCut,
     SceneRef,
+    held_batcher,
     index_split,
-    inline_batches,
+    row_batcher,
     scene_batches,
 )
 from flowdrive_pipeline.navsim.splits import load_split
@@ -193,18 +192,11 @@ def _compute(config: FieldsConfig, workspace: Workspace, param_id: str, expected
 
         tokens = CacheStore(workspace.cache_dir(config.split)).tokens()
         found = cached_refs(workspace, config.split, failures, run_kwargs)
-        cut = SceneCut.of(load_split(config.split, workspace))
-
-        def batches(rows: list[int]) -> list[SceneBatch]:
-            # rows of unreadable logs stay not valid (and failed): they are retried next run
-            rows = [row for row in rows if row in found]
-            return scene_batches([found[r] for r in rows], cut, rows, SCENES_PER_BATCH)
+        # rows of unreadable logs stay not valid (and failed): they are retried next run
+        batches = row_batcher(found, load_split(config.split, workspace))
     else:
         tokens = [s.token for s in scenes]
-        held = scenes
-
-        def batches(rows: list[int]) -> list[SceneBatch]:
-            return inline_batches([held[r] for r in rows], rows)
+        batches = held_batcher(scenes)
     store = RowStore(folder, fields_schema(config))
     if force:
         (folder / PROGRESS).unlink(missing_ok=True)  # resume_or_reset then starts afresh

@@ -16,7 +16,7 @@ of them (or a synthetic scene), parsed again by the worker that gets it.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -226,6 +226,26 @@ def scene_batches(refs: Sequence[SceneRef], cut: SceneCut, rows: Sequence[int],
             batches.append(SceneBatch(tuple(refs[start:end]), cut, tuple(rows[start:end])))
             start = end
     return batches
+
+
+RowBatcher = Callable[[list[int]], list[SceneBatch]]  # store rows -> the batches computing them
+
+
+def row_batcher(refs: Mapping[int, SceneRef], spec: SplitSpec) -> RowBatcher:
+    """`fill_rows`' batches of a split read as refs (store row -> ref): runs of one log, at
+    most SCENES_PER_BATCH each; a row without a ref (its log unreadable) is left out."""
+    cut = SceneCut.of(spec)
+
+    def batches(rows: list[int]) -> list[SceneBatch]:
+        rows = [row for row in rows if row in refs]
+        return scene_batches([refs[row] for row in rows], cut, rows, SCENES_PER_BATCH)
+
+    return batches
+
+
+def held_batcher(scenes: Sequence[Scene]) -> RowBatcher:
+    """`fill_rows`' batches of scenes made in memory (store row i = `scenes[i]`)."""
+    return lambda rows: inline_batches([scenes[row] for row in rows], rows)
 
 
 def inline_batches(scenes: Sequence[Scene], rows: Sequence[int]) -> list[SceneBatch]:
