@@ -138,6 +138,11 @@ class LossWeights:
     seg: float = 14.0  # lambda_seg, BEV semantic CE
     det_cls: float = 10.0  # agent BCE
     det_box: float = 1.0  # agent box L1
+    # L1 of the plan the "blend" selection drives (the last decoder layer's candidates weighted
+    # by score^(1/T), losses.blended_plan) to the GT. Not in the paper (eq. 10 trains only the
+    # positive mode, so the other candidates, which the blend also drives, are never pulled to
+    # the GT); 0 = off. Needs planner.selection = "blend"
+    driven: float = 0.0
     # CE weight per BEV class (background, road, walkway, centerline, static, vehicle,
     # pedestrian); [] = uniform, as TransFuser. Thin and rare classes (centerline 4.9 %, vehicle
     # 1.5 % of the demo world's pixels) are never predicted under uniform weights
@@ -187,6 +192,9 @@ class ModelConfig:
         if pl.selection not in SELECTIONS or pl.selection_temperature <= 0:
             raise ConfigError(f"planner.selection must be one of {SELECTIONS}, "
                               "planner.selection_temperature > 0")  # fmt: skip
+        if self.loss.driven > 0 and pl.selection != "blend":
+            raise ConfigError("model.loss.driven > 0 trains the blended plan: it needs "
+                              "planner.selection = 'blend'")  # fmt: skip
         if pl.later_step_base not in ("previous", "anchor"):
             raise ConfigError("planner.later_step_base must be 'previous' or 'anchor'")
         if pl.heading not in ("head", "xy"):

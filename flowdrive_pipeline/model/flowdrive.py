@@ -35,7 +35,9 @@ from flowdrive_pipeline.model.diffusion import (
 from flowdrive_pipeline.model.flow import FlowFieldHead
 from flowdrive_pipeline.model.gt_perception import GroundTruthPerception
 from flowdrive_pipeline.model.losses import (
+    blended_plan,
     detection_loss,
+    driven_plan_loss,
     planning_loss,
     positive_mode,
     semantic_loss,
@@ -163,6 +165,10 @@ class FlowDriveModel(nn.Module):
             "mode": w.mode * torch.stack([m for m, _ in per_layer]).sum(),
             "traj": w.traj * torch.stack([t for _, t in per_layer]).sum(),
         }
+        if w.driven > 0:  # the plan the blend selection drives, from the last layer
+            scores, poses = out["layers"][-1]
+            plan = blended_plan(scores, poses, pl.mode_loss, pl.selection_temperature)
+            losses["driven"] = w.driven * driven_plan_loss(plan, gt)
         if self.refiner is not None:  # eq. 11: L1 of the positive refined anchor
             chosen = refined[torch.arange(gt.shape[0]), positive]  # (B, 8, 2)
             losses["anchor"] = w.anchor * F.l1_loss(chosen, gt[..., :2])

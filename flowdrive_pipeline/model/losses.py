@@ -67,6 +67,29 @@ def planning_loss(
     return mode, errors.mean()
 
 
+def blended_plan(scores: Tensor, poses: Tensor, mode_loss: str, temperature: float) -> Tensor:
+    """The plan `planner.selection = "blend"` drives, differentiable: (B, K) logits, (B, K, 8, 3)
+    poses -> (B, 8, 3), the candidates' mean weighted by p^(1/T) with p the scores predict
+    writes (sigmoid, or softmax for "ce"), headings by their circular mean.
+
+    p^(1/T) / sum p^(1/T) = softmax(log p / T), computed from the log-probabilities so that a
+    confident mode's weight does not underflow; predict.selection.blend_candidates is the same
+    rule on the written scores."""
+    log_p = F.log_softmax(scores, -1) if mode_loss == "ce" else F.logsigmoid(scores)  # (B, K)
+    w = torch.softmax(log_p / temperature, dim=-1)[..., None]  # (B, K, 1)
+    xy = (w[..., None] * poses[..., :2]).sum(dim=1)  # (B, 8, 2)
+    heading = torch.atan2((w * poses[..., 2].sin()).sum(dim=1),
+                          (w * poses[..., 2].cos()).sum(dim=1))  # fmt: skip  # (B, 8)
+    return torch.cat([xy, heading.unsqueeze(-1)], dim=-1)
+
+
+def driven_plan_loss(plan: Tensor, gt: Tensor) -> Tensor:
+    """L1 of the driven plan (B, 8, 3) to the GT (B, 8, 3): x, y and the wrapped heading."""
+    dxy = (plan[..., :2] - gt[..., :2]).abs()  # (B, 8, 2)
+    dh = wrap_angle(plan[..., 2] - gt[..., 2]).abs()  # (B, 8)
+    return torch.cat([dxy, dh.unsqueeze(-1)], dim=-1).mean()
+
+
 def wrap_angle(angle: Tensor) -> Tensor:
     """Angles to (-pi, pi]."""
     return torch.atan2(angle.sin(), angle.cos())

@@ -165,3 +165,19 @@ def test_conv_weights_and_sensor_inputs_are_channels_last(batch: dict) -> None:
     model.eval(), plain.eval()
     ours, theirs = model.predict(batch), plain.predict(batch)
     torch.testing.assert_close(ours["poses"], theirs["poses"], rtol=1e-4, atol=1e-4)
+
+
+def test_driven_plan_loss_is_a_switch_that_needs_the_blend(batch: dict) -> None:
+    from flowdrive_pipeline.errors import ConfigError
+
+    cfg = micro_config(selection="blend")
+    assert "driven" not in build_model(cfg, fake_anchors()).compute_loss(_model()(batch), batch)
+    cfg.loss.driven = 48.0
+    torch.manual_seed(0)
+    model = build_model(cfg, fake_anchors())
+    losses = model.compute_loss(model(batch), batch)
+    assert float(losses["driven"].detach()) > 0
+    cfg = micro_config()  # argmax drives one candidate: there is no blend to train
+    cfg.loss.driven = 1.0
+    with pytest.raises(ConfigError, match="selection = 'blend'"):
+        cfg.validate()

@@ -81,3 +81,38 @@ def test_semantic_loss_class_weights_count_a_class_more() -> None:
     weights = [1.0, 1.0, 1.0, 1.0, 1.0, 9.0, 1.0]
     expected = (per_pixel[0] + 9 * per_pixel[1]) / 10
     assert semantic_loss(logits, target, weights).item() == pytest.approx(expected.item())
+
+
+def test_blended_plan_is_the_blend_predict_drives() -> None:
+    """The differentiable blend of the logits equals predict's blend of the written scores
+    (sigmoid for bce, softmax for ce), headings by their circular mean across +-pi."""
+    from flowdrive_pipeline.model.losses import blended_plan
+    from flowdrive_pipeline.predict.selection import blend_candidates
+
+    gen = torch.Generator().manual_seed(0)
+    scores = torch.randn(4, 5, generator=gen, dtype=torch.float64) * 3
+    poses = torch.randn(4, 5, 8, 3, generator=gen, dtype=torch.float64)
+    poses[..., 2] = torch.where(poses[..., 2] > 0, math.pi - 0.1, -math.pi + 0.1)
+    for kind, probs in (("bce", scores.sigmoid()), ("ce", scores.softmax(-1))):
+        for temperature in (1.0, 2.0):
+            plan = blended_plan(scores, poses, kind, temperature).numpy()
+            expected = blend_candidates(poses.numpy(), probs.numpy(), temperature)
+            np.testing.assert_allclose(plan, expected, atol=1e-9)
+
+
+def test_driven_plan_loss_pulls_every_weighted_candidate_to_the_gt() -> None:
+    """Unlike eq. 10 (only the positive mode), the driven-plan L1 sends a gradient to every
+    candidate in proportion to its blend weight, and to the scores."""
+    from flowdrive_pipeline.model.losses import blended_plan, driven_plan_loss
+
+    scores = torch.tensor([[2.0, 0.0, -30.0]], requires_grad=True)
+    poses = torch.zeros(1, 3, 8, 3)
+    poses[0, 1, :, 0] = 2.0  # mode 1 is 2 m ahead of the GT at every waypoint
+    poses.requires_grad_(True)
+    loss = driven_plan_loss(blended_plan(scores, poses, "bce", 2.0), torch.zeros(1, 8, 3))
+    loss.backward()
+    weights = torch.softmax(torch.nn.functional.logsigmoid(scores.detach()) / 2.0, -1)[0]
+    assert torch.isclose(loss, 2.0 * weights[1] / 3)  # mean over x, y, heading
+    grad_x = poses.grad[0, :, 0, 0]
+    assert grad_x[0] > 0 and grad_x[1] > 0 and grad_x[2].abs() < 1e-6
+    assert scores.grad[0, 1] > 0  # lowering the offset mode's score lowers the loss
