@@ -209,7 +209,7 @@ def _build(config: CacheConfig, workspace: Workspace, folder: Path, plan: CacheP
     if config.metric_cache:  # a curated split: curate's metric cache of its source has them
         from flowdrive_pipeline.metric_cache.split import reusable_metric_cache
 
-        reuse = reusable_metric_cache(workspace, config.split, config.reference)
+        reuse = reusable_metric_cache(workspace, config.split, config.reference, run_kwargs)
     row_failures, written = fill_rows(
         store,
         SampleBuilder(workspace, metric_cache=config.metric_cache, reference=config.reference,

@@ -15,6 +15,7 @@ from __future__ import annotations
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from flowdrive_pipeline.errors import DataError
 from flowdrive_pipeline.manifest import Manifest, is_up_to_date, read_manifest
@@ -65,24 +66,28 @@ def expected_manifest(workspace: Workspace, scenes: Sequence[SceneRef],
                     builder_version=METRIC_CACHE_VERSION)  # fmt: skip
 
 
-def needs_building(workspace: Workspace, split: str, reference: str = "navsim") -> bool:
+def needs_building(workspace: Workspace, split: str, reference: str = "navsim",
+                   run_kwargs: dict[str, Any] | None = None) -> bool:
     """No metric cache yet, or a metric-only one made from other inputs. A metric cache that
-    `flowdrive cache` made (no manifest of its own) is that stage's to keep current."""
+    `flowdrive cache` made (no manifest of its own) is that stage's to keep current. The
+    split's logs are read for its tokens by `run_kwargs`' workers (default: here, serially)."""
     folder = workspace.metric_cache_dir(split)
     if not MetricCacheStore(folder).tokens():
         return True
     if read_manifest(folder) is None:
         return False
-    refs = index_split(workspace, split)
+    refs = index_split(workspace, split, run_kwargs={**(run_kwargs or {}), "progress": False})
     return not is_up_to_date(folder, expected_manifest(workspace, refs, reference))
 
 
-def reusable_metric_cache(workspace: Workspace, split: str, reference: str) -> Path | None:
+def reusable_metric_cache(workspace: Workspace, split: str, reference: str,
+                          run_kwargs: dict[str, Any] | None = None) -> Path | None:
     """The metric-only cache `flowdrive curate` built for a curated split's source (navtrain_all
     for navtrain), when it is current for the same world, reference and METRIC_CACHE_VERSION:
     `flowdrive cache` then copies its scenes' caches instead of building them again. A metric
     cache depends only on the scene's log, its map and the reference, never on the split that
-    lists it, so the copy is what a rebuild would give. None for any other split."""
+    lists it, so the copy is what a rebuild would give. None for any other split. The source's
+    logs are read by `run_kwargs`' workers (`needs_building`)."""
     from flowdrive_pipeline.navsim.splits import load_split
 
     source = (load_split(split, workspace).curation or {}).get("source")
@@ -90,7 +95,7 @@ def reusable_metric_cache(workspace: Workspace, split: str, reference: str) -> P
         return None
     folder = workspace.metric_cache_dir(source)
     # a metric-only cache (its own manifest), current: no cache that `flowdrive cache` keeps
-    if read_manifest(folder) is None or needs_building(workspace, source, reference):
+    if read_manifest(folder) is None or needs_building(workspace, source, reference, run_kwargs):
         return None
     return folder
 

@@ -99,7 +99,8 @@ def evaluate(
     config = config_from_flags(EvaluateConfig, "evaluate", locals())
     if reference is not None and reference not in REFERENCES:
         raise ConfigError(f"--reference {reference!r}: choose one of {', '.join(REFERENCES)}")
-    if build_metric_cache and needs_building(ws, split, reference or "navsim"):
+    if build_metric_cache and needs_building(ws, split, reference or "navsim",
+                                             config.run_kwargs(f"reading {split}")):
         count = build_split_metric_cache(ws, split, config.backend, config.workers or None,
                                          reference=reference or "navsim")  # fmt: skip
         typer.echo(f"metric cache {split}: {count} scenes -> {ws.metric_cache_dir(split)}")

@@ -6,6 +6,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import pytest
+
 from flowdrive_pipeline.manifest import read_manifest
 from flowdrive_pipeline.metric_cache.cache import MetricCacheStore
 from flowdrive_pipeline.metric_cache.split import build_split_metric_cache, needs_building
@@ -13,9 +15,9 @@ from flowdrive_pipeline.synth.stage import SynthConfig, run_synth
 from flowdrive_pipeline.workspace import Workspace
 
 
-def _world(root: Path) -> Workspace:
+def _world(root: Path, logs: int = 1) -> Workspace:
     workspace = Workspace.at(root / "data")
-    run_synth(SynthConfig(logs=1, seed=4, frames_per_log=16, test_fraction=0.0, cameras="",
+    run_synth(SynthConfig(logs=logs, seed=4, frames_per_log=16, test_fraction=0.0, cameras="",
                           lidar=False, workers=1), workspace)  # fmt: skip
     return workspace
 
@@ -42,3 +44,26 @@ def test_a_cache_the_cache_stage_made_is_left_to_that_stage(tmp_path: Path) -> N
     build_split_metric_cache(ws, "navtrain", backend="serial")
     (ws.metric_cache_dir("navtrain") / "manifest.json").unlink()  # as `flowdrive cache` writes it
     assert not needs_building(ws, "navtrain")
+
+
+def test_given_workers_the_freshness_check_reads_the_logs_there(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`flowdrive cache` and `evaluate --build-metric-cache` ask whether a metric-only cache
+    is current by reading its split's tokens from the logs: in the workers, not the parent."""
+    from flowdrive_pipeline.navsim import scene_refs
+
+    ws = _world(tmp_path, logs=2)  # one log would be read in place, not sent to a pool
+    build_split_metric_cache(ws, "navtrain", backend="serial")
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the parent cut a log into scenes")
+
+    monkeypatch.setattr(scene_refs, "cut_scenes", refuse)  # pool workers import their own
+    pool = {"backend": "process", "workers": 2}
+    assert not needs_building(ws, "navtrain", run_kwargs=pool)
+    log = next(ws.logs_dir("trainval").glob("*.pkl"))
+    os.utime(log, ns=(log.stat().st_atime_ns, log.stat().st_mtime_ns + 10**9))
+    assert needs_building(ws, "navtrain", run_kwargs=pool)
+    with pytest.raises(AssertionError, match="parent cut"):
+        needs_building(ws, "navtrain")  # serial: the parent reads them itself
