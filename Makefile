@@ -14,9 +14,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e ".[dev]"
 	touch $(STAMP)
 
+# two pytest processes, each test file on one of them (its module-scoped worlds built once)
 test: $(STAMP)
 	$(BIN)/ruff check flowdrive_pipeline tests benchmarks
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check flowdrive_pipeline tests benchmarks
