@@ -104,6 +104,21 @@ def write_record(step: Step, inputs: dict[str, str | None], wall_s: float) -> No
     atomic.write_json(record_path(step.output), json.loads(json.dumps(record, default=str)))
 
 
+# Parameters the code gained after step records were written, each with the value that does
+# what the code did before it: a record without the parameter is not stale while the plan
+# holds that value (matched on the end of the parameter's path, e.g. a train step's
+# "experiment.model.loss.driven"), so a new switch at its default retrains nothing.
+NEUTRAL_NEW_PARAMETERS: dict[str, Any] = {"model.loss.driven": 0.0}
+
+
+def _neutral_addition(name: str, recorded: dict[str, Any], new: Any) -> bool:
+    """The parameter is absent from the record and holds the value of the code before it."""
+    if name in recorded:
+        return False
+    return any((name == key or name.endswith("." + key)) and new == value
+               for key, value in NEUTRAL_NEW_PARAMETERS.items())  # fmt: skip
+
+
 def status_of(step: Step, inputs: dict[str, str | None], upstream: dict[str, Status]) -> Status:
     """Compare the step's record with its parameters and inputs of today."""
     if artifact_fingerprint(step.output) is None:
@@ -117,7 +132,7 @@ def status_of(step: Step, inputs: dict[str, str | None], upstream: dict[str, Sta
     recorded = _flatten(record.get("params", {}))
     for name in sorted(set(params) | set(recorded)):
         old, new = recorded.get(name), params.get(name)
-        if old != new:
+        if old != new and not _neutral_addition(name, recorded, new):
             reasons.append(f"parameter {name}: {_short(old)} -> {_short(new)}")
     for name, fingerprint in inputs.items():
         if record.get("inputs", {}).get(name) != fingerprint:

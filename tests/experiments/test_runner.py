@@ -209,3 +209,25 @@ def test_evaluations_into_one_folder_never_run_side_by_side(tmp_path: Path) -> N
     assert scheduler.ready() == []  # a/navhard waits for a/navtest
     scheduler.finish("evaluate:a/navtest", StepOutcome("done"))
     assert [s.id for s in scheduler.ready()] == ["evaluate:a/navhard"]
+
+
+def test_a_parameter_new_to_the_code_at_its_neutral_value_keeps_old_records_current(
+    tmp_path: Path,
+) -> None:
+    """A record written before `model.loss.driven` existed stays current while the plan holds
+    0.0 (what the code did before it); any other value, or a changed recorded one, is stale."""
+    from flowdrive_pipeline.experiments import steps
+
+    def plan(driven: float | None) -> list[Step]:
+        toy = toy_plan(tmp_path)
+        if driven is not None:
+            for step in toy:
+                step.params["experiment"] = {"model": {"loss": {"driven": driven}}}
+        return toy
+
+    execute(plan(None))  # records without the parameter
+    assert all(s.state == "current" for s in statuses(plan(0.0)).values())
+    stale = statuses(plan(48.0))["cache:cache"]
+    assert stale.state == "stale"
+    assert "parameter experiment.model.loss.driven: null -> 48.0" in stale.reasons
+    assert "model.loss.driven" in steps.NEUTRAL_NEW_PARAMETERS
