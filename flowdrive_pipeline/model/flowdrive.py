@@ -37,8 +37,8 @@ from flowdrive_pipeline.model.gt_perception import GroundTruthPerception
 from flowdrive_pipeline.model.losses import (
     blended_plan,
     detection_loss,
-    driven_plan_loss,
     planning_loss,
+    pose_l1,
     positive_mode,
     semantic_loss,
 )
@@ -168,7 +168,7 @@ class FlowDriveModel(nn.Module):
         if w.driven > 0:  # the plan the blend selection drives, from the last layer
             scores, poses = out["layers"][-1]
             plan = blended_plan(scores, poses, pl.mode_loss, pl.selection_temperature)
-            losses["driven"] = w.driven * driven_plan_loss(plan, gt)
+            losses["driven"] = w.driven * pose_l1(plan, gt, heading_loss)  # as eq. 10's L1
         if self.refiner is not None:  # eq. 11: L1 of the positive refined anchor
             chosen = refined[torch.arange(gt.shape[0]), positive]  # (B, 8, 2)
             losses["anchor"] = w.anchor * F.l1_loss(chosen, gt[..., :2])

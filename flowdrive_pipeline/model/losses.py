@@ -60,11 +60,17 @@ def planning_loss(
     else:
         mode = F.binary_cross_entropy_with_logits(scores, target)
     chosen = poses[torch.arange(poses.shape[0]), positive]  # (B, 8, 3)
-    errors = (chosen[..., :2] - gt[..., :2]).abs()  # (B, 8, 2)
+    return mode, pose_l1(chosen, gt, heading)
+
+
+def pose_l1(plan: Tensor, gt: Tensor, heading: bool = True) -> Tensor:
+    """Mean L1 of poses (B, 8, 3) to the GT (B, 8, 3) over x, y and the wrapped heading
+    difference (`heading`), or over x, y alone (heading derived from xy, not learnt)."""
+    errors = (plan[..., :2] - gt[..., :2]).abs()  # (B, 8, 2)
     if heading:
-        dh = wrap_angle(chosen[..., 2] - gt[..., 2]).abs()  # (B, 8): pi and -pi coincide
+        dh = wrap_angle(plan[..., 2] - gt[..., 2]).abs()  # (B, 8): pi and -pi coincide
         errors = torch.cat([errors, dh.unsqueeze(-1)], dim=-1)  # (B, 8, 3)
-    return mode, errors.mean()
+    return errors.mean()
 
 
 def blended_plan(scores: Tensor, poses: Tensor, mode_loss: str, temperature: float) -> Tensor:
@@ -81,13 +87,6 @@ def blended_plan(scores: Tensor, poses: Tensor, mode_loss: str, temperature: flo
     heading = torch.atan2((w * poses[..., 2].sin()).sum(dim=1),
                           (w * poses[..., 2].cos()).sum(dim=1))  # fmt: skip  # (B, 8)
     return torch.cat([xy, heading.unsqueeze(-1)], dim=-1)
-
-
-def driven_plan_loss(plan: Tensor, gt: Tensor) -> Tensor:
-    """L1 of the driven plan (B, 8, 3) to the GT (B, 8, 3): x, y and the wrapped heading."""
-    dxy = (plan[..., :2] - gt[..., :2]).abs()  # (B, 8, 2)
-    dh = wrap_angle(plan[..., 2] - gt[..., 2]).abs()  # (B, 8)
-    return torch.cat([dxy, dh.unsqueeze(-1)], dim=-1).mean()
 
 
 def wrap_angle(angle: Tensor) -> Tensor:

@@ -103,13 +103,13 @@ def test_blended_plan_is_the_blend_predict_drives() -> None:
 def test_driven_plan_loss_pulls_every_weighted_candidate_to_the_gt() -> None:
     """Unlike eq. 10 (only the positive mode), the driven-plan L1 sends a gradient to every
     candidate in proportion to its blend weight, and to the scores."""
-    from flowdrive_pipeline.model.losses import blended_plan, driven_plan_loss
+    from flowdrive_pipeline.model.losses import blended_plan, pose_l1
 
     scores = torch.tensor([[2.0, 0.0, -30.0]], requires_grad=True)
     poses = torch.zeros(1, 3, 8, 3)
     poses[0, 1, :, 0] = 2.0  # mode 1 is 2 m ahead of the GT at every waypoint
     poses.requires_grad_(True)
-    loss = driven_plan_loss(blended_plan(scores, poses, "bce", 2.0), torch.zeros(1, 8, 3))
+    loss = pose_l1(blended_plan(scores, poses, "bce", 2.0), torch.zeros(1, 8, 3))
     loss.backward()
     weights = torch.softmax(torch.nn.functional.logsigmoid(scores.detach()) / 2.0, -1)[0]
     assert torch.isclose(loss, 2.0 * weights[1] / 3)  # mean over x, y, heading
