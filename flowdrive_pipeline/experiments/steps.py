@@ -108,7 +108,7 @@ def write_record(step: Step, inputs: dict[str, str | None], wall_s: float) -> No
 # what the code did before it: a record without the parameter is not stale while the plan
 # holds that value (matched on the end of the parameter's path, e.g. a train step's
 # "experiment.model.loss.driven"), so a new switch at its default retrains nothing.
-NEUTRAL_NEW_PARAMETERS: dict[str, Any] = {"model.loss.driven": 0.0}
+NEUTRAL_NEW_PARAMETERS: dict[str, Any] = {"model.loss.driven": 0.0, "model.loss.smooth": 0.0}
 
 
 def _neutral_addition(name: str, recorded: dict[str, Any], new: Any) -> bool:

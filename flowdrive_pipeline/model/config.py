@@ -143,6 +143,9 @@ class LossWeights:
     # positive mode, so the other candidates, which the blend also drives, are never pulled to
     # the GT); 0 = off. Needs planner.selection = "blend"
     driven: float = 0.0
+    # L1 of the third difference of every last-layer candidate's xy (losses.jerk_l1): smooth
+    # candidates for the jerk term of EC. Not in the paper; 0 = off
+    smooth: float = 0.0
     # CE weight per BEV class (background, road, walkway, centerline, static, vehicle,
     # pedestrian); [] = uniform, as TransFuser. Thin and rare classes (centerline 4.9 %, vehicle
     # 1.5 % of the demo world's pixels) are never predicted under uniform weights

@@ -37,6 +37,7 @@ from flowdrive_pipeline.model.gt_perception import GroundTruthPerception
 from flowdrive_pipeline.model.losses import (
     blended_plan,
     detection_loss,
+    jerk_l1,
     planning_loss,
     pose_l1,
     positive_mode,
@@ -169,6 +170,8 @@ class FlowDriveModel(nn.Module):
             scores, poses = out["layers"][-1]
             plan = blended_plan(scores, poses, pl.mode_loss, pl.selection_temperature)
             losses["driven"] = w.driven * pose_l1(plan, gt, heading_loss)  # as eq. 10's L1
+        if w.smooth > 0:  # every candidate of the last layer, not only the positive one
+            losses["smooth"] = w.smooth * jerk_l1(out["layers"][-1][1])
         if self.refiner is not None:  # eq. 11: L1 of the positive refined anchor
             chosen = refined[torch.arange(gt.shape[0]), positive]  # (B, 8, 2)
             losses["anchor"] = w.anchor * F.l1_loss(chosen, gt[..., :2])

@@ -73,6 +73,15 @@ def pose_l1(plan: Tensor, gt: Tensor, heading: bool = True) -> Tensor:
     return errors.mean()
 
 
+def jerk_l1(poses: Tensor) -> Tensor:
+    """Mean |third difference| (m) of the xy of trajectories (..., 8, 3) at 0.5 s, the ego's
+    origin prepended: jerk x 0.125 s^3. Zero for every constant-acceleration path; EC fails most
+    on the jerk term (the RMS of two frames' jerk difference, benchmarks/plan_consistency.py)."""
+    xy = poses[..., :2]
+    path = torch.cat([torch.zeros_like(xy[..., :1, :]), xy], dim=-2)  # (..., 9, 2)
+    return torch.diff(path, n=3, dim=-2).abs().mean()  # over (..., 6, 2)
+
+
 def blended_plan(scores: Tensor, poses: Tensor, mode_loss: str, temperature: float) -> Tensor:
     """The plan `planner.selection = "blend"` drives, differentiable: (B, K) logits, (B, K, 8, 3)
     poses -> (B, 8, 3), the candidates' mean weighted by p^(1/T) with p the scores predict

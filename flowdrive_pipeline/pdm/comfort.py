@@ -157,18 +157,25 @@ def _ec_features(states: np.ndarray) -> tuple[np.ndarray, ...]:
     )
 
 
-def two_frame_extended_comfort(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
-    """(..., 41, 11) current-frame and previous-frame (0.5 s earlier) simulated states -> (...)
-    EC (leading axes: proposals, or scenes x proposals, each row's arithmetic unchanged).
+EC_TERMS = ("acceleration", "jerk", "yaw_rate", "yaw_acceleration")
+EC_LIMITS = np.array([EC_ACCEL, EC_JERK, EC_YAW_RATE, EC_YAW_ACCEL])  # per EC_TERMS
+
+
+def extended_comfort_terms(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """(..., 41, 11) current-frame and previous-frame (0.5 s earlier) simulated states ->
+    (..., 4) RMS of the per-time difference of each EC_TERMS feature.
 
     scene_aggregator.py::_compute_two_frame_comfort compares current[:-5] with previous[5:]
-    (36 states at the same absolute times); ego_is_two_frame_extended_comfort thresholds the RMS
-    of each feature's per-time difference.
+    (36 states at the same absolute times).
     """
     cur = _ec_features(current[..., :-EC_OVERLAP, :])
     prev = _ec_features(previous[..., EC_OVERLAP:, :])
-    limits = (EC_ACCEL, EC_JERK, EC_YAW_RATE, EC_YAW_ACCEL)
-    ok = np.ones(current.shape[:-2], bool)
-    for a, b, limit in zip(cur, prev, limits, strict=True):
-        ok &= np.sqrt(np.mean((a - b) ** 2, axis=-1)) <= limit
-    return ok.astype(np.float64)
+    return np.stack([np.sqrt(np.mean((a - b) ** 2, axis=-1))
+                     for a, b in zip(cur, prev, strict=True)], axis=-1)  # fmt: skip
+
+
+def two_frame_extended_comfort(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """(..., 41, 11) current-frame and previous-frame simulated states -> (...) EC (leading
+    axes: proposals, or scenes x proposals, each row's arithmetic unchanged):
+    ego_is_two_frame_extended_comfort holds when every term's RMS is within its limit."""
+    return (extended_comfort_terms(current, previous) <= EC_LIMITS).all(-1).astype(np.float64)

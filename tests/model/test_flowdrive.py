@@ -167,7 +167,7 @@ def test_conv_weights_and_sensor_inputs_are_channels_last(batch: dict) -> None:
     torch.testing.assert_close(ours["poses"], theirs["poses"], rtol=1e-4, atol=1e-4)
 
 
-def test_driven_plan_loss_is_a_switch_that_needs_the_blend(batch: dict) -> None:
+def test_driven_plan_and_jerk_losses_are_switches(batch: dict) -> None:
     from flowdrive_pipeline.errors import ConfigError
 
     cfg = micro_config(selection="blend")
@@ -178,6 +178,12 @@ def test_driven_plan_loss_is_a_switch_that_needs_the_blend(batch: dict) -> None:
     losses = model.compute_loss(model(batch), batch)
     assert float(losses["driven"].detach()) > 0
     cfg = micro_config()  # argmax drives one candidate: there is no blend to train
+    cfg.loss.smooth = 24.0  # the jerk penalty needs no blend
+    cfg.validate()
+    torch.manual_seed(0)
+    model = build_model(cfg, fake_anchors())
+    losses = model.compute_loss(model(batch), batch)
+    assert float(losses["smooth"].detach()) > 0 and "driven" not in losses
     cfg.loss.driven = 1.0
     with pytest.raises(ConfigError, match="selection = 'blend'"):
         cfg.validate()

@@ -116,3 +116,19 @@ def test_driven_plan_loss_pulls_every_weighted_candidate_to_the_gt() -> None:
     grad_x = poses.grad[0, :, 0, 0]
     assert grad_x[0] > 0 and grad_x[1] > 0 and grad_x[2].abs() < 1e-6
     assert scores.grad[0, 1] > 0  # lowering the offset mode's score lowers the loss
+
+
+def test_jerk_l1_is_zero_for_constant_acceleration_and_exact_for_a_cubic() -> None:
+    """x = a t^2 + v t from the origin has no third difference; x = c t^3 has 6 c dt^3 at every
+    step, so over (x, y) with y = 0 the mean is 3 c dt^3. Every candidate gets a gradient."""
+    from flowdrive_pipeline.model.losses import jerk_l1
+
+    t = torch.arange(1, 9) * 0.5
+    poses = torch.zeros(2, 8, 3)
+    poses[0, :, 0] = 0.8 * t**2 + 10.0 * t
+    poses[1, :, 0] = 0.4 * t**3
+    assert jerk_l1(poses[:1]).abs() < 1e-5
+    assert torch.isclose(jerk_l1(poses[1:]), torch.tensor(3 * 0.4 * 0.5**3))
+    candidates = poses[1:].repeat(3, 1, 1).unsqueeze(0).requires_grad_(True)  # (1, 3, 8, 3)
+    jerk_l1(candidates).backward()
+    assert (candidates.grad[0, :, :, 0].abs().sum(-1) > 0).all()

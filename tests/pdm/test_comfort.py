@@ -7,12 +7,15 @@ from scipy.signal import savgol_filter
 
 from flowdrive_pipeline.geometry import local_to_global
 from flowdrive_pipeline.pdm.comfort import (
+    EC_LIMITS,
+    EC_TERMS,
     _savgol,
+    extended_comfort_terms,
     history_states,
     history_states_many,
     two_frame_extended_comfort,
 )
-from flowdrive_pipeline.pdm.simulation import simulate_trajectories
+from flowdrive_pipeline.pdm.simulation import HEADING, simulate_trajectories
 from tests.worlds.straight_road import constant_velocity_poses
 
 
@@ -66,3 +69,19 @@ def test_extended_comfort_uses_the_overlapping_36_states() -> None:
     moved = np.concatenate([previous[:, 5:], shifted[:, -5:]], 1)
     assert two_frame_extended_comfort(moved, previous)[0] == 1.0
     assert local_to_global(np.zeros(3), ego[:3]).shape == (3,)
+
+
+def test_extended_comfort_terms_name_the_feature_that_differs() -> None:
+    """A plan turning at 0.2 rad/s more than the previous frame's, the same otherwise: only the
+    yaw-rate term moves, by exactly 0.2 (Savitzky-Golay fits a line exactly), above its 0.1."""
+    ego = np.array([0.0, 0.0, 0.0, 10.0, 0.0, 0.0, 0.0])
+    previous = simulate_trajectories(constant_velocity_poses(10.0)[None], ego)
+    same = np.concatenate([previous[:, 5:], previous[:, -5:]], 1)  # the overlap unchanged
+    turning = same.copy()
+    turning[..., HEADING] += 0.2 * np.arange(turning.shape[1]) * 0.1
+    assert EC_TERMS[2] == "yaw_rate"
+    assert np.array_equal(extended_comfort_terms(same, previous), np.zeros((1, 4)))
+    terms = extended_comfort_terms(turning, previous)[0]
+    assert np.allclose(terms, [0.0, 0.0, 0.2, 0.0], atol=1e-6)
+    assert terms[2] > EC_LIMITS[2]
+    assert two_frame_extended_comfort(turning, previous)[0] == 0.0
