@@ -16,16 +16,12 @@ from flowdrive_pipeline.experiments.actions import (
     resolved_experiment,
 )
 from flowdrive_pipeline.experiments.plan import LearnedRun, Plan, check_against_dag
-from flowdrive_pipeline.experiments.steps import Action, Step
+from flowdrive_pipeline.experiments.steps import NOT_PARAMS, Action, Step
 from flowdrive_pipeline.metrics.stage import results_location
 from flowdrive_pipeline.predict.variants import predictions_name, reads_sensors
 from flowdrive_pipeline.workspace import Workspace, seeded_run, two_stage_folder
 
 COMMAND = "flowdrive_pipeline.{}.command:{}"
-# where and how fast, not what: never make a step stale. A config file's location is not what
-# either: the train step records the experiment it resolves to (its `experiment` parameter), so
-# a moved clone or another worktree finds its runs current. Nor are synth's preview figures.
-NOT_PARAMS = {"workspace", "workers", "config", "preview"}
 
 
 def _step(stage: str, what: str, output: Path, action: Action, deps: list[str],

@@ -111,6 +111,15 @@ def write_record(step: Step, inputs: dict[str, str | None], wall_s: float) -> No
 NEUTRAL_NEW_PARAMETERS: dict[str, Any] = {"model.loss.driven": 0.0, "model.loss.smooth": 0.0}
 
 
+# Action arguments that say where and how fast, not what: never make a step stale. A config
+# file's location is not what either: the train step records the experiment it resolves to (its
+# `experiment` parameter), so a moved clone or another worktree finds its runs current. Nor are
+# synth's preview figures, nor the predictions file a sensor ablation's evaluation reads: it is
+# its predict step's output, an input of the step already (absolute, it would make every step
+# of a moved or copied workspace stale). Ignored in older records too.
+NOT_PARAMS = {"workspace", "workers", "config", "preview", "predictions"}
+
+
 def _neutral_addition(name: str, recorded: dict[str, Any], new: Any) -> bool:
     """The parameter is absent from the record and holds the value of the code before it."""
     if name in recorded:
@@ -129,7 +138,7 @@ def status_of(step: Step, inputs: dict[str, str | None], upstream: dict[str, Sta
     reasons = [f"input {dep} is {upstream[dep].state}" for dep in step.deps
                if dep in upstream and upstream[dep].state != "current"]  # fmt: skip
     params = _flatten(json.loads(json.dumps(step.params, default=str)))
-    recorded = _flatten(record.get("params", {}))
+    recorded = _flatten({k: v for k, v in record.get("params", {}).items() if k not in NOT_PARAMS})
     for name in sorted(set(params) | set(recorded)):
         old, new = recorded.get(name), params.get(name)
         if old != new and not _neutral_addition(name, recorded, new):

@@ -17,6 +17,7 @@ failed agent as a NaN row with valid=False; we do the same and also name the rea
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -244,8 +245,9 @@ def run_evaluate(
     params = {k: v for k, v in as_params(config).items() if k == "human_filter"}
     fingerprint = stable_hash({"inputs": inputs, "params": params, "scorer": SCORER_VERSION})
     source = str(Path(predictions).resolve())
+    relative = os.path.relpath(source, Path(eval_dir).resolve())
     previous = _manifest_entry(eval_dir, base)
-    if previous and previous.get("source", source) != source:
+    if previous and not _same_source(previous, source, relative, inputs["predictions"]):
         raise DataError(eval_dir / f"{base}.parquet",
                         f"holds the results of {previous['source']}; not overwriting them "
                         f"with those of {source} (give another --out)")
@@ -257,10 +259,22 @@ def run_evaluate(
         rows, failures = score_predictions(cache_dir, predictions, config)
         summary = summarise(rows)
         summary.update(inputs=inputs, params=as_params(config), scorer_version=SCORER_VERSION,
-                       fingerprint=fingerprint, failures=failures, source=source, split=split)
+                       fingerprint=fingerprint, failures=failures, source=source,
+                       source_relative=relative, split=split)  # fmt: skip
         write_outputs(rows, summary, eval_dir, base)
         _write_manifest(eval_dir, base, summary)
     return summary
+
+
+def _same_source(previous: dict, source: str, relative: str, predictions_hash: str) -> bool:
+    """Whether results already under this name were scored from these predictions: the same
+    file relative to the results folder (so a moved or copied workspace keeps its results), or
+    the same content; entries written before `source_relative` compare the absolute path."""
+    if previous.get("inputs", {}).get("predictions") == predictions_hash:
+        return True
+    if "source_relative" in previous:
+        return previous["source_relative"] == relative
+    return previous.get("source", source) == source
 
 
 def scored_metric_cache(eval_dir: Path, base: str) -> str | None:
@@ -285,7 +299,7 @@ def _write_manifest(eval_dir: Path, split: str, summary: dict) -> None:
     splits = dict(existing.extra.get("splits", {})) if existing else {}
     splits[split] = {
         k: summary[k] for k in ("fingerprint", "inputs", "epdms", "num_valid", "num_invalid",
-                                "source")
+                                "source", "source_relative") if k in summary
     }
     splits[split]["failed"] = len(summary["failures"])
     manifest = Manifest(

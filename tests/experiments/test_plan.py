@@ -223,3 +223,17 @@ def test_a_config_moved_to_another_clone_leaves_its_train_steps_params_unchanged
     train = "train:tiny-s0"
     assert here[train].action.kwargs["config"] != moved[train].action.kwargs["config"]
     assert here[train].params == moved[train].params and "config" not in here[train].params
+
+
+def test_a_plans_step_parameters_do_not_depend_on_where_the_workspace_lies(
+    tmp_path: Path,
+) -> None:
+    """A workspace moved or copied elsewhere finds its steps current: no step's parameters
+    name a path inside it (the sensor ablations' evaluations read their predict step's file)."""
+    plan = plan_from_toml(EXPERIMENTS_DIR / "demo.toml")
+    here = {s.id: s for s in expand(plan, Workspace.at(tmp_path / "a"))}
+    there = {s.id: s for s in expand(plan, Workspace.at(tmp_path / "elsewhere" / "b"))}
+    assert any("sensors-zeroed" in i for i in here) and here.keys() == there.keys()
+    for step_id, step in here.items():
+        assert step.params == there[step_id].params, step_id
+        assert str(tmp_path) not in str(step.params), step_id

@@ -231,3 +231,22 @@ def test_a_parameter_new_to_the_code_at_its_neutral_value_keeps_old_records_curr
     assert stale.state == "stale"
     assert "parameter experiment.model.loss.driven: null -> 48.0" in stale.reasons
     assert "model.loss.driven" in steps.NEUTRAL_NEW_PARAMETERS
+
+
+def test_a_record_naming_what_is_no_parameter_stays_current(tmp_path: Path) -> None:
+    """Records written while an argument that says where, not what (steps.NOT_PARAMS: here the
+    predictions file a sensor ablation's evaluation reads) was a parameter stay current."""
+    import json
+
+    from flowdrive_pipeline.experiments import steps
+
+    toy = toy_plan(tmp_path)
+    execute(toy)
+    record_file = steps.record_path(toy[0].output)
+    record = json.loads(record_file.read_text())
+    record["params"]["predictions"] = "/elsewhere/runs/r/predictions/navtest.parquet"
+    record_file.write_text(json.dumps(record))
+    assert statuses(toy_plan(tmp_path))["cache:cache"].state == "current"
+    record["params"]["value"] = "changed"
+    record_file.write_text(json.dumps(record))
+    assert statuses(toy_plan(tmp_path))["cache:cache"].state == "stale"

@@ -141,3 +141,40 @@ def test_score_vocab_one_row_per_proposal(cached: Workspace, tmp_path: Path) -> 
     ep = cols["ep"][rows[np.argsort(cols["proposal"][rows])]]
     assert ep[0] < ep[1] < ep[2]
     assert np.isnan(cols["ec"]).all()
+
+
+def _evaluate_file(path: Path, root: Path, *extra: str) -> None:
+    _invoke("evaluate", "--predictions", str(path), "--split", "tiny", "-w", str(root),
+            "--backend", "serial", *extra)  # fmt: skip
+
+
+def test_a_copied_workspace_rescores_its_own_predictions_but_not_another_file(
+    cached: Workspace, tmp_path: Path
+) -> None:
+    """Results name their predictions relative to the results folder: in a copy of the
+    workspace, new predictions of the same run replace the copied results; a file elsewhere with
+    the same name is still refused, unless it holds the very predictions scored."""
+    import shutil
+
+    tokens, poses = ["t0", "t1", "t2", "t3"], constant_velocity_poses(10.0)
+
+    def plans(scale: float) -> np.ndarray:
+        return np.stack([poses * scale] * 4)[:, None]  # (4, 1, 8, 3)
+
+    relative = Path("runs/r/predictions/tiny.parquet")
+    write_predictions(cached.root / relative, tokens, plans(1.0))
+    _evaluate_file(cached.root / relative, cached.root)
+    copy = tmp_path / "copy"
+    shutil.copytree(cached.root, copy)
+    write_predictions(copy / relative, tokens, plans(0.5))
+    _evaluate_file(copy / relative, copy)
+    table = pq.read_table(copy / "runs/r/eval/tiny.parquet").to_pydict()
+    original = pq.read_table(cached.root / "runs/r/eval/tiny.parquet").to_pydict()
+    assert table["ep"] != original["ep"]  # rescored: half the speed makes less progress
+    same = tmp_path / "elsewhere" / "tiny.parquet"
+    same.parent.mkdir()
+    shutil.copy(copy / relative, same)
+    _evaluate_file(same, copy, "--out", str(copy / "runs/r/eval"))  # the same content: fine
+    write_predictions(same, tokens, plans(0.8))
+    with pytest.raises(AssertionError, match="give another --out"):
+        _evaluate_file(same, copy, "--out", str(copy / "runs/r/eval"))
