@@ -299,7 +299,7 @@ def _write_manifest(eval_dir: Path, split: str, summary: dict) -> None:
     splits = dict(existing.extra.get("splits", {})) if existing else {}
     splits[split] = {
         k: summary[k] for k in ("fingerprint", "inputs", "epdms", "num_valid", "num_invalid",
-                                "source", "source_relative") if k in summary
+                                "source", "source_relative")
     }
     splits[split]["failed"] = len(summary["failures"])
     manifest = Manifest(
